@@ -1,0 +1,1 @@
+"""hopplan: plan and check propellantless hop (self-toss) maneuvers of free-flying robots."""

@@ -1,0 +1,48 @@
+"""What every subcommand shares: error handling, option types, output folders."""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from hopplan.errors import HopplanError
+
+ProblemArg = Annotated[Path, typer.Argument(help="Problem file (TOML), e.g. problems/nps_fss_s3.toml.")]
+OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: out/<command>).")]
+AnimateOpt = Annotated[bool, typer.Option("--animate", help="Also write an animation of the hop (GIF).")]
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print one error line to stderr; return the Exit to raise."""
+    print(f"hopplan: error: {message}", file=sys.stderr)
+    return typer.Exit(code)
+
+
+def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn a HopplanError into one line on stderr and its exit code (never a traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except HopplanError as exc:
+            raise fail(str(exc), exc.exit_code) from None
+
+    return wrapper
+
+
+def out_dir(out: Path | None, command: str) -> Path:
+    path = out if out is not None else Path("out") / command
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def deg_opt(value: float | None) -> float | None:
+    """Degrees from the command line to radians inside."""
+    return None if value is None else math.radians(value)

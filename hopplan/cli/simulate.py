@@ -1,0 +1,54 @@
+"""Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, user_errors
+
+
+@user_errors
+def command(
+    problem: ProblemArg,
+    start_angle: Annotated[float | None, typer.Option("--start-angle", help="q4 at rest before the toss [deg].")] = None,
+    release_angle: Annotated[float | None, typer.Option("--release-angle", help="q4 at release [deg].")] = None,
+    release_rate: Annotated[float | None, typer.Option("--release-rate", help="Commanded q4 rate at release [deg/s].")] = None,
+    servo: Annotated[str | None, typer.Option("--servo", help="Servo model: ideal, rate_loop or position_loop (default: the problem file's).")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", help="Length of the run [s].")] = None,
+    release_time: Annotated[float | None, typer.Option("--release-time", help="Release at this time [s] instead of at the release angle.")] = None,
+    out: OutOpt = None,
+    animate: AnimateOpt = False,
+) -> None:
+    """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
+    from hopplan.commands import make_command
+    from hopplan.hopfiles import write_hop
+    from hopplan.problem import load_problem
+    from hopplan.servo import make_servo
+    from hopplan.simulate import simulate
+
+    prob = load_problem(problem)
+    d = prob.defaults.simulate
+    cmd = make_command(
+        prob,
+        deg_opt(start_angle if start_angle is not None else d.start_angle_deg),
+        deg_opt(release_angle if release_angle is not None else d.release_angle_deg),
+        deg_opt(release_rate if release_rate is not None else d.release_rate_deg_s),
+    )
+    hop = simulate(prob, cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
+    folder = out_dir(out, "simulate")
+    written = write_hop(prob, hop, cmd, folder, animate=animate)
+    _print(hop.summary(), written)
+
+
+def _print(s: dict, written: list[Path]) -> None:
+    a1, a2 = s["ab1"], s["ab2"]
+    print(f"released at t = {s['release_time_s']:.3f} s, q4 = {s['release_angle_deg']:.2f} deg, "
+          f"rate {s['release_rate_deg_s']:.2f} deg/s ({s['servo']} servo)")
+    for name, a in (("AB1", a1), ("AB2", a2)):
+        print(f"{name}: {a['speed']:.4f} m/s toward {a['direction_deg']:.2f} deg, spin {a['spin_deg_s']:.2f} deg/s")
+    m = s["momentum_check"]
+    print(f"momentum conserved to {m['relative_error']:.1e} (relative), system CoM moved {m['com_drift_m']:.1e} m")
+    print("wrote " + ", ".join(str(p) for p in written))

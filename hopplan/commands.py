@@ -1,0 +1,149 @@
+"""Jerk-limited setpoints for the proximal-joint servo, made with Ruckig.
+
+A command has two offline Ruckig segments (the community edition has no
+intermediate waypoints): the toss, from the start angle at rest to the release
+angle at the release rate, and the brake, from there to rest. The gripper is
+commanded open at the end of the toss. The limits and rate come from the
+problem file's [command] table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
+
+from hopplan.errors import InputError
+from hopplan.output import atomic_path
+from hopplan.problem import Problem
+
+COLUMNS = ("t", "q4_cmd", "q4dot_cmd", "q4ddot_cmd", "gripper_open")
+
+
+@dataclass(frozen=True, eq=False)
+class JointCommand:
+    """The q4 setpoint: `toss` then `brake`, held at rest after; `at(t)` gives (q, qd, qdd)."""
+
+    toss: Trajectory
+    brake: Trajectory
+    start_rad: float
+    release_rad: float
+    release_rate_rad_s: float  # signed: toward the release angle
+
+    @property
+    def release_time_s(self) -> float:
+        """When the toss segment ends and the gripper is commanded open."""
+        return self.toss.duration
+
+    @property
+    def end_time_s(self) -> float:
+        return self.toss.duration + self.brake.duration
+
+    @property
+    def rest_rad(self) -> float:
+        return self.brake.at_time(self.brake.duration)[0][0]
+
+    @property
+    def direction(self) -> float:
+        """+1 if the toss increases q4, -1 if it decreases it."""
+        return 1.0 if self.release_rad >= self.start_rad else -1.0
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        """Setpoint angle [rad], rate [rad/s] and acceleration [rad/s^2] at time t [s]."""
+        if t <= 0.0:
+            return self.start_rad, 0.0, 0.0
+        if t <= self.toss.duration:
+            p, v, a = self.toss.at_time(t)
+        elif t <= self.end_time_s:
+            p, v, a = self.brake.at_time(t - self.toss.duration)
+        else:
+            return self.rest_rad, 0.0, 0.0
+        return p[0], v[0], a[0]
+
+    def sample(self, rate_hz: float, duration_s: float | None = None) -> dict[str, np.ndarray]:
+        """The command at `rate_hz` from 0 to the end of the brake (or `duration_s`)."""
+        end = self.end_time_s if duration_s is None else duration_s
+        t = np.arange(0.0, end + 0.5 / rate_hz, 1.0 / rate_hz)
+        q, qd, qdd = np.array([self.at(ti) for ti in t]).T
+        gripper = (t >= self.release_time_s - 1e-12).astype(int)
+        return {"t": t, "q4_cmd": q, "q4dot_cmd": qd, "q4ddot_cmd": qdd, "gripper_open": gripper}
+
+
+def _limits(problem: Problem, inp: InputParameter) -> None:
+    c = problem.command
+    inp.max_velocity = [c.max_velocity_rad_s]
+    inp.max_acceleration = [c.max_acceleration_rad_s2]
+    inp.max_jerk = [c.max_jerk_rad_s3]
+
+
+def _calculate(inp: InputParameter, what: str) -> Trajectory:
+    trajectory = Trajectory(1)
+    result = Ruckig(1).calculate(inp, trajectory)
+    if result not in (Result.Working, Result.Finished):
+        raise InputError(f"the {what} command cannot be made within the [command] limits ({result.name})")
+    return trajectory
+
+
+def make_command(
+    problem: Problem,
+    start_rad: float,
+    release_rad: float,
+    release_rate_rad_s: float,
+    *,
+    toss_time_s: float | None = None,
+) -> JointCommand:
+    """Command from (start, at rest) to (release, |rate| toward it), then brake to rest.
+
+    `toss_time_s`, where given, stretches the toss segment to that duration (Ruckig's
+    minimum duration). The brake must stop inside the q4 joint limits.
+    """
+    problem.check_q4(start_rad, "start angle")
+    problem.check_q4(release_rad, "release angle")
+    if math.isclose(start_rad, release_rad, abs_tol=1e-9):
+        raise InputError("start and release angle are the same: there is no toss")
+    rate_limit = problem.command.max_velocity_rad_s
+    if not 0.0 < abs(release_rate_rad_s) <= rate_limit + 1e-12:
+        raise InputError(
+            f"release rate {math.degrees(abs(release_rate_rad_s)):.4g} deg/s must be above 0 and at "
+            f"most the command limit {math.degrees(rate_limit):.4g} deg/s ([command] max_velocity_rad_s)"
+        )
+    direction = 1.0 if release_rad > start_rad else -1.0
+    rate = direction * abs(release_rate_rad_s)
+
+    inp = InputParameter(1)
+    _limits(problem, inp)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = [start_rad], [0.0], [0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = [release_rad], [rate], [0.0]
+    if toss_time_s is not None:
+        inp.minimum_duration = toss_time_s
+    toss = _calculate(inp, "toss")
+
+    brake_in = InputParameter(1)
+    _limits(problem, brake_in)
+    brake_in.control_interface = ControlInterface.Velocity
+    brake_in.current_position, brake_in.current_velocity = [release_rad], [rate]
+    brake_in.current_acceleration = [0.0]
+    brake_in.target_velocity, brake_in.target_acceleration = [0.0], [0.0]
+    brake = _calculate(brake_in, "brake")
+
+    command = JointCommand(toss, brake, start_rad, release_rad, rate)
+    lo, hi = problem.joints.q4.lower, problem.joints.q4.upper
+    if not lo - 1e-9 <= command.rest_rad <= hi + 1e-9:
+        raise InputError(
+            f"braking after release at {math.degrees(abs(rate)):.4g} deg/s stops at "
+            f"{math.degrees(command.rest_rad):.4g} deg, past the q4 joint limits "
+            f"[{problem.joints.q4.lower_deg:g}, {problem.joints.q4.upper_deg:g}] deg"
+        )
+    return command
+
+
+def write_commands_csv(command: JointCommand, path: Path, rate_hz: float) -> None:
+    """Write `commands.csv`: t, q4_cmd, q4dot_cmd, q4ddot_cmd, gripper_open (first 1 = release)."""
+    s = command.sample(rate_hz)
+    data = np.column_stack([s[c] for c in COLUMNS])
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(COLUMNS), comments="",
+                   fmt=["%.4f", "%.9f", "%.9f", "%.9f", "%d"])

@@ -1,0 +1,48 @@
+"""The files a simulated hop is written as: trajectory.csv, summary.json and its figures."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from hopplan import plots
+from hopplan.commands import JointCommand
+from hopplan.output import write_json
+from hopplan.problem import Problem
+from hopplan.recording import write_recording
+from hopplan.simulate import Hop
+
+
+def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> dict[str, object]:
+    """Recording metadata for a simulated hop (RECORDINGS.md keys)."""
+    return {
+        "problem": problem.name,
+        "start_angle_deg": f"{math.degrees(command.start_rad):.6g}",
+        "release_angle_deg": f"{math.degrees(command.release_rad):.6g}",
+        "release_time": f"{hop.release_time_s:.6f}",
+        "source": source,
+    }
+
+
+def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
+              animate: bool = False, name: str = "simulate") -> list[Path]:
+    """Write the trajectory (recording format), the summary and the figures; return the paths."""
+    title = (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
+             f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
+    paths = [out / "trajectory.csv", out / "summary.json", out / "ghost.png", out / "momentum.png",
+             out / "joint.png"]
+    write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
+    write_json(paths[1], {"problem": problem.name, **hop.summary()})
+    plots.ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release_time_s)
+    plots.momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
+    c = hop.columns
+    plots.joint_plot(
+        {"commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
+         "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
+        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release_time_s)
+    if animate:
+        from hopplan.animate import animate_hop
+
+        paths.append(animate_hop(problem, hop.columns, out / "hop.gif", title=title,
+                                 release_time_s=hop.release_time_s))
+    return paths

@@ -1,0 +1,198 @@
+"""The planar S3 chain in Pinocchio: the one place that turns a problem file into geometry.
+
+Links L1..L4 hang in a chain joined by q4 (L1-L2), q5 (L2-L3) and q6 (L3-L4). A
+`Chain` is a free-floating Pinocchio model of a contiguous run of those links:
+a planar root joint on its first link (frame at that link's CoM) and the
+joints between its links, of which only the *free* ones stay in the dynamics;
+the others are locked at their initial value with `pin.buildReducedModel`.
+
+    toss:       chain(problem, ("L1", "L2", "L3", "L4"), free=("q4",))
+    AB1 coast:  chain(problem, ("L1", "L2"), free=("q4",))
+    AB2 coast:  chain(problem, ("L3", "L4"), free=())
+
+Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
+(vx, vy, w) in the root frame; `configuration` and `world_velocity` convert.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from hopplan.problem import Problem
+
+LINKS = ("L1", "L2", "L3", "L4")
+JOINTS = ("q4", "q5", "q6")  # JOINTS[i] joins LINKS[i] and LINKS[i + 1]
+VEHICLES = {"AB1": ("L1", "L2"), "AB2": ("L3", "L4")}
+BODY_LINK = {"AB1": "L1", "AB2": "L4"}
+
+
+def anchors(problem: Problem) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
+    """Vectors from each link's CoM to its inbound and outbound joint, in the link frame (Eq. 12)."""
+    L = problem.links
+    half = {name: getattr(L, name).length_m / 2 for name in LINKS}
+    return {
+        "L1": (None, np.array([half["L1"], 0.0]) + np.array(L.L1.joint_offset_m)),
+        "L2": (np.array([-half["L2"], 0.0]), np.array([half["L2"], 0.0])),
+        "L3": (np.array([-half["L3"], 0.0]), np.array([half["L3"], 0.0])),
+        "L4": (np.array([-half["L4"], 0.0]) + np.array(L.L4.joint_offset_m), None),
+    }
+
+
+def _se3(xy: np.ndarray) -> pin.SE3:
+    return pin.SE3(np.eye(3), np.array([xy[0], xy[1], 0.0]))
+
+
+def _inertia(mass_kg: float, izz: float, lever: np.ndarray) -> pin.Inertia:
+    # Only z matters in the plane; x and y get izz too so the tensor is valid.
+    return pin.Inertia(mass_kg, np.array([lever[0], lever[1], 0.0]), np.diag([izz, izz, izz]))
+
+
+@dataclass(frozen=True, eq=False)
+class Chain:
+    """A free-floating planar chain: constant Pinocchio model plus the names that index it."""
+
+    model: pin.Model
+    links: tuple[str, ...]
+    joints: tuple[str, ...]  # free joints, in velocity order after the 3 root coordinates
+    frame_ids: dict[str, int]  # link name -> frame at that link's CoM
+    locked: dict[str, float]  # locked joint -> its angle [rad]
+    mass_kg: float
+
+    @property
+    def nj(self) -> int:
+        return len(self.joints)
+
+    def data(self) -> pin.Data:
+        return self.model.createData()
+
+    def joint_index(self, name: str) -> int:
+        """Velocity index of a free joint."""
+        return 3 + self.joints.index(name)
+
+
+def chain(
+    problem: Problem,
+    links: Sequence[str] = LINKS,
+    free: Sequence[str] = ("q4",),
+    locked_at: dict[str, float] | None = None,
+) -> Chain:
+    """Build the chain of `links` (contiguous, in L1..L4 order) with only `free` joints moving."""
+    links = tuple(links)
+    first = LINKS.index(links[0])
+    if links != LINKS[first : first + len(links)]:
+        raise ValueError(f"links {links} are not a contiguous run of {LINKS}")
+    joint_names = JOINTS[first : first + len(links) - 1]
+    unknown = set(free) - set(joint_names)
+    if unknown:
+        raise ValueError(f"free joints {sorted(unknown)} are not inside {links}")
+    ref = {j: getattr(problem.joints, j).initial for j in joint_names}
+    ref.update({j: a for j, a in (locked_at or {}).items() if j in ref})
+
+    arms = anchors(problem)
+    model = pin.Model()
+    model.name = "+".join(links)
+    parent, inbound = 0, np.zeros(2)
+    placement = pin.SE3.Identity()
+    frame_ids: dict[str, int] = {}
+    for k, name in enumerate(links):
+        spec = getattr(problem.links, name)
+        if k == 0:
+            jid = model.addJoint(0, pin.JointModelPlanar(), placement, "root")
+        else:
+            jid = model.addJoint(parent, pin.JointModelRZ(), placement, joint_names[k - 1])
+            inbound = arms[name][0]
+        joint_frame = model.addJointFrame(jid)
+        lever = -inbound  # from the joint frame to the link CoM, in the link frame
+        model.appendBodyToJoint(jid, _inertia(spec.mass_kg, spec.inertia_kg_m2, lever), pin.SE3.Identity())
+        frame_ids[name] = model.addFrame(
+            pin.Frame(name, jid, joint_frame, _se3(lever), pin.FrameType.BODY)
+        )
+        if k + 1 < len(links):
+            placement = _se3(arms[name][1] - inbound)
+        parent = jid
+
+    lock = [model.getJointId(j) for j in joint_names if j not in free]
+    if lock:
+        q_ref = pin.neutral(model)
+        for j in joint_names:
+            q_ref[model.joints[model.getJointId(j)].idx_q] = ref[j]
+        model = pin.buildReducedModel(model, lock, q_ref)
+        frame_ids = {name: model.getFrameId(name) for name in links}
+    free_order = tuple(j for j in joint_names if j in free)
+    return Chain(
+        model=model,
+        links=links,
+        joints=free_order,
+        frame_ids=frame_ids,
+        locked={j: ref[j] for j in joint_names if j not in free},
+        mass_kg=sum(getattr(problem.links, n).mass_kg for n in links),
+    )
+
+
+def configuration(x: float, y: float, theta: float, joints: Sequence[float] = ()) -> np.ndarray:
+    """Pinocchio configuration of a chain from the root pose and free joint angles."""
+    return np.array([x, y, np.cos(theta), np.sin(theta), *joints])
+
+
+def root_pose(q: np.ndarray) -> tuple[float, float, float]:
+    """(x, y, theta) of the root link from a Pinocchio configuration."""
+    return float(q[0]), float(q[1]), float(np.arctan2(q[3], q[2]))
+
+
+def world_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Root velocity (vx, vy, w) in the table frame from Pinocchio's root-frame velocity."""
+    c, s = q[2], q[3]
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+
+
+def local_velocity(q: np.ndarray, vw: np.ndarray) -> np.ndarray:
+    """Inverse of `world_velocity`: a table-frame root velocity into the root frame."""
+    c, s = q[2], q[3]
+    return np.array([c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2]])
+
+
+def link_poses(ch: Chain, data: pin.Data, q: np.ndarray) -> dict[str, tuple[float, float, float]]:
+    """(x, y, theta) of every link CoM frame of the chain."""
+    pin.framesForwardKinematics(ch.model, data, q)
+    out = {}
+    for name, fid in ch.frame_ids.items():
+        M = data.oMf[fid]
+        out[name] = (M.translation[0], M.translation[1], float(np.arctan2(M.rotation[1, 0], M.rotation[0, 0])))
+    return out
+
+
+def point(ch: Chain, data: pin.Data, link: str, local_xy: np.ndarray) -> np.ndarray:
+    """Table-frame position of a point fixed in a link (after link_poses/frame kinematics)."""
+    M = data.oMf[ch.frame_ids[link]]
+    return (M.translation + M.rotation @ np.array([local_xy[0], local_xy[1], 0.0]))[:2]
+
+
+def momentum(ch: Chain, data: pin.Data, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """Linear momentum p [N s], angular momentum about the table origin [N m s], and CoM [m]."""
+    h = pin.computeCentroidalMomentum(ch.model, data, q, v)
+    c = data.com[0][:2].copy()
+    p = h.linear[:2].copy()
+    return p, float(h.angular[2] + c[0] * p[1] - c[1] * p[0]), c
+
+
+def frame_velocity(ch: Chain, data: pin.Data, link: str) -> np.ndarray:
+    """(vx, vy, w) of a link CoM in the table frame; needs forwardKinematics with v first."""
+    m = pin.getFrameVelocity(ch.model, data, ch.frame_ids[link], pin.LOCAL_WORLD_ALIGNED)
+    return np.array([m.linear[0], m.linear[1], m.angular[2]])
+
+
+def link_angles(ch: Chain, theta_root: float, joints: Sequence[float]) -> dict[str, float]:
+    """Unwrapped angle of every link: the root angle plus the joints before it (PHYSICS.md)."""
+    angle, out = theta_root, {}
+    free = dict(zip(ch.joints, joints))
+    first = LINKS.index(ch.links[0])
+    for k, name in enumerate(ch.links):
+        if k:
+            j = JOINTS[first + k - 1]
+            angle += free[j] if j in free else ch.locked[j]
+        out[name] = angle
+    return out

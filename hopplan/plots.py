@@ -1,0 +1,145 @@
+"""Figures for people: the ghost plot (paper Fig. 8), momentum (Fig. 9), the joint over time.
+
+Every figure has labelled axes with units, a legend and a title, and is written
+whole (atomically) as PNG. Link shapes are drawn from the model's geometry.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hopplan import model as M
+from hopplan.output import atomic_path
+from hopplan.problem import Problem
+
+COLORS = {"L1": "tab:red", "L2": "tab:green", "L3": "tab:purple", "L4": "tab:blue"}
+LABELS = {"L1": "AB1 body", "L2": "AB1 arm", "L3": "AB2 arm", "L4": "AB2 body"}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save(fig, path: Path) -> None:
+    """Write a figure atomically and close it."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    _plt().close(fig)
+
+
+def link_poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict[str, tuple[float, float, float]]:
+    """All four link poses at sample k, from the body poses and joint angles (the model's geometry)."""
+    q4 = cols["q4"][k] if "q4" in cols and np.isfinite(cols["q4"][k]) else cols["q4_cmd"][k]
+    ab1 = M.chain(problem, M.VEHICLES["AB1"], ("q4",))
+    poses = M.link_poses(ab1, ab1.data(), M.configuration(cols["ab1_x"][k], cols["ab1_y"][k],
+                                                          cols["ab1_theta"][k], [q4]))
+    q6 = cols["q6"][k] if "q6" in cols else problem.joints.q6.initial
+    ab2 = M.chain(problem, M.VEHICLES["AB2"], ("q6",))
+    # AB2's chain is rooted at L3: find the L3 pose that puts L4 where the recording has it.
+    d2 = ab2.data()
+    rel = M.link_poses(ab2, d2, M.configuration(0.0, 0.0, 0.0, [q6]))["L4"]
+    th3 = cols["ab2_theta"][k] - rel[2]
+    c, s = math.cos(th3), math.sin(th3)
+    x3 = cols["ab2_x"][k] - (c * rel[0] - s * rel[1])
+    y3 = cols["ab2_y"][k] - (s * rel[0] + c * rel[1])
+    poses.update(M.link_poses(ab2, d2, M.configuration(x3, y3, th3, [q6])))
+    return poses
+
+
+def _draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) -> None:
+    from matplotlib.patches import Rectangle
+    from matplotlib.transforms import Affine2D
+
+    for name, (x, y, th) in poses.items():
+        spec = getattr(problem.links, name)
+        w = spec.width_m or spec.length_m
+        rect = Rectangle((-spec.length_m / 2, -w / 2), spec.length_m, w, fill=False,
+                         edgecolor=COLORS[name], alpha=alpha, lw=1.2,
+                         label=LABELS[name] if label else None)
+        rect.set_transform(Affine2D().rotate(th).translate(x, y) + ax.transData)
+        ax.add_patch(rect)
+
+
+def ghost_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str,
+               release_time_s: float | None = None, ghosts: int = 6) -> None:
+    """Both vehicles drawn at intervals, body CoM paths dashed, the system CoM marked (Fig. 8)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 6))
+    t = cols["t"]
+    for i, k in enumerate(np.linspace(0, len(t) - 1, ghosts).round().astype(int)):
+        _draw_links(ax, problem, link_poses_at(problem, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1)),
+                    label=i == 0)
+    ax.plot(cols["ab1_x"], cols["ab1_y"], "--", color=COLORS["L1"], lw=1, label="AB1 body CoM path")
+    ax.plot(cols["ab2_x"], cols["ab2_y"], "--", color=COLORS["L4"], lw=1, label="AB2 body CoM path")
+    if "com_x" in cols:
+        ax.plot(cols["com_x"], cols["com_y"], "k-", lw=1, label="system CoM path")
+        ax.plot(cols["com_x"][0], cols["com_y"][0], "kx", ms=10, mew=2, label="system CoM at start")
+    if release_time_s is not None:
+        k = int(np.searchsorted(t, release_time_s))
+        k = min(k, len(t) - 1)
+        ax.plot([cols["ab1_x"][k], cols["ab2_x"][k]], [cols["ab1_y"][k], cols["ab2_y"][k]], "o",
+                color="k", mfc="none", label=f"release, t = {release_time_s:.3f} s")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m] (table frame)")
+    ax.set_ylabel("y [m] (table frame)")
+    ax.set_title(f"{title}\nghosts every {t[-1] / max(ghosts - 1, 1):.2f} s")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, path)
+
+
+def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
+    """System linear and angular momentum over time with each vehicle's share (Fig. 9)."""
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    t = cols["t"]
+    a1.plot(t, cols["px"], "k-", label="system p_x")
+    a1.plot(t, cols["py"], "k--", label="system p_y")
+    for vehicle, links in M.VEHICLES.items():
+        m = sum(getattr(problem.links, n).mass_kg for n in links)
+        v, c = vehicle.lower(), COLORS[M.BODY_LINK[vehicle]]
+        a1.plot(t, m * cols[f"{v}_vx"], "-", color=c, label=f"{vehicle} p_x")
+        a1.plot(t, m * cols[f"{v}_vy"], ":", color=c, label=f"{vehicle} p_y")
+    a1.set_ylabel("linear momentum [N s]")
+    a1.legend(fontsize=8, ncol=3)
+    a1.grid(alpha=0.3)
+    a2.plot(t, cols["lz"], "k-", label="system L_z about the table origin")
+    a2.set_ylabel("angular momentum [N m s]")
+    a2.set_xlabel("time [s]")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    a1.set_title(title)
+    save(fig, path)
+
+
+def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: str,
+               release_time_s: float | None = None) -> None:
+    """q4 angle [deg], rate [deg/s] and torque [N m] over time, one line per named series.
+
+    `series` maps a label ("commanded", "simulated", ...) to columns t, q4, q4dot and
+    optionally tau4 (radians inside, plotted in degrees).
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for label, s in series.items():
+        axes[0].plot(s["t"], np.degrees(s["q4"]), label=label)
+        axes[1].plot(s["t"], np.degrees(s["q4dot"]), label=label)
+        if "tau4" in s:
+            axes[2].plot(s["t"], s["tau4"], label=label)
+    for ax, ylabel in zip(axes, ("q4 [deg]", "q4 rate [deg/s]", "q4 torque [N m]")):
+        if release_time_s is not None:
+            ax.axvline(release_time_s, color="k", ls=":", lw=1, label="release")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_title(title)
+    save(fig, path)

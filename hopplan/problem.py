@@ -1,0 +1,233 @@
+"""Problem files: the vehicles, limits, servo and command defaults of one hop set-up.
+
+A problem file is TOML (see problems/). It is validated on load; anything wrong
+is one `InputError` line that names the file and the field. Angles are written
+in degrees in the file (keys end in `_deg`) and held in radians here.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from hopplan.errors import InputError
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Vec2 = Annotated[tuple[float, float], Field(strict=False)]  # TOML gives lists
+
+SERVO_MODELS = ("ideal", "rate_loop", "position_loop")
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class ArmLink(_Spec):
+    """An arm link past a proximal joint: joints at (-l/2, 0) and (+l/2, 0) from its CoM."""
+
+    length_m: Positive
+    mass_kg: Positive
+    inertia_kg_m2: Positive
+    width_m: Positive = 0.03
+
+
+class BodyLink(_Spec):
+    """A vehicle body; its joint sits at (+-l/2, 0) + joint_offset_m from its CoM (Eq. 12)."""
+
+    length_m: Positive
+    mass_kg: Positive
+    inertia_kg_m2: Positive
+    width_m: Positive | None = None
+    joint_offset_m: Vec2 = (0.0, 0.0)
+
+
+class Links(_Spec):
+    L1: BodyLink
+    L2: ArmLink
+    L3: ArmLink
+    L4: BodyLink
+
+
+class JointSpec(_Spec):
+    lower_deg: float = -180.0
+    upper_deg: float = 180.0
+    initial_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _ordered(self) -> JointSpec:
+        if self.lower_deg >= self.upper_deg:
+            raise ValueError(f"lower_deg {self.lower_deg} must be below upper_deg {self.upper_deg}")
+        if not self.lower_deg <= self.initial_deg <= self.upper_deg:
+            raise ValueError(
+                f"initial_deg {self.initial_deg} is outside [{self.lower_deg}, {self.upper_deg}]"
+            )
+        return self
+
+    @property
+    def lower(self) -> float:
+        return math.radians(self.lower_deg)
+
+    @property
+    def upper(self) -> float:
+        return math.radians(self.upper_deg)
+
+    @property
+    def initial(self) -> float:
+        return math.radians(self.initial_deg)
+
+
+class Joints(_Spec):
+    q4: JointSpec
+    q5: JointSpec = JointSpec()
+    q6: JointSpec = JointSpec()
+
+
+class Pose(_Spec):
+    """AB1 body (L1) pose in the table frame before the toss."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    theta_deg: float = 0.0
+
+
+class RateLoop(_Spec):
+    """The paper's toss model (Eq. 16-18): f4 = K4 (w_max - q4dot), static friction, damping."""
+
+    gain_n_m_s_rad: Positive
+    max_rate_rad_s: Positive
+    static_friction_n_m: NonNegative = 0.0
+    viscous_damping_n_m_s_rad: NonNegative = 0.0
+
+
+class PositionLoop(_Spec):
+    """A PD position loop on the setpoint, saturated by the motor's torque-speed curve."""
+
+    kp_n_m_rad: Positive
+    kd_n_m_s_rad: NonNegative
+
+
+class Servo(_Spec):
+    """The proximal-joint servo (Dynamixel MX-106) and the model that stands for it."""
+
+    model: Literal["ideal", "rate_loop", "position_loop"] = "position_loop"
+    no_load_speed_rad_s: Positive
+    stall_torque_n_m: Positive
+    gear_ratio: Positive = 225.0
+    encoder_resolution_deg: Positive = 0.088
+    backlash_deg: NonNegative = 0.33
+    rate_loop: RateLoop
+    position_loop: PositionLoop
+
+
+class Command(_Spec):
+    """Limits and rate of the jerk-limited setpoint sent to the servo (Ruckig)."""
+
+    max_velocity_rad_s: Positive
+    max_acceleration_rad_s2: Positive
+    max_jerk_rad_s3: Positive
+    rate_hz: Positive = 100.0
+
+
+class SimulateDefaults(_Spec):
+    start_angle_deg: float
+    release_angle_deg: float
+    release_rate_deg_s: Positive
+    duration_s: Positive = 20.0
+    output_rate_hz: Positive = 100.0
+
+
+class PlanDefaults(_Spec):
+    speed_tolerance_frac: Positive = 0.03
+    direction_tolerance_deg: Positive = 1.5
+    nodes: Annotated[int, Field(ge=4)] = 30
+    duration_s: Positive = 20.0
+
+
+class Defaults(_Spec):
+    simulate: SimulateDefaults
+    plan: PlanDefaults = PlanDefaults()
+
+
+class Problem(_Spec):
+    """One hop set-up: two vehicles, their joint limits, the servo and command defaults."""
+
+    name: str
+    description: str = ""
+    sources: str = ""
+    links: Links
+    joints: Joints
+    initial_pose: Pose = Pose()
+    servo: Servo
+    command: Command
+    defaults: Defaults
+    path: Path | None = Field(default=None, exclude=True)
+
+    @model_validator(mode="after")
+    def _angles_in_limits(self) -> Problem:
+        q4 = self.joints.q4
+        for key in ("start_angle_deg", "release_angle_deg"):
+            value = getattr(self.defaults.simulate, key)
+            if not q4.lower_deg <= value <= q4.upper_deg:
+                raise ValueError(
+                    f"defaults.simulate.{key} = {value} is outside the q4 joint limits "
+                    f"[{q4.lower_deg}, {q4.upper_deg}] deg"
+                )
+        return self
+
+    @property
+    def label(self) -> str:
+        return str(self.path) if self.path else self.name
+
+    def check_q4(self, angle_rad: float, what: str) -> None:
+        """Raise an InputError naming `what` if a q4 angle is outside the joint limits."""
+        q4 = self.joints.q4
+        if not q4.lower - 1e-12 <= angle_rad <= q4.upper + 1e-12:
+            raise InputError(
+                f"{what} {math.degrees(angle_rad):.6g} deg is outside the q4 joint limits "
+                f"[{q4.lower_deg:g}, {q4.upper_deg:g}] deg of {self.label}"
+            )
+
+    def with_mass(self, link: str, mass_kg: float) -> Problem:
+        """A copy with one link's mass changed (the diagnosis's mass_error effect)."""
+        links = self.links.model_copy(
+            update={link: getattr(self.links, link).model_copy(update={"mass_kg": mass_kg})}
+        )
+        return self.model_copy(update={"links": links})
+
+
+def _field(loc: tuple) -> str:
+    return ".".join(str(p) for p in loc) or "(top level)"
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read and validate a problem file; any fault is one InputError naming file and field."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such problem file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        problem = Problem.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = _field(err["loc"])
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "missing value"
+        elif "input" in err and err["type"] != "value_error":
+            msg = f"{msg} (got {err['input']!r})"
+        if msg.startswith("Value error, "):
+            msg = msg.removeprefix("Value error, ")
+        raise InputError(f"{path}: {where}: {msg}") from None
+    return problem.model_copy(update={"path": path})

@@ -1,0 +1,159 @@
+"""The recording format (hopplan-recording v1, ../shared/docs/RECORDINGS.md): read, check, write.
+
+A testbed's recording and the simulator's output are the same kind of file, so
+everything downstream reads one format. Reading checks what a run needs and
+reports the first fault as one InputError naming the file and the row or column.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hopplan.errors import InputError
+from hopplan.output import atomic_path
+
+FORMAT_VERSION = "1"
+REQUIRED_COLUMNS = ("t", "ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")
+OPTIONAL_COLUMNS = ("q4", "q4_cmd")
+ANGLE_COLUMNS = ("ab1_theta", "ab2_theta", "q4", "q4_cmd")
+REQUIRED_META = ("hopplan-recording", "problem", "start_angle_deg", "release_angle_deg")
+
+
+@dataclass(frozen=True, eq=False)
+class Recording:
+    """One hop run: metadata and columns (SI, radians, angles unwrapped; NaN = dropped sample)."""
+
+    meta: dict[str, str]
+    columns: dict[str, np.ndarray]
+    path: Path | None = field(default=None)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    @property
+    def label(self) -> str:
+        return str(self.path) if self.path else "recording"
+
+    def has(self, column: str) -> bool:
+        return column in self.columns and bool(np.any(np.isfinite(self.columns[column])))
+
+    def _float_meta(self, key: str) -> float | None:
+        if key not in self.meta:
+            return None
+        try:
+            return float(self.meta[key])
+        except ValueError:
+            raise InputError(f"{self.label}: metadata {key}: not a number ({self.meta[key]!r})") from None
+
+    @property
+    def start_angle_rad(self) -> float:
+        return math.radians(self._float_meta("start_angle_deg"))
+
+    @property
+    def release_angle_rad(self) -> float:
+        return math.radians(self._float_meta("release_angle_deg"))
+
+    @property
+    def release_time_s(self) -> float | None:
+        return self._float_meta("release_time")
+
+
+def _parse(text: str, label: str) -> tuple[dict[str, str], list[str], list[list[str]], int]:
+    meta: dict[str, str] = {}
+    lines = text.splitlines()
+    k = 0
+    while k < len(lines) and (lines[k].startswith("#") or not lines[k].strip()):
+        body = lines[k][1:].strip()
+        if ":" in body:
+            key, value = body.split(":", 1)
+            meta[key.strip()] = value.strip()
+        k += 1
+    if k == len(lines):
+        raise InputError(f"{label}: no header row (a line of column names after the # metadata)")
+    rows = list(csv.reader(io.StringIO("\n".join(lines[k:]))))
+    header = [h.strip() for h in rows[0]]
+    return meta, header, rows[1:], k + 1
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read and check a recording; the first fault is one InputError naming row or column."""
+    path = Path(path)
+    label = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{label}: no such recording") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{label}: cannot read: {exc}") from None
+    meta, header, rows, header_line = _parse(text, label)
+    for key in REQUIRED_META:
+        if key not in meta:
+            raise InputError(f"{label}: metadata '# {key}: ...' is missing")
+    if meta["hopplan-recording"] != FORMAT_VERSION:
+        raise InputError(f"{label}: hopplan-recording version {meta['hopplan-recording']!r} is not "
+                         f"{FORMAT_VERSION}")
+    missing = [c for c in REQUIRED_COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{label}: missing column(s) {', '.join(missing)} in the header row")
+    if len(set(header)) != len(header):
+        raise InputError(f"{label}: a column name appears twice in the header row")
+    data = np.full((len(rows), len(header)), np.nan)
+    for r, row in enumerate(rows):
+        line = header_line + 1 + r
+        if len(row) != len(header):
+            raise InputError(f"{label}: row {line} has {len(row)} cells, the header has {len(header)}")
+        for c, cell in enumerate(row):
+            cell = cell.strip()
+            if cell:
+                try:
+                    data[r, c] = float(cell)
+                except ValueError:
+                    raise InputError(f"{label}: row {line}, column {header[c]}: not a number "
+                                     f"({cell!r})") from None
+    if len(rows) < 2:
+        raise InputError(f"{label}: fewer than two samples")
+    columns = {name: data[:, c] for c, name in enumerate(header)}
+    t = columns["t"]
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InputError(f"{label}: row {header_line + 1 + bad[0]}: column t is empty")
+    step = np.flatnonzero(np.diff(t) <= 0)
+    if step.size:
+        raise InputError(f"{label}: row {header_line + 2 + step[0]}: time t = {t[step[0] + 1]:g} does "
+                         f"not increase (previous {t[step[0]]:g})")
+    for name in ANGLE_COLUMNS:
+        if name in columns:
+            columns[name] = unwrap(columns[name])
+    rec = Recording(meta, columns, path)
+    for key in ("start_angle_deg", "release_angle_deg", "release_time"):
+        rec._float_meta(key)
+    return rec
+
+
+def unwrap(angle: np.ndarray) -> np.ndarray:
+    """Unwrap an angle column at +-pi, stepping over dropped (NaN) samples."""
+    out = angle.copy()
+    ok = np.isfinite(angle)
+    out[ok] = np.unwrap(angle[ok])
+    return out
+
+
+def write_recording(path: str | Path, columns: dict[str, np.ndarray], meta: dict[str, object]) -> None:
+    """Write a recording: `# key: value` metadata, then the columns (required ones first)."""
+    names = [c for c in REQUIRED_COLUMNS + OPTIONAL_COLUMNS if c in columns]
+    names += [c for c in columns if c not in names]
+    head = {"hopplan-recording": FORMAT_VERSION, **meta}
+    data = np.column_stack([np.asarray(columns[c], dtype=float) for c in names])
+    with atomic_path(path) as tmp, tmp.open("w", encoding="utf-8", newline="") as fh:
+        for key, value in head.items():
+            fh.write(f"# {key}: {value}\n")
+        fh.write(",".join(names) + "\n")
+        for row in data:
+            fh.write(",".join("" if not math.isfinite(x) else f"{x:.9g}" for x in row) + "\n")

@@ -1,0 +1,435 @@
+"""Forward simulation of the hop: toss, release, coast, with momentum as part of the state.
+
+Each phase integrates one free-floating chain (model.Chain) in centroidal form:
+
+    y = (c_x, c_y, cdot_x, cdot_y, L_G, theta, q_f..., qdot_f...)
+
+c is the chain's CoM, L_G its angular momentum about c, theta the root link's
+angle, q_f the joints moved by dynamics (servo torque, the q6 spring). A joint
+moved by a profile (the ideal servo, a replayed recording) is read from it. The
+root velocity follows from the momentum, A_b v_b = h - A_j qdot_j (A: Pinocchio's
+centroidal map), so momentum is what the external forces make it, exactly
+(constant without them), and the free joints' accelerations come from the
+joint-space dynamics M a + nle = tau solved for the unknown accelerations.
+
+Release hands each vehicle the momentum its links have at that instant, computed
+from the stack's state (no finite differences).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import solve_ivp
+
+from hopplan import model as M
+from hopplan.commands import JointCommand
+from hopplan.errors import HopplanError
+from hopplan.problem import Problem
+from hopplan.servo import ServoModel, make_servo
+
+RTOL = 1e-10
+ATOL = 1e-12
+
+
+class SimulationError(HopplanError, RuntimeError):
+    """The run did not happen as asked (e.g. the joint never reached the release angle)."""
+
+
+class Profile(Protocol):
+    """A prescribed joint motion: angle [rad], rate [rad/s], acceleration [rad/s^2] at t [s]."""
+
+    def at(self, t: float) -> tuple[float, float, float]: ...
+
+
+@dataclass(frozen=True)
+class Physics:
+    """What the simulation adds to the nominal model; the defaults are the nominal model."""
+
+    accel_m_s2: tuple[float, float] = (0.0, 0.0)  # uniform in-plane acceleration on every body
+    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (on the stack's CoM in the toss)
+    release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
+    release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
+    q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
+
+
+@dataclass(frozen=True)
+class Stack:
+    """The stack at rest before the toss: AB1 body pose and the three joint angles [m, rad]."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    q4_rad: float
+    q5_rad: float
+    q6_rad: float
+
+    @classmethod
+    def from_problem(cls, problem: Problem, start_rad: float) -> Stack:
+        p = problem.initial_pose
+        return cls(p.x_m, p.y_m, math.radians(p.theta_deg), start_rad,
+                   problem.joints.q5.initial, problem.joints.q6.initial)
+
+
+@dataclass(eq=False)
+class _Phase:
+    """One chain being integrated, with what drives each of its free joints."""
+
+    chain: M.Chain
+    command: JointCommand
+    servo: ServoModel
+    profile: Profile | None  # prescribes q4 when given (or when the servo is ideal)
+    physics: Physics
+    released: bool
+    q0: dict[str, float]  # spring rest angles
+    data: pin.Data = field(init=False)
+    integrated: tuple[str, ...] = field(init=False)  # joints in y, in chain order
+    prescribed: tuple[str, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.data = self.chain.data()
+        if self.profile is None and self.servo.prescribes:
+            self.profile = self.command
+        integrated, prescribed = [], []
+        for j in self.chain.joints:
+            (prescribed if j == "q4" and self.profile is not None else integrated).append(j)
+        self.integrated, self.prescribed = tuple(integrated), tuple(prescribed)
+
+    @property
+    def n(self) -> int:
+        return len(self.integrated)
+
+    def joints(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Angles, rates and (for prescribed joints) accelerations of the chain's free joints."""
+        nj = self.chain.nj
+        q, qd, qdd = np.zeros(nj), np.zeros(nj), np.zeros(nj)
+        for k, j in enumerate(self.chain.joints):
+            if j in self.prescribed:
+                q[k], qd[k], qdd[k] = self.profile.at(t)
+            else:
+                i = self.integrated.index(j)
+                q[k], qd[k] = y[6 + i], y[6 + self.n + i]
+        return q, qd, qdd
+
+    def torque(self, t: float, name: str, q: float, qd: float) -> float:
+        if name == "q4":
+            return self.servo.torque(t, q, qd, self.command, self.released)
+        k, c = self.physics.q6_spring
+        return -k * (q - self.q0[name]) - c * qd
+
+    def state(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Pinocchio (q, v), joint accelerations a (nv) and joint torques tau (nv) at (t, y)."""
+        ch, data = self.chain, self.data
+        qj, qdj, qddj = self.joints(t, y)
+        q = M.configuration(0.0, 0.0, y[5], qj)
+        A = pin.computeCentroidalMap(ch.model, data, q)[[0, 1, 5]]
+        r_c = data.com[0][:2].copy()
+        h = np.array([ch.mass_kg * y[2], ch.mass_kg * y[3], y[4]])
+        vb = np.linalg.solve(A[:, :3], h - A[:, 3:] @ qdj)
+        q[:2] = y[:2] - r_c  # root position from the CoM
+        v = np.concatenate([vb, qdj])
+        Mm = pin.crba(ch.model, data, q)
+        Mm = np.triu(Mm) + np.triu(Mm, 1).T
+        nle = pin.nonLinearEffects(ch.model, data, q, v)
+        tau = np.zeros(ch.model.nv)
+        known = [ch.joint_index(j) for j in self.prescribed]
+        unknown = [0, 1, 2] + [ch.joint_index(j) for j in self.integrated]
+        for j in self.integrated:
+            i = ch.joint_index(j)
+            tau[i] = self.torque(t, j, q[i + 1], v[i])
+        a = np.zeros(ch.model.nv)
+        a[known] = qddj[[i - 3 for i in known]]
+        a[unknown] = np.linalg.solve(
+            Mm[np.ix_(unknown, unknown)], tau[unknown] - nle[unknown] - Mm[np.ix_(unknown, known)] @ a[known]
+        )
+        tau[known] = Mm[known] @ a + nle[known]
+        return q, v, a, tau
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        q, v, a, _ = self.state(t, y)
+        ax, ay = self.physics.accel_m_s2
+        c = self.physics.drag_per_s
+        dy = np.empty_like(y)
+        dy[0:2] = y[2:4]
+        dy[2] = ax - c * y[2]
+        dy[3] = ay - c * y[3]
+        dy[4] = 0.0
+        dy[5] = v[2]
+        for i, j in enumerate(self.integrated):
+            k = self.chain.joint_index(j)
+            dy[6 + i] = v[k]
+            dy[6 + self.n + i] = a[k]
+        return dy
+
+    def initial(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Phase state y from a Pinocchio (q, v) of this chain."""
+        ch = self.chain
+        h = pin.computeCentroidalMomentum(ch.model, self.data, q, v)
+        y = np.zeros(6 + 2 * self.n)
+        y[0:2] = self.data.com[0][:2]
+        y[2:4] = h.linear[:2] / ch.mass_kg
+        y[4] = h.angular[2]
+        y[5] = M.root_pose(q)[2]
+        for i, j in enumerate(self.integrated):
+            k = ch.joint_index(j)
+            y[6 + i], y[6 + self.n + i] = q[k + 1], v[k]
+        return y
+
+    def apply_impulse(self, y: np.ndarray, impulse: np.ndarray, at: np.ndarray) -> np.ndarray:
+        """y after an impulse [N s] at a table-frame point: momentum jumps, the joints do not."""
+        y = y.copy()
+        y[2:4] += impulse / self.chain.mass_kg
+        r = at - y[0:2]
+        y[4] += r[0] * impulse[1] - r[1] * impulse[0]
+        return y
+
+
+@dataclass(frozen=True)
+class Launch:
+    """One vehicle right after release, in the table frame."""
+
+    velocity_m_s: tuple[float, float]  # of the vehicle's CoM
+    spin_rad_s: float  # angular rate of its body link
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.hypot(*self.velocity_m_s)
+
+    @property
+    def direction_rad(self) -> float:
+        return math.atan2(self.velocity_m_s[1], self.velocity_m_s[0])
+
+    def to_json(self) -> dict:
+        return {
+            "vx": self.velocity_m_s[0],
+            "vy": self.velocity_m_s[1],
+            "speed": self.speed_m_s,
+            "direction_deg": math.degrees(self.direction_rad),
+            "spin_deg_s": math.degrees(self.spin_rad_s),
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Hop:
+    """A simulated hop: recording-style columns, the release, and the momentum check."""
+
+    columns: dict[str, np.ndarray]
+    release_time_s: float  # when the vehicles separated
+    release_angle_rad: float
+    release_rate_rad_s: float
+    ab1: Launch
+    ab2: Launch
+    momentum_error: float  # max |h(t) - h(0)| over the peak link momentum (no external force)
+    com_drift_m: float  # max distance of the system CoM from its start
+    servo: str
+
+    def summary(self) -> dict:
+        return {
+            "servo": self.servo,
+            "release_time_s": self.release_time_s,
+            "release_angle_deg": math.degrees(self.release_angle_rad),
+            "release_rate_deg_s": math.degrees(self.release_rate_rad_s),
+            "ab1": self.ab1.to_json(),
+            "ab2": self.ab2.to_json(),
+            "relative_speed": math.dist(self.ab1.velocity_m_s, self.ab2.velocity_m_s),
+            "momentum_check": {
+                "relative_error": self.momentum_error,
+                "com_drift_m": self.com_drift_m,
+            },
+        }
+
+
+def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
+               event: Callable[[float, np.ndarray], float] | None = None) -> Any:
+    if t1 <= t0:
+        return None
+    events = None
+    if event is not None:
+        event.terminal = True
+        events = [event]
+    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="DOP853", rtol=RTOL, atol=ATOL,
+                    dense_output=True, events=events)
+    if not sol.success:
+        raise SimulationError(f"integration failed: {sol.message}")
+    return sol
+
+
+def simulate(
+    problem: Problem,
+    command: JointCommand,
+    *,
+    servo: ServoModel | None = None,
+    profile: Profile | None = None,
+    stack: Stack | None = None,
+    physics: Physics = Physics(),
+    release_time_s: float | None = None,
+    duration_s: float | None = None,
+    output_rate_hz: float | None = None,
+) -> Hop:
+    """Fly `command` through the servo (or replay `profile` for q4) and coast to `duration_s`.
+
+    Release is when q4 reaches the command's release angle, or at `release_time_s`;
+    `physics.release_delay_s` later the vehicles separate.
+    """
+    d = problem.defaults.simulate
+    duration_s = duration_s or d.duration_s
+    output_rate_hz = output_rate_hz or d.output_rate_hz
+    servo = servo or make_servo(problem)
+    stack = stack or Stack.from_problem(problem, command.start_rad)
+    q6_free = ("q6",) if physics.q6_spring is not None else ()
+    locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
+
+    def phase(links: tuple[str, ...], free: tuple[str, ...], released: bool) -> _Phase:
+        return _Phase(M.chain(problem, links, free, locks), command, servo,
+                      profile if "q4" in free else None, physics, released, {"q6": stack.q6_rad})
+
+    toss = phase(M.LINKS, ("q4", *q6_free), False)
+    qj = [stack.q4_rad] + [stack.q6_rad] * len(q6_free)
+    y0 = toss.initial(M.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
+                      np.zeros(toss.chain.model.nv))
+
+    # Toss until q4 reaches the release angle (or the given release time).
+    if release_time_s is None:
+        target, sign = command.release_rad, command.direction
+
+        def reach(t: float, y: np.ndarray) -> float:
+            return sign * (toss.joints(t, y)[0][0] - target)
+
+        sol = _integrate(toss, y0, 0.0, duration_s, reach)
+        if sol.status != 1:
+            raise SimulationError(
+                f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
+                f"{duration_s:g} s with the {servo.name} servo"
+            )
+        t_rel = float(sol.t_events[0][0])
+    else:
+        sol = _integrate(toss, y0, 0.0, release_time_s)
+        t_rel = release_time_s
+    pieces = [(t_rel, toss, sol, y0)]
+    y_rel = sol.sol(t_rel) if sol is not None else y0
+    q4_rel, q4d_rel = (float(x[0]) for x in toss.joints(t_rel, y_rel)[:2])
+    # The grippers may part a little later than the release instant.
+    t_sep, y_sep = t_rel + physics.release_delay_s, y_rel
+    if physics.release_delay_s > 0:
+        sol = _integrate(toss, y_rel, t_rel, t_sep)
+        y_sep = sol.sol(t_sep)
+        pieces.append((t_sep, toss, sol, y_rel))
+
+    # Hand-off: each vehicle keeps the momentum its links have at the separation instant.
+    ab1 = phase(M.VEHICLES["AB1"], ("q4",), True)
+    ab2 = phase(M.VEHICLES["AB2"], q6_free, True)
+    q, v, _, _ = toss.state(t_sep, y_sep)
+    model, data = toss.chain.model, toss.data
+    pin.forwardKinematics(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    grasp = M.point(toss.chain, data, "L2", M.anchors(problem)["L2"][1])
+    x3, y3, th3 = M.link_poses(toss.chain, data, q)["L3"]
+    q2 = M.configuration(x3, y3, th3, q[5:])  # q6 rides along when it is free
+    v2 = np.concatenate([M.local_velocity(q2, M.frame_velocity(toss.chain, data, "L3")), v[4:]])
+    impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
+    y1 = ab1.apply_impulse(ab1.initial(q[:5], v[:4]), impulse, grasp)
+    y2 = ab2.apply_impulse(ab2.initial(q2, v2), -impulse, grasp)
+    pieces.append((duration_s, (ab1, ab2), (_integrate(ab1, y1, t_sep, duration_s),
+                                           _integrate(ab2, y2, t_sep, duration_s)), (y1, y2)))
+
+    t = np.arange(0.0, duration_s + 0.5 / output_rate_hz, 1.0 / output_rate_hz)
+    cols = _columns(problem, t, pieces, command, t_rel)
+    s1, s2 = _sample(ab1, t_sep, y1), _sample(ab2, t_sep, y2)
+    return Hop(
+        columns=cols,
+        release_time_s=t_rel,
+        release_angle_rad=q4_rel,
+        release_rate_rad_s=q4d_rel,
+        ab1=Launch(tuple(y1[2:4]), s1["L1"][5]),
+        ab2=Launch(tuple(y2[2:4]), s2["L4"][5]),
+        momentum_error=_momentum_error(problem, cols),
+        com_drift_m=float(np.max(np.hypot(cols["com_x"] - cols["com_x"][0], cols["com_y"] - cols["com_y"][0]))),
+        servo="replay" if profile is not None else servo.name,
+    )
+
+
+def _sample(phase: _Phase, t: float, y: np.ndarray) -> dict:
+    """Each link's (x, y, theta, vx, vy, w) in the table frame, and q4's angle, rate and torque."""
+    ch = phase.chain
+    q, v, _, tau = phase.state(t, y)
+    pin.forwardKinematics(ch.model, phase.data, q, v)
+    pin.updateFramePlacements(ch.model, phase.data)
+    angles = M.link_angles(ch, y[5], q[4:])
+    out: dict = {}
+    for name in ch.links:
+        x, yy = phase.data.oMf[ch.frame_ids[name]].translation[:2]
+        out[name] = (x, yy, angles[name], *M.frame_velocity(ch, phase.data, name))
+    if "q4" in ch.joints:
+        i = ch.joint_index("q4")
+        out["q4"] = (q[i + 1], v[i], tau[i])
+    return out
+
+
+def _columns(problem: Problem, t: np.ndarray, pieces: list, command: JointCommand,
+             t_rel: float) -> dict[str, np.ndarray]:
+    """Recording-style columns at times t from the phases' dense solutions."""
+    rows = []
+    for tk in t:
+        for t_end, phases, sols, y0s in pieces:
+            if tk <= t_end or t_end == pieces[-1][0]:
+                break
+        if isinstance(phases, tuple):
+            s = {}
+            for ph, sol, y0 in zip(phases, sols, y0s):
+                s.update(_sample(ph, tk, sol.sol(tk) if sol is not None else y0))
+        else:
+            s = _sample(phases, tk, sols.sol(tk) if sols is not None else y0s)
+        rows.append(s)
+    link = {n: np.array([r[n] for r in rows]) for n in M.LINKS}
+    q4 = np.array([r["q4"] for r in rows])
+    cmd = np.array([command.at(tk) for tk in t])
+    mass = {n: getattr(problem.links, n).mass_kg for n in M.LINKS}
+    cols = {
+        "t": t,
+        "ab1_x": link["L1"][:, 0], "ab1_y": link["L1"][:, 1], "ab1_theta": link["L1"][:, 2],
+        "ab2_x": link["L4"][:, 0], "ab2_y": link["L4"][:, 1], "ab2_theta": link["L4"][:, 2],
+        "q4": q4[:, 0], "q4_cmd": cmd[:, 0],
+        "q4dot": q4[:, 1], "q4dot_cmd": cmd[:, 1], "tau4": q4[:, 2],
+        "q5": link["L3"][:, 2] - link["L2"][:, 2], "q6": link["L4"][:, 2] - link["L3"][:, 2],
+        "gripper_open": (t >= t_rel).astype(float),
+    }
+    for n in M.LINKS:
+        for k, key in enumerate(("x", "y", "theta", "vx", "vy", "omega")):
+            cols[f"{n.lower()}_{key}"] = link[n][:, k]
+    for vehicle, names in M.VEHICLES.items():
+        m = sum(mass[n] for n in names)
+        for k, key in ((0, "com_x"), (1, "com_y"), (3, "vx"), (4, "vy")):
+            cols[f"{vehicle.lower()}_{key}"] = sum(mass[n] * link[n][:, k] for n in names) / m
+    total = sum(mass.values())
+    cols["com_x"] = sum(mass[n] * link[n][:, 0] for n in M.LINKS) / total
+    cols["com_y"] = sum(mass[n] * link[n][:, 1] for n in M.LINKS) / total
+    px, py, lz = _link_momenta(problem, cols)
+    cols["px"], cols["py"], cols["lz"] = px.sum(axis=0), py.sum(axis=0), lz.sum(axis=0)
+    return cols
+
+
+def _link_momenta(problem: Problem, cols: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """Each link's linear momentum (x, y) and angular momentum about the table origin."""
+    px, py, lz = [], [], []
+    for n in M.LINKS:
+        spec = getattr(problem.links, n)
+        k = n.lower()
+        px.append(spec.mass_kg * cols[f"{k}_vx"])
+        py.append(spec.mass_kg * cols[f"{k}_vy"])
+        lz.append(spec.mass_kg * (cols[f"{k}_x"] * cols[f"{k}_vy"] - cols[f"{k}_y"] * cols[f"{k}_vx"])
+                  + spec.inertia_kg_m2 * cols[f"{k}_omega"])
+    return np.array(px), np.array(py), np.array(lz)
+
+
+def _momentum_error(problem: Problem, cols: dict[str, np.ndarray]) -> float:
+    """Largest change of system momentum over the run, relative to the peak link momentum."""
+    px, py, lz = _link_momenta(problem, cols)
+    lin = max(np.max(np.hypot(px, py)), 1e-300)
+    ang = max(np.max(np.abs(lz)), 1e-300)
+    dp = np.hypot(cols["px"] - cols["px"][0], cols["py"] - cols["py"][0])
+    return float(max(np.max(dp) / lin, np.max(np.abs(cols["lz"] - cols["lz"][0])) / ang))
