@@ -19,7 +19,7 @@ def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> 
         "problem": problem.name,
         "start_angle_deg": f"{math.degrees(command.start_rad):.6g}",
         "release_angle_deg": f"{math.degrees(command.release_rad):.6g}",
-        "release_time": f"{hop.release_time_s:.6f}",
+        "release_time": f"{hop.release.time_s:.6f}",
         "source": source,
     }
 
@@ -33,16 +33,16 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
              out / "joint.png"]
     write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
     write_json(paths[1], {"problem": problem.name, **hop.summary()})
-    plots.ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release_time_s)
+    plots.ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
     plots.momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
     c = hop.columns
     plots.joint_plot(
         {"commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
          "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
-        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release_time_s)
+        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s)
     if animate:
         from hopplan.animate import animate_hop
 
         paths.append(animate_hop(problem, hop.columns, out / "hop.gif", title=title,
-                                 release_time_s=hop.release_time_s))
+                                 release_time_s=hop.release.time_s))
     return paths

@@ -214,16 +214,33 @@ class Launch:
         }
 
 
+@dataclass(frozen=True)
+class Release:
+    """The release instant: when and where q4 was, and what each vehicle leaves with."""
+
+    time_s: float  # the release instant (the vehicles separate physics.release_delay_s later)
+    angle_rad: float
+    rate_rad_s: float
+    ab1: Launch
+    ab2: Launch
+
+    def to_json(self) -> dict:
+        return {
+            "release_time_s": self.time_s,
+            "release_angle_deg": math.degrees(self.angle_rad),
+            "release_rate_deg_s": math.degrees(self.rate_rad_s),
+            "ab1": self.ab1.to_json(),
+            "ab2": self.ab2.to_json(),
+            "relative_speed": math.dist(self.ab1.velocity_m_s, self.ab2.velocity_m_s),
+        }
+
+
 @dataclass(frozen=True, eq=False)
 class Hop:
     """A simulated hop: recording-style columns, the release, and the momentum check."""
 
     columns: dict[str, np.ndarray]
-    release_time_s: float  # when the vehicles separated
-    release_angle_rad: float
-    release_rate_rad_s: float
-    ab1: Launch
-    ab2: Launch
+    release: Release
     momentum_error: float  # max |h(t) - h(0)| over the peak link momentum (no external force)
     com_drift_m: float  # max distance of the system CoM from its start
     servo: str
@@ -231,16 +248,8 @@ class Hop:
     def summary(self) -> dict:
         return {
             "servo": self.servo,
-            "release_time_s": self.release_time_s,
-            "release_angle_deg": math.degrees(self.release_angle_rad),
-            "release_rate_deg_s": math.degrees(self.release_rate_rad_s),
-            "ab1": self.ab1.to_json(),
-            "ab2": self.ab2.to_json(),
-            "relative_speed": math.dist(self.ab1.velocity_m_s, self.ab2.velocity_m_s),
-            "momentum_check": {
-                "relative_error": self.momentum_error,
-                "com_drift_m": self.com_drift_m,
-            },
+            **self.release.to_json(),
+            "momentum_check": {"relative_error": self.momentum_error, "com_drift_m": self.com_drift_m},
         }
 
 
@@ -259,28 +268,30 @@ def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
     return sol
 
 
-def simulate(
+@dataclass(eq=False)
+class _Separated:
+    """The toss integrated up to separation, and each vehicle's coast phase and start state."""
+
+    pieces: list  # (t_end, phase(s), solution(s), start state(s)) in time order
+    release: Release
+    t_sep: float
+    ab1: _Phase
+    ab2: _Phase
+    y1: np.ndarray
+    y2: np.ndarray
+
+
+def _toss(
     problem: Problem,
     command: JointCommand,
-    *,
-    servo: ServoModel | None = None,
-    profile: Profile | None = None,
-    stack: Stack | None = None,
-    physics: Physics = Physics(),
-    release_time_s: float | None = None,
-    duration_s: float | None = None,
-    output_rate_hz: float | None = None,
-) -> Hop:
-    """Fly `command` through the servo (or replay `profile` for q4) and coast to `duration_s`.
-
-    Release is when q4 reaches the command's release angle, or at `release_time_s`;
-    `physics.release_delay_s` later the vehicles separate.
-    """
-    d = problem.defaults.simulate
-    duration_s = duration_s or d.duration_s
-    output_rate_hz = output_rate_hz or d.output_rate_hz
-    servo = servo or make_servo(problem)
-    stack = stack or Stack.from_problem(problem, command.start_rad)
+    servo: ServoModel,
+    profile: Profile | None,
+    stack: Stack,
+    physics: Physics,
+    release_time_s: float | None,
+    max_time_s: float,
+) -> _Separated:
+    """Toss from rest until release, then hand each vehicle its links' momentum."""
     q6_free = ("q6",) if physics.q6_spring is not None else ()
     locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
 
@@ -300,11 +311,11 @@ def simulate(
         def reach(t: float, y: np.ndarray) -> float:
             return sign * (toss.joints(t, y)[0][0] - target)
 
-        sol = _integrate(toss, y0, 0.0, duration_s, reach)
+        sol = _integrate(toss, y0, 0.0, max_time_s, reach)
         if sol.status != 1:
             raise SimulationError(
                 f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
-                f"{duration_s:g} s with the {servo.name} servo"
+                f"{max_time_s:g} s with the {servo.name} servo"
             )
         t_rel = float(sol.t_events[0][0])
     else:
@@ -334,19 +345,67 @@ def simulate(
     impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
     y1 = ab1.apply_impulse(ab1.initial(q[:5], v[:4]), impulse, grasp)
     y2 = ab2.apply_impulse(ab2.initial(q2, v2), -impulse, grasp)
-    pieces.append((duration_s, (ab1, ab2), (_integrate(ab1, y1, t_sep, duration_s),
-                                           _integrate(ab2, y2, t_sep, duration_s)), (y1, y2)))
-
-    t = np.arange(0.0, duration_s + 0.5 / output_rate_hz, 1.0 / output_rate_hz)
-    cols = _columns(problem, t, pieces, command, t_rel)
     s1, s2 = _sample(ab1, t_sep, y1), _sample(ab2, t_sep, y2)
+    release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), s1["L1"][5]),
+                      Launch(tuple(y2[2:4]), s2["L4"][5]))
+    return _Separated(pieces, release, t_sep, ab1, ab2, y1, y2)
+
+
+def launch(
+    problem: Problem,
+    command: JointCommand,
+    *,
+    servo: ServoModel | None = None,
+    profile: Profile | None = None,
+    stack: Stack | None = None,
+    physics: Physics = Physics(),
+    release_time_s: float | None = None,
+    max_time_s: float | None = None,
+) -> Release:
+    """Only the toss and the release: what each vehicle leaves with (no coast, no columns)."""
+    servo = servo or make_servo(problem)
+    stack = stack or Stack.from_problem(problem, command.start_rad)
+    max_time_s = max_time_s or problem.defaults.simulate.duration_s
+    return _toss(problem, command, servo, profile, stack, physics, release_time_s, max_time_s).release
+
+
+def simulate(
+    problem: Problem,
+    command: JointCommand,
+    *,
+    servo: ServoModel | None = None,
+    profile: Profile | None = None,
+    stack: Stack | None = None,
+    physics: Physics = Physics(),
+    release_time_s: float | None = None,
+    duration_s: float | None = None,
+    output_rate_hz: float | None = None,
+    times: np.ndarray | None = None,
+) -> Hop:
+    """Fly `command` through the servo (or replay `profile` for q4) and coast to `duration_s`.
+
+    Release is when q4 reaches the command's release angle, or at `release_time_s`;
+    `physics.release_delay_s` later the vehicles separate. The columns are sampled at
+    `output_rate_hz` from 0 to `duration_s`, or at the given `times` [s] (t = 0: toss start).
+    """
+    d = problem.defaults.simulate
+    if times is not None:
+        t = np.asarray(times, dtype=float)
+        duration_s = float(t[-1])
+    else:
+        duration_s = duration_s or d.duration_s
+        rate = output_rate_hz or d.output_rate_hz
+        t = np.arange(0.0, duration_s + 0.5 / rate, 1.0 / rate)
+    servo = servo or make_servo(problem)
+    stack = stack or Stack.from_problem(problem, command.start_rad)
+    sep = _toss(problem, command, servo, profile, stack, physics, release_time_s, duration_s)
+    coasts = (_integrate(sep.ab1, sep.y1, sep.t_sep, duration_s),
+              _integrate(sep.ab2, sep.y2, sep.t_sep, duration_s))
+    pieces = [*sep.pieces, (duration_s, (sep.ab1, sep.ab2), coasts, (sep.y1, sep.y2))]
+    cols = _columns(problem, t, pieces, command, sep.release.time_s)
     return Hop(
         columns=cols,
-        release_time_s=t_rel,
-        release_angle_rad=q4_rel,
-        release_rate_rad_s=q4d_rel,
-        ab1=Launch(tuple(y1[2:4]), s1["L1"][5]),
-        ab2=Launch(tuple(y2[2:4]), s2["L4"][5]),
+        release=sep.release,
         momentum_error=_momentum_error(problem, cols),
         com_drift_m=float(np.max(np.hypot(cols["com_x"] - cols["com_x"][0], cols["com_y"] - cols["com_y"][0]))),
         servo="replay" if profile is not None else servo.name,
