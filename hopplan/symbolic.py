@@ -1,0 +1,217 @@
+"""CasADi expressions of a planar chain, built by walking its Pinocchio model.
+
+The `pin` wheel ships no `pinocchio.casadi`, so this module reads the model that
+`hopplan.model.chain` built (joint kinds, parents, joint placements, body
+inertias, frames) and writes the same kinematics and dynamics as CasADi SX
+expressions. Nothing here knows a length or a mass: the model is the geometry.
+
+Coordinates: `q = (x, y, theta, joints...)` (one per velocity; Pinocchio's planar
+joint keeps cos/sin instead, see `pinocchio_configuration`), and `v` is Pinocchio's
+velocity: the root's (vx, vy, w) in the root frame, then the joint rates. The
+dynamics follow Kane's equations with those quasi-velocities:
+
+    M(q) = sum_b J_b^T I_b J_b,    nle(q, v) = sum_b J_b^T I_b Jdot_b v,
+
+which is what Pinocchio's CRBA and nonLinearEffects give (gravity is along z and
+does no work in the plane). `TossMaps` specialises that to the toss: with the stack
+at zero momentum and only q4 moving, everything is a function of (q4, q4dot).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from hopplan import model as chains
+from hopplan.problem import Problem
+
+Pose = tuple[ca.SX, ca.SX, ca.SX]  # (x, y, angle) in the table frame
+
+
+def _planar(placement: pin.SE3, what: str) -> tuple[float, float, float]:
+    """(x, y, angle) of an SE3 that must be a planar motion (rotation about z only)."""
+    R, p = placement.rotation, placement.translation
+    if abs(R[2, 2] - 1.0) > 1e-12 or abs(p[2]) > 1e-12:
+        raise ValueError(f"{what} is not a planar placement (rotation about z, z = 0)")
+    return float(p[0]), float(p[1]), float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _compose(a: Pose, b: Pose) -> Pose:
+    """Pose b expressed in the frame of pose a, composed into the table frame."""
+    c, s = ca.cos(a[2]), ca.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2])
+
+
+@dataclass(frozen=True, eq=False)
+class ChainSymbolic:
+    """CasADi functions of one chain: kinematics, mass matrix, nle, forward dynamics, momentum.
+
+    Each is a `casadi.Function` of (q) or (q, v) [or (q, v, tau)] as in the module docstring:
+      mass_matrix(q) -> (nv, nv);  nle(q, v) -> nv;  aba(q, v, tau) -> nv
+      momentum(q, v) -> (p (2) [N s], L_G [N m s] about the CoM);  com(q) -> (2)
+      frame(q, v) -> per link frame (x, y, theta, vx, vy, w), rows in `chain.links` order
+    """
+
+    chain: chains.Chain
+    mass_matrix: ca.Function
+    nle: ca.Function
+    aba: ca.Function
+    momentum: ca.Function
+    com: ca.Function
+    com_velocity: ca.Function
+    frame: ca.Function
+
+    @property
+    def nv(self) -> int:
+        return self.chain.model.nv
+
+
+def pinocchio_configuration(q: np.ndarray) -> np.ndarray:
+    """Pinocchio's configuration (x, y, cos, sin, joints...) from `q = (x, y, theta, joints...)`."""
+    return chains.configuration(q[0], q[1], q[2], q[3:])
+
+
+def build(ch: chains.Chain) -> ChainSymbolic:
+    """Walk `ch.model` (a planar root, then revolute-z joints) and build its CasADi functions."""
+    model = ch.model
+    nv = model.nv
+    q, v = ca.SX.sym("q", nv), ca.SX.sym("v", nv)
+    th = q[2]
+    # qdot in coordinates from Pinocchio's velocity: the root velocity is in the root frame.
+    c, s = ca.cos(th), ca.sin(th)
+    qdot = ca.vertcat(c * v[0] - s * v[1], s * v[0] + c * v[1], v[2:])
+
+    poses: list[Pose] = [(ca.SX(0), ca.SX(0), ca.SX(0))]
+    for i in range(1, model.njoints):
+        joint = model.joints[i]
+        kind, iv = joint.shortname(), joint.idx_v
+        placement = _planar(model.jointPlacements[i], f"joint {model.names[i]}")
+        placed = _compose(poses[model.parents[i]], placement)
+        if kind == "JointModelPlanar":
+            motion = (q[iv], q[iv + 1], q[iv + 2])
+        elif kind == "JointModelRZ":
+            motion = (ca.SX(0), ca.SX(0), q[iv])
+        else:
+            raise ValueError(f"joint {model.names[i]}: {kind} is not a planar chain joint")
+        poses.append(_compose(placed, motion))
+
+    mass = ca.SX(0)
+    Mq = ca.SX.zeros(nv, nv)
+    nle = ca.SX.zeros(nv)
+    first_moment = ca.SX.zeros(2)
+    bodies = []  # (mass, Izz, CoM position (2), angle) per body
+    for i in range(1, model.njoints):
+        inertia = model.inertias[i]
+        if inertia.mass == 0.0:
+            continue
+        lever = inertia.lever
+        x, y, angle = _compose(poses[i], (ca.SX(lever[0]), ca.SX(lever[1]), ca.SX(0)))
+        r = ca.vertcat(x, y)
+        izz = float(inertia.inertia[2, 2])
+        J_r = ca.mtimes(ca.jacobian(r, q), ca.jacobian(qdot, v))  # d(rdot)/dv
+        J_a = ca.mtimes(ca.jacobian(angle, q), ca.jacobian(qdot, v))
+        rdot, adot = ca.mtimes(J_r, v), ca.mtimes(J_a, v)
+        bias_r = ca.mtimes(ca.jacobian(rdot, q), qdot)  # Jdot v
+        bias_a = ca.mtimes(ca.jacobian(adot, q), qdot)
+        Mq += inertia.mass * ca.mtimes(J_r.T, J_r) + izz * ca.mtimes(J_a.T, J_a)
+        nle += inertia.mass * ca.mtimes(J_r.T, bias_r) + izz * ca.mtimes(J_a.T, bias_a)
+        mass += inertia.mass
+        first_moment += inertia.mass * r
+        bodies.append((inertia.mass, izz, r, rdot, adot))
+
+    com = first_moment / mass
+    p = sum((m * rd for m, _, _, rd, _ in bodies), ca.SX.zeros(2))
+    L_G = sum((m * ((r[0] - com[0]) * rd[1] - (r[1] - com[1]) * rd[0]) + izz * ad
+               for m, izz, r, rd, ad in bodies), ca.SX(0))
+
+    rows = []
+    for name in ch.links:
+        fr = model.frames[ch.frame_ids[name]]
+        x, y, angle = _compose(poses[fr.parentJoint], _planar(fr.placement, f"frame {name}"))
+        pos = ca.vertcat(x, y, angle)
+        rows.append(ca.vertcat(pos, ca.mtimes(ca.jacobian(pos, q), qdot)).T)
+
+    tau = ca.SX.sym("tau", nv)
+    return ChainSymbolic(
+        chain=ch,
+        mass_matrix=ca.Function("mass_matrix", [q], [Mq]),
+        nle=ca.Function("nle", [q, v], [nle]),
+        aba=ca.Function("aba", [q, v, tau], [ca.solve(Mq, tau - nle)]),
+        momentum=ca.Function("momentum", [q, v], [p, L_G]),
+        com=ca.Function("com", [q], [com]),
+        com_velocity=ca.Function("com_velocity", [q, v], [p / mass]),
+        frame=ca.Function("frame", [q, v], [ca.vertcat(*rows)]),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class TossMaps:
+    """The toss at zero momentum as functions of q4 alone (PHYSICS.md), as CasADi SX functions.
+
+      root_rate(q4, q4dot) -> root velocity (vx, vy, w) of L1 in its own frame [m/s, rad/s]
+      forward(q4, q4dot, tau) -> q4ddot [rad/s^2]      (servo torque tau [N m] on q4)
+      inverse(q4, q4dot, q4ddot) -> tau [N m]          (the torque that motion takes)
+      launch(q4, q4dot, theta1) -> (v_ab1 (2) [m/s], spin_ab1 [rad/s], v_ab2 (2), spin_ab2)
+          each vehicle right after a release at this state, table frame; theta1 is
+          AB1 body's angle then. AB2's velocity follows from the zero total momentum.
+    """
+
+    toss: ChainSymbolic
+    ab1: ChainSymbolic
+    root_rate: ca.Function
+    forward: ca.Function
+    inverse: ca.Function
+    launch: ca.Function
+
+
+def toss_maps(problem: Problem) -> TossMaps:
+    """Build (once per problem; see `cached_toss_maps`) the zero-momentum toss functions."""
+    toss = build(chains.chain(problem, chains.LINKS, ("q4",)))
+    ab1 = build(chains.chain(problem, chains.VEHICLES["AB1"], ("q4",)))
+    q4, q4d, q4dd, tau, th1 = (ca.SX.sym(n) for n in ("q4", "q4dot", "q4ddot", "tau", "theta1"))
+
+    # Zero momentum: the centroidal map's root columns fix the root velocity, A_b v_b = -A_j q4dot.
+    qz = ca.vertcat(0, 0, 0, q4)  # translation and rotation do not change the local dynamics
+    vb = ca.SX.sym("vb", 3)
+    p, L_G = toss.momentum(qz, ca.vertcat(vb, q4d))
+    h = ca.vertcat(p, L_G)
+    A = ca.jacobian(h, vb)
+    b = ca.substitute(h, vb, ca.SX.zeros(3))  # h is linear in vb: h = A vb + b
+    v_root = -ca.solve(A, b)
+    v = ca.vertcat(v_root, q4d)
+
+    Mq, nle = toss.mass_matrix(qz), toss.nle(qz, v)
+    a = ca.solve(Mq, ca.vertcat(0, 0, 0, tau) - nle)
+    # Inverse: base rows give the root acceleration, the q4 row the torque.
+    ab = ca.solve(Mq[:3, :3], -(Mq[:3, 3] * q4dd + nle[:3]))
+    tau_needed = ca.mtimes(Mq[3, :3], ab) + Mq[3, 3] * q4dd + nle[3]
+
+    q1 = ca.vertcat(0, 0, th1, q4)
+    v1 = ca.vertcat(v_root, q4d)
+    v_ab1 = ab1.com_velocity(q1, v1)
+    m1 = ab1.chain.mass_kg
+    m2 = toss.chain.mass_kg - m1
+    frames = toss.frame(ca.vertcat(0, 0, th1, q4), v)
+    spin_ab2 = frames[toss.chain.links.index(chains.BODY_LINK["AB2"]), 5]
+    return TossMaps(
+        toss=toss,
+        ab1=ab1,
+        root_rate=ca.Function("root_rate", [q4, q4d], [v_root]),
+        forward=ca.Function("forward", [q4, q4d, tau], [a[3]]),
+        inverse=ca.Function("inverse", [q4, q4d, q4dd], [tau_needed]),
+        launch=ca.Function("launch", [q4, q4d, th1], [v_ab1, v_root[2], -m1 / m2 * v_ab1, spin_ab2]),
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def _cached(problem_json: str) -> TossMaps:
+    return toss_maps(Problem.model_validate_json(problem_json))
+
+
+def cached_toss_maps(problem: Problem) -> TossMaps:
+    """`toss_maps(problem)`, built once per distinct problem content and reused."""
+    return _cached(problem.model_dump_json())
