@@ -1,0 +1,85 @@
+"""What `hopplan sweep` and `hopplan reach` share: angle lists, run options, the progress bar.
+
+Not a subcommand itself (it defines no `command`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Annotated
+
+import typer
+
+from hopplan.errors import InputError
+
+ModeOpt = Annotated[str, typer.Option(
+    "--mode", help="servo: fly the problem's servo on the nominal command; max: the fastest toss the "
+    "servo limits allow at each release angle.")]
+WorkersOpt = Annotated[int | None, typer.Option(
+    "--workers", help="Local processes to run rows on (default: every core).")]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", help="Run on the Dask distributed cluster at this address (tcp://HOST:PORT); "
+    "its workers need hopplan installed.")]
+
+
+def degrees_list(text: str, option: str) -> list[float]:
+    """'60,45,30' -> radians; one InputError line naming the option for anything else."""
+    out = []
+    for item in text.split(","):
+        try:
+            value = float(item)
+        except ValueError:
+            raise InputError(f"{option}: {item.strip()!r} is not an angle in degrees (in {text!r})") from None
+        if not math.isfinite(value):
+            raise InputError(f"{option}: {item.strip()!r} is not a finite angle in degrees")
+        out.append(math.radians(value))
+    return out
+
+
+def degrees_range(text: str, option: str) -> list[float]:
+    """'FROM:TO:STEP' [deg] -> radians from FROM toward TO, TO included where the step lands on it."""
+    parts = degrees_list(text.replace(":", ","), option) if text.count(":") == 2 else None
+    if parts is None:
+        raise InputError(f"{option}: {text!r} is not FROM:TO:STEP in degrees, e.g. 60:30:-15")
+    start, stop, step = parts
+    if step == 0.0 or (stop - start) * step < 0.0:
+        raise InputError(f"{option}: the step of {text!r} must be non-zero and go from FROM toward TO")
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    return [start + k * step for k in range(n)]
+
+
+def one_of(first: tuple[str, str | None], second: tuple[str, str | None],
+           parse: tuple[Callable[[str, str], list[float]], Callable[[str, str], list[float]]],
+           default_deg: float) -> list[float]:
+    """Angles [rad] from whichever of two options was given, or [default_deg] if neither was."""
+    (name1, text1), (name2, text2) = first, second
+    if text1 is not None and text2 is not None:
+        raise InputError(f"give {name1} or {name2}, not both")
+    if text1 is not None:
+        return parse[0](text1, name1)
+    if text2 is not None:
+        return parse[1](text2, name2)
+    return [math.radians(default_deg)]
+
+
+@contextmanager
+def progress_bar(total: int, what: str) -> Iterator[Callable[[object], None]]:
+    """A rich progress bar on the terminal (stderr) while rows complete; yields the per-row callback."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TimeRemainingColumn())
+    with Progress(*columns, console=console, disable=not console.is_terminal) as bar:
+        task = bar.add_task(what, total=total)
+        yield lambda row: bar.advance(task)
+
+
+def report_failures(rows: Sequence, out: Callable[[str], None]) -> None:
+    """One line on how many rows failed and the first reason (the rest are in the table)."""
+    failed = [r for r in rows if not r.ok]
+    if failed:
+        out(f"{len(failed)} of {len(rows)} rows could not be flown (see status); first: {failed[0].status}")

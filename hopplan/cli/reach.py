@@ -1,0 +1,45 @@
+"""The reachable set: launch directions and speeds over every start and release angle in the q4 limits."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+import typer
+
+from hopplan.cli._sweeping import ModeOpt, SchedulerOpt, WorkersOpt, progress_bar, report_failures
+from hopplan.cli.common import OutOpt, ProblemArg, out_dir, user_errors
+from hopplan.reach import DEFAULT_SECTOR_DEG, DEFAULT_STEP_DEG
+
+StepOpt = Annotated[float, typer.Option(
+    "--step", help="Grid spacing of the start and release angles across the q4 joint limits [deg].")]
+SectorOpt = Annotated[float, typer.Option(
+    "--sector", help="Width of the launch-direction sectors the envelope keeps the fastest pair of [deg].")]
+
+
+@user_errors
+def command(
+    problem: ProblemArg,
+    mode: ModeOpt = "max",
+    step: StepOpt = DEFAULT_STEP_DEG,
+    sector: SectorOpt = DEFAULT_SECTOR_DEG,
+    workers: WorkersOpt = None,
+    scheduler: SchedulerOpt = None,
+    out: OutOpt = None,
+) -> None:
+    """The reachable set: launch directions and speeds over every start and release angle in the q4 limits."""
+    from hopplan.problem import load_problem
+    from hopplan.reach import reach_points, reachable_set, summary_lines, write_reach
+    from hopplan.sweep import RowMaker
+
+    prob = load_problem(problem)
+    maker = RowMaker(prob, mode)  # type: ignore[arg-type]
+    total = len(reach_points(prob, math.radians(step)))
+    with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
+        reach = reachable_set(maker, math.radians(step), math.radians(sector), workers=workers,
+                              scheduler=scheduler, on_row=advance)
+    paths = write_reach(reach, prob, out_dir(out, "reach"), mode=mode, step_deg=step, sector_deg=sector)
+    for line in summary_lines(reach):
+        print(line)
+    report_failures(reach.rows, print)
+    print("wrote " + ", ".join(str(p) for p in paths))

@@ -1,0 +1,229 @@
+"""Sweeps: the launch of each vehicle over a grid of (start angle, release angle) pairs.
+
+One row per pair. `servo` mode flies the problem file's servo on the nominal command
+(start to release at the problem's release rate); `max` mode flies the fastest toss the
+servo limits allow at that release angle (hopplan.plan.fastest_toss). A pair that cannot
+be flown (outside the joint limits, a command or solve that fails) becomes a row whose
+`status` gives the reason; the rest of the sweep still completes.
+
+Rows run on every local core by default (a process pool), or on a Dask distributed
+cluster (`scheduler="tcp://host:port"`); either way the rows are the same and come back
+in the order of the points.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import uuid
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from hopplan.errors import HopplanError, InputError
+from hopplan.output import atomic_path
+from hopplan.problem import Problem
+from hopplan.simulate import Release
+
+CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
+
+Mode = Literal["servo", "max"]
+MODES: tuple[str, ...] = ("servo", "max")
+
+# Row columns. `release_rate_deg_s` is the joint rate the simulated q4 has at release,
+# `command_rate_deg_s` the rate its command asked for there (both signed: + where the toss
+# increases q4); `binding_limit` is the servo limit that sets a `max` mode toss (empty in
+# `servo` mode); `status` is `ok` or the reason the pair could not be flown.
+COLUMNS = (
+    "start_angle_deg", "release_angle_deg", "stack_heading_deg", "release_rate_deg_s", "toss_time_s",
+    "ab1_vx", "ab1_vy", "ab1_speed", "ab1_direction_deg", "ab1_spin_deg_s",
+    "ab2_vx", "ab2_vy", "ab2_speed", "ab2_direction_deg", "ab2_spin_deg_s",
+    "relative_speed", "command_rate_deg_s", "binding_limit", "status",
+)
+UNITS = "angles in deg, rates in deg/s, velocities and speeds in m/s in the table frame, times in s."
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One pair of the grid: q4 at rest before the toss and at release [rad]."""
+
+    start_rad: float
+    release_rad: float
+
+    @property
+    def sense(self) -> float:
+        """+1 where the toss increases q4, -1 where it decreases it."""
+        return 1.0 if self.release_rad > self.start_rad else -1.0
+
+
+@dataclass(frozen=True)
+class SweepRow:
+    """What one pair gives: the release (None if the pair failed) and its status."""
+
+    point: SweepPoint
+    stack_heading_rad: float  # AB1 body heading before the toss, in the table frame
+    release: Release | None
+    command_rate_rad_s: float | None = None  # signed: toward the release angle
+    binding_limit: str = ""
+    status: str = "ok"
+
+    @property
+    def ok(self) -> bool:
+        return self.release is not None
+
+    def columns(self) -> dict[str, float | str | None]:
+        """The row in COLUMNS order and units; None where a failed row has no value."""
+        row: dict[str, float | str | None] = dict.fromkeys(COLUMNS)
+        row["start_angle_deg"] = math.degrees(self.point.start_rad)
+        row["release_angle_deg"] = math.degrees(self.point.release_rad)
+        row["stack_heading_deg"] = math.degrees(self.stack_heading_rad)
+        row["binding_limit"] = self.binding_limit
+        row["status"] = self.status
+        r = self.release
+        if r is None:
+            return row
+        row["release_rate_deg_s"] = math.degrees(r.rate_rad_s)
+        row["toss_time_s"] = r.time_s
+        for name, launch in (("ab1", r.ab1), ("ab2", r.ab2)):
+            row[f"{name}_vx"], row[f"{name}_vy"] = (float(v) for v in launch.velocity_m_s)
+            row[f"{name}_speed"] = launch.speed_m_s
+            row[f"{name}_direction_deg"] = math.degrees(launch.direction_rad)
+            row[f"{name}_spin_deg_s"] = math.degrees(launch.spin_rad_s)
+        row["relative_speed"] = math.dist(r.ab1.velocity_m_s, r.ab2.velocity_m_s)
+        if self.command_rate_rad_s is not None:
+            row["command_rate_deg_s"] = math.degrees(self.command_rate_rad_s)
+        return row
+
+    def to_json(self) -> dict[str, float | str | None]:
+        return self.columns()
+
+
+@dataclass(frozen=True)
+class RowMaker:
+    """Computes one row from a point: picklable, so any process or Dask worker can run it."""
+
+    problem: Problem
+    mode: Mode = "servo"
+    servo: str | None = None  # servo model for `servo` mode (default: the problem file's)
+    release_rate_rad_s: float | None = None  # `servo` mode command rate (default: the problem's)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise InputError(f"--mode: unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
+        if self.mode == "max" and (self.servo is not None or self.release_rate_rad_s is not None):
+            raise InputError("--servo and --release-rate apply to --mode servo only")
+        from hopplan.servo import make_servo
+
+        make_servo(self.problem, self.servo)  # an unknown servo name fails here, not in every row
+
+    def __call__(self, point: SweepPoint) -> SweepRow:
+        heading = math.radians(self.problem.initial_pose.theta_deg)
+        try:
+            release, rate, limit = self._fly(point)
+        except HopplanError as exc:
+            return SweepRow(point, heading, None, status=str(exc))
+        return SweepRow(point, heading, release, rate, limit)
+
+    def _fly(self, point: SweepPoint) -> tuple[Release, float, str]:
+        """(release, commanded release rate [rad/s], binding limit) of one pair."""
+        from hopplan.commands import make_command
+        from hopplan.servo import make_servo
+        from hopplan.simulate import launch
+
+        if self.mode == "servo":
+            rate = self.release_rate_rad_s
+            if rate is None:
+                rate = math.radians(self.problem.defaults.simulate.release_rate_deg_s)
+            command = make_command(self.problem, point.start_rad, point.release_rad, rate)
+            release = launch(self.problem, command, servo=make_servo(self.problem, self.servo))
+            return release, command.release_rate_rad_s, ""
+        from hopplan.plan import fastest_toss
+
+        # The fastest toss is one the servo can follow within its limits: the joint follows
+        # its command exactly (the ideal servo), as the planner's torque check assumes.
+        toss = fastest_toss(self.problem, point.start_rad, point.release_rad)
+        command = make_command(self.problem, point.start_rad, point.release_rad, toss.release_rate_rad_s)
+        release = launch(self.problem, command, servo=make_servo(self.problem, "ideal"))
+        return release, toss.release_rate_rad_s, toss.binding
+
+
+def grid(start_rads: Sequence[float], release_rads: Sequence[float]) -> list[SweepPoint]:
+    """Every (start, release) pair, start angles outermost, in the order given."""
+    return [SweepPoint(s, r) for s in start_rads for r in release_rads]
+
+
+def run_sweep(
+    maker: RowMaker,
+    points: Sequence[SweepPoint],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    on_row: Callable[[SweepRow], None] | None = None,
+) -> list[SweepRow]:
+    """Rows for `points`, in their order, on `workers` local processes (default: every core)
+    or on the Dask cluster at `scheduler`; `on_row` is called as each row completes."""
+    on_row = on_row or (lambda row: None)
+    if scheduler is not None:
+        return _on_dask(maker, points, scheduler, on_row)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1 (got {workers})")
+    if workers == 1 or len(points) <= 1:
+        rows = []
+        for point in points:
+            rows.append(maker(point))
+            on_row(rows[-1])
+        return rows
+    with ProcessPoolExecutor(max_workers=min(workers, len(points))) as pool:
+        futures = [pool.submit(maker, point) for point in points]
+        for future in as_completed(futures):
+            on_row(future.result())
+        return [future.result() for future in futures]
+
+
+def _on_dask(maker: RowMaker, points: Sequence[SweepPoint], address: str,
+             on_row: Callable[[SweepRow], None]) -> list[SweepRow]:
+    """The sweep on a Dask distributed cluster (its workers need hopplan installed)."""
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    try:
+        client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"--scheduler {address}: cannot connect to a Dask scheduler: {exc}") from None
+    with client:
+        tag = uuid.uuid4().hex[:8]
+        futures = client.map(maker, points, key=[f"hopplan-sweep-{tag}-{i}" for i in range(len(points))])
+        for future in dask_completed(futures, loop=client.loop):
+            on_row(future.result())
+        return client.gather(futures)
+
+
+def _cell(value: float | str | None, markdown: bool) -> str:
+    if value is None:
+        return "-" if markdown else ""
+    if isinstance(value, str):
+        return value.replace("|", "\\|") if markdown else value
+    return f"{value:.5g}" if markdown else f"{value:.10g}"
+
+
+def write_csv(rows: Sequence[SweepRow], path: Path) -> None:
+    """Write the rows as CSV (header COLUMNS; empty cells where a failed row has no value)."""
+    import csv
+
+    with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
+        out = csv.writer(f)
+        out.writerow(COLUMNS)
+        for row in rows:
+            out.writerow([_cell(v, False) for v in row.columns().values()])
+
+
+def write_markdown(rows: Sequence[SweepRow], path: Path, *, title: str, notes: Sequence[str] = ()) -> None:
+    """Write the rows as a Markdown table a person can paste into a report, after its notes."""
+    lines = [f"# {title}", "", *notes, *([""] if notes else []), f"Units: {UNITS}", "",
+             "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(_cell(v, True) for v in row.columns().values()) + " |" for row in rows]
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
