@@ -56,8 +56,7 @@ def reach_points(problem: Problem, step_rad: float) -> list[SweepPoint]:
 def envelope(rows: Sequence[SweepRow], sector_rad: float) -> tuple[SweepRow, ...]:
     """Per `sector_rad` wide sector of AB1's launch direction (from -180 deg), the flown row with
     the fastest AB1 launch; in the order of direction. Sectors no pair reaches are absent."""
-    if not sector_rad > 0.0:
-        raise InputError(f"--sector must be above 0 deg (got {math.degrees(sector_rad):g})")
+    _check_sector(sector_rad)
     best: dict[int, SweepRow] = {}
     for row in rows:
         if not row.ok:
@@ -66,6 +65,11 @@ def envelope(rows: Sequence[SweepRow], sector_rad: float) -> tuple[SweepRow, ...
         if key not in best or row.release.ab1.speed_m_s > best[key].release.ab1.speed_m_s:
             best[key] = row
     return tuple(best[k] for k in sorted(best))
+
+
+def _check_sector(sector_rad: float) -> None:
+    if not sector_rad > 0.0:
+        raise InputError(f"--sector must be above 0 deg (got {math.degrees(sector_rad):g})")
 
 
 def reachable_set(
@@ -79,6 +83,7 @@ def reachable_set(
 ) -> Reach:
     """Fly the whole grid (start and release angles `step_rad` apart) with `maker` (its mode:
     `max` for what the servo limits allow) and reduce it to the envelope of `sector_rad` sectors."""
+    _check_sector(sector_rad)
     rows = run_sweep(maker, reach_points(maker.problem, step_rad), workers=workers,
                      scheduler=scheduler, on_row=on_row)
     return Reach(tuple(rows), envelope(rows, sector_rad))
