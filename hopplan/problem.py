@@ -19,6 +19,7 @@ from hopplan.errors import InputError
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Vec2 = Annotated[tuple[float, float], Field(strict=False)]  # TOML gives lists
+Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
 
 SERVO_MODELS = ("ideal", "rate_loop", "position_loop")
 
@@ -153,6 +154,38 @@ class Defaults(_Spec):
     plan: PlanDefaults = PlanDefaults()
 
 
+class VehicleTracking(_Spec):
+    """Where a testbed's tracked frame of one vehicle (bag pose, mocap rigid body) sits on its body link.
+
+    All three vectors are in the tracked frame's axes.
+    """
+
+    com_offset_m: Vec3 = (0.0, 0.0, 0.0)  # tracked-frame origin -> body link CoM
+    link_x_axis: Vec3 = (1.0, 0.0, 0.0)  # the body link's x axis (PHYSICS.md link frame)
+    proximal_axis: Vec3 = (0.0, 0.0, 1.0)  # the vehicle's proximal joint axis (right-hand positive)
+
+    @model_validator(mode="after")
+    def _axes(self) -> VehicleTracking:
+        x, n = self.link_x_axis, self.proximal_axis
+        for name, v in (("link_x_axis", x), ("proximal_axis", n)):
+            if math.hypot(*v) < 1e-9:
+                raise ValueError(f"{name} must not be zero")
+        if abs(sum(a * b for a, b in zip(x, n, strict=True))) > 0.99 * math.hypot(*x) * math.hypot(*n):
+            raise ValueError("link_x_axis must lie across proximal_axis (the link turns about that axis)")
+        return self
+
+
+class Tracking(_Spec):
+    """What `hopplan import` needs to turn testbed data (bags, motion capture) into a recording."""
+
+    ab1: VehicleTracking = VehicleTracking()
+    ab2: VehicleTracking = VehicleTracking()
+    proximal_joint: str = "top_aft_arm_proximal_joint"  # AB1's q4 in /joint_states and /joint_goals
+    gripper_joint: str = "top_aft_gripper_left_proximal_joint"  # AB1's gripper in /joint_goals
+    joint_sign: Literal[-1, 1] = 1  # q4 = joint_sign * telemetry angle + joint_offset_deg
+    joint_offset_deg: float = 0.0
+
+
 class Problem(_Spec):
     """One hop set-up: two vehicles, their joint limits, the servo and command defaults."""
 
@@ -165,6 +198,7 @@ class Problem(_Spec):
     servo: Servo
     command: Command
     defaults: Defaults
+    tracking: Tracking = Tracking()
     path: Path | None = Field(default=None, exclude=True)
 
     @model_validator(mode="after")
