@@ -1,0 +1,236 @@
+"""The toss as an optimal-control problem: direct collocation with CasADi Opti and IPOPT.
+
+Decision variables: on a mesh of N intervals over a free toss time T, the state
+x = (q4, q4dot, theta1) at the N + 1 nodes (theta1: AB1 body angle, table frame)
+and the servo torque tau at the nodes (piecewise linear in between); the start
+angle too where the user leaves it free. The dynamics are the zero-momentum toss
+(`symbolic.TossMaps.forward`), imposed by Hermite-Simpson defects. The release
+is the last node, so the release angle and rate are decisions as well.
+
+One `TossProblem` is built per problem and start mode and re-solved with new
+parameter values (the aimed launch velocity, the toss direction, the start) and
+an explicit initial guess: that is what makes neighbour plans fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hopplan.errors import HopplanError
+from hopplan.problem import Problem
+from hopplan.symbolic import cached_toss_maps
+
+# Objective: among the plans that meet the target, prefer, in this order,
+#   W_SPIN * spin^2: little AB1 spin right after release [rad/s]. The spin is what AB1
+#       must take out again after the hop; it is set by the release angle and rate, so
+#       this term chooses the release (and start) angle where a target allows several.
+#       At a typical spin of 0.3 rad/s it is ~1, ten times the other terms.
+#   W_EFFORT * int tau^2 dt: little servo effort [N^2 m^2 s]: smooth joint motion with no
+#       more torque than the release needs, far from the torque-speed curve.
+#   W_TIME * T: a short toss [s]. Effort alone would stretch the toss (a long slow creep
+#       costs almost nothing), and a long toss is long exposure to the table's own
+#       disturbances and a long verification; this term settles T near the steady run-up.
+W_SPIN = 10.0  # [s^2 / rad^2]
+W_EFFORT = 1.0  # [1 / (N^2 m^2 s)]
+W_TIME = 0.05  # [1 / s]
+
+MIN_TOSS_TIME_S = 0.02
+MAX_TOSS_TIME_S = 30.0
+IPOPT_OPTIONS = {
+    "ipopt.print_level": 0,
+    "ipopt.sb": "yes",
+    "ipopt.tol": 1e-8,
+    "ipopt.mu_strategy": "adaptive",
+    "ipopt.max_iter": 300,
+    "print_time": False,
+    "expand": True,
+}
+
+
+class CollocationError(HopplanError, RuntimeError):
+    """IPOPT found no toss that meets the aim within the limits."""
+
+
+@dataclass(frozen=True, eq=False)
+class Guess:
+    """An initial guess: the mesh values (N + 1 each) and the toss time."""
+
+    q4: np.ndarray
+    q4dot: np.ndarray
+    theta1: np.ndarray
+    tau: np.ndarray
+    toss_time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class Solution:
+    """A solved toss: mesh values at times t (N + 1), the release and each vehicle's launch."""
+
+    t: np.ndarray
+    q4: np.ndarray
+    q4dot: np.ndarray
+    q4ddot: np.ndarray
+    theta1: np.ndarray
+    tau: np.ndarray
+    v_ab1: np.ndarray  # (2,) [m/s], table frame
+    spin_ab1_rad_s: float
+    v_ab2: np.ndarray
+    spin_ab2_rad_s: float
+    spin_cost: float
+    effort_cost: float
+    iterations: int
+    return_status: str
+    solve_time_s: float
+
+    @property
+    def start_rad(self) -> float:
+        return float(self.q4[0])
+
+    @property
+    def release_rad(self) -> float:
+        return float(self.q4[-1])
+
+    @property
+    def release_rate_rad_s(self) -> float:
+        return float(self.q4dot[-1])
+
+    @property
+    def toss_time_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def sign(self) -> float:
+        return 1.0 if self.release_rad > self.start_rad else -1.0
+
+    def guess(self) -> Guess:
+        return Guess(self.q4, self.q4dot, self.theta1, self.tau, self.toss_time_s)
+
+
+def _run_up(rate: ca.MX, accel: float, jerk: float) -> ca.MX:
+    """Shortest distance to go from rest to `rate` (and to brake back) with jerk limits."""
+    corner = accel**2 / jerk
+    return ca.if_else(rate <= corner, rate * ca.sqrt(ca.fmax(rate, 1e-12) / jerk),
+                      0.5 * rate * (rate / accel + accel / jerk))
+
+
+class TossProblem:
+    """The collocation problem of one problem file, built once and solved many times."""
+
+    def __init__(self, problem: Problem, free_start: bool) -> None:
+        maps = cached_toss_maps(problem)
+        N = problem.defaults.plan.nodes
+        q4j, c, s = problem.joints.q4, problem.command, problem.servo
+        self.nodes, self.free_start = N, free_start
+        opti = ca.Opti()
+        self.opti = opti
+
+        # Variables: states and torque on the mesh, the toss time, the start angle.
+        X = opti.variable(3, N + 1)
+        q, qd, th = X[0, :], X[1, :], X[2, :]
+        U = opti.variable(1, N + 1)
+        T = opti.variable()
+        start = opti.variable() if free_start else opti.parameter()
+        aim = opti.parameter(2)  # AB1 launch velocity to meet [m/s]
+        aim_scale = opti.parameter()  # |aim|, so the launch constraint reads in fractions
+        sign = opti.parameter()  # +1: the toss raises q4, -1: it lowers it
+        self.X, self.U, self.T, self.start, self.aim, self.aim_scale, self.sign = (
+            X, U, T, start, aim, aim_scale, sign)
+
+        # Dynamics: zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau), AB1 spin).
+        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u")
+        rhs = ca.Function("rhs", [xs, us], [ca.vertcat(
+            xs[1], maps.forward(xs[0], xs[1], us), maps.root_rate(xs[0], xs[1])[2])])
+        h = T / N
+        F = rhs.map(N + 1)(X, U)
+        opti.subject_to(X[:, 1:] - X[:, :-1] == h / 2 * (F[:, :-1] + F[:, 1:]))  # trapezoidal
+        accel = F[1, :]
+
+        # Objective (see W_SPIN, W_EFFORT).
+        v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], th[N])
+        effort = h / 2 * ca.sum2(U[:, :-1] ** 2 + U[:, 1:] ** 2)
+        self.spin_cost, self.effort_cost = W_SPIN * spin1**2, W_EFFORT * effort + W_TIME * T
+        opti.minimize(self.spin_cost + self.effort_cost)
+        self.launch = (v1, spin1, v2, spin2)
+        self.accel = accel
+
+        # Boundary conditions: the stack starts at rest in its initial pose; the command
+        # (Ruckig) starts and ends the toss at zero acceleration.
+        opti.subject_to(q[0] == start)
+        opti.subject_to(qd[0] == 0)
+        opti.subject_to(th[0] == math.radians(problem.initial_pose.theta_deg))
+        opti.subject_to(accel[0] == 0)
+        opti.subject_to(accel[N] == 0)
+        # The launch: AB1's CoM velocity right after release is the aim.
+        opti.subject_to((v1 - aim) / aim_scale == 0)
+
+        # Path constraints at every node.
+        opti.subject_to(opti.bounded(q4j.lower, q, q4j.upper))  # joint limits
+        rate_cap = min(c.max_velocity_rad_s, s.no_load_speed_rad_s)
+        opti.subject_to(opti.bounded(0, sign * qd, rate_cap))  # toward release, command/no-load
+        opti.subject_to(opti.bounded(-c.max_acceleration_rad_s2, accel, c.max_acceleration_rad_s2))
+        jerk = accel[1:] - accel[:-1]  # command jerk limit over each interval
+        opti.subject_to(jerk <= c.max_jerk_rad_s3 * h)
+        opti.subject_to(-jerk <= c.max_jerk_rad_s3 * h)
+        stall, w0 = s.stall_torque_n_m, s.no_load_speed_rad_s  # linear torque-speed curve
+        opti.subject_to(opti.bounded(-stall, U, stall))
+        opti.subject_to(stall * (1 - qd / w0) >= U)
+        opti.subject_to(-stall * (1 + qd / w0) <= U)
+        # After release the command brakes to rest; that must stay inside the joint limits.
+        beyond = 0.5 * (1 + sign) * (q4j.upper - q[N]) + 0.5 * (1 - sign) * (q[N] - q4j.lower)
+        opti.subject_to(_run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3) <= beyond)
+        opti.subject_to(opti.bounded(MIN_TOSS_TIME_S, T, MAX_TOSS_TIME_S))
+
+        opti.solver("ipopt", IPOPT_OPTIONS)
+
+    def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None) -> Solution:
+        """Meet AB1 launch velocity `aim` [m/s] with a toss of direction `sign`, from `guess`."""
+        opti = self.opti
+        opti.set_value(self.aim, aim)
+        opti.set_value(self.aim_scale, max(float(np.hypot(*aim)), 1e-6))
+        opti.set_value(self.sign, sign)
+        if self.free_start:
+            opti.set_initial(self.start, float(guess.q4[0]))
+        else:
+            opti.set_value(self.start, start_rad)
+        opti.set_initial(self.X, np.vstack([guess.q4, guess.q4dot, guess.theta1]))
+        opti.set_initial(self.U, guess.tau[None, :])
+        opti.set_initial(self.T, guess.toss_time_s)
+        t0 = time.perf_counter()
+        try:
+            sol = opti.solve()
+        except RuntimeError:
+            stats = opti.stats()
+            raise CollocationError(
+                f"IPOPT: {stats.get('return_status', 'failed')} "
+                f"after {stats.get('iter_count', '?')} iterations"
+            ) from None
+        elapsed = time.perf_counter() - t0
+        stats = sol.stats()
+        X, T = sol.value(self.X), float(sol.value(self.T))
+        v1, spin1, v2, spin2 = (sol.value(e) for e in self.launch)
+        return Solution(
+            t=np.linspace(0.0, T, self.nodes + 1),
+            q4=X[0], q4dot=X[1], q4ddot=np.atleast_1d(sol.value(self.accel)).ravel(), theta1=X[2],
+            tau=np.atleast_1d(sol.value(self.U)).ravel(),
+            v_ab1=np.atleast_1d(v1), spin_ab1_rad_s=float(spin1),
+            v_ab2=np.atleast_1d(v2), spin_ab2_rad_s=float(spin2),
+            spin_cost=float(sol.value(self.spin_cost)), effort_cost=float(sol.value(self.effort_cost)),
+            iterations=int(stats["iter_count"]), return_status=str(stats["return_status"]),
+            solve_time_s=elapsed,
+        )
+
+
+@functools.lru_cache(maxsize=8)
+def _cached(problem_json: str, free_start: bool) -> TossProblem:
+    return TossProblem(Problem.model_validate_json(problem_json), free_start)
+
+
+def toss_problem(problem: Problem, free_start: bool) -> TossProblem:
+    """The collocation problem for `problem`, built once per problem content and start mode."""
+    return _cached(problem.model_dump_json(), free_start)

@@ -1,0 +1,128 @@
+"""The launch velocities a toss can give AB1, over all start and release angles.
+
+At zero momentum with only q4 moving (PHYSICS.md), AB1's launch velocity is
+
+    v_ab1 = s * rate * R(theta1_0 + Theta(q_r) - Theta(q_s)) u(q_r),
+
+with Theta the AB1 body's turn per radian of q4 (integrated once over the joint
+range) and u(q) AB1's CoM velocity per unit q4 rate in AB1's body frame. So the
+reachable set is a fan of segments: one direction per (start, release, sign),
+speeds from 0 to |u| times the fastest toss there. The planner uses this map to
+screen a target (is it reachable, and what is closest if not) and to pick its
+initial guess; the exact problem is then solved by `hopplan.collocation`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hopplan.problem import Problem
+from hopplan.symbolic import cached_toss_maps
+from hopplan.toss_limits import BRAKE, COMMAND_VELOCITY, NO_LOAD_SPEED, RUN_UP, rate_within
+
+GRID_STEP_RAD = math.radians(0.25)  # of the q4 grid the map is tabulated on
+SEARCH_STEP = 4  # the free-start search uses every 4th grid angle (1 deg) for the start
+
+
+@dataclass(frozen=True, eq=False)
+class ReleaseMap:
+    """Tabulated zero-momentum toss quantities on a q4 grid over the joint limits."""
+
+    q: np.ndarray  # (n,) q4 grid [rad]
+    turn: np.ndarray  # (n,) Theta: AB1 body turn from q[0] to q [rad]
+    u: np.ndarray  # (n, 2) AB1 CoM velocity per q4 rate, AB1 body frame [m/rad]
+    spin: np.ndarray  # (n,) AB1 spin per q4 rate [1]
+    inertia: np.ndarray  # (n,) effective q4 inertia at zero momentum [kg m^2]
+    theta1_0: float  # AB1 body angle before the toss [rad]
+    rate_cap: float  # min(command velocity limit, no-load speed) [rad/s]
+    rate_cap_name: str
+    accel: float
+    jerk: float
+    lower: float
+    upper: float
+
+
+def _build(problem: Problem) -> ReleaseMap:
+    maps = cached_toss_maps(problem)
+    q4 = problem.joints.q4
+    n = round((q4.upper - q4.lower) / GRID_STEP_RAD) + 1
+    q = np.linspace(q4.lower, q4.upper, n)
+    ones, zeros = np.ones(n), np.zeros(n)
+    v_ab1, spin, _, _ = maps.launch.map(n)(q, ones, zeros)
+    spin = np.asarray(spin).ravel()
+    turn = np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(q))])
+    inertia = np.asarray(maps.inverse.map(n)(q, zeros, ones)).ravel()
+    c = problem.command
+    caps = {COMMAND_VELOCITY: c.max_velocity_rad_s, NO_LOAD_SPEED: problem.servo.no_load_speed_rad_s}
+    cap_name = min(caps, key=caps.get)
+    return ReleaseMap(q, turn, np.asarray(v_ab1).T, spin, inertia,
+                      math.radians(problem.initial_pose.theta_deg), caps[cap_name], cap_name,
+                      c.max_acceleration_rad_s2, c.max_jerk_rad_s3, q4.lower, q4.upper)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached(problem_json: str) -> ReleaseMap:
+    return _build(Problem.model_validate_json(problem_json))
+
+
+def release_map(problem: Problem) -> ReleaseMap:
+    """The problem's release map, built once per distinct problem content."""
+    return _cached(problem.model_dump_json())
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """(start, release) index pairs with the direction and fastest speed each reaches."""
+
+    start: np.ndarray  # (m,) grid index
+    release: np.ndarray  # (m,) grid index
+    unit: np.ndarray  # (m, 2) launch direction (unit vector), toward the release
+    max_speed: np.ndarray  # (m,) [m/s]
+    max_rate: np.ndarray  # (m,) [rad/s]
+    binding: np.ndarray  # (m,) name of the limit on the rate
+
+
+def candidates(rm: ReleaseMap, start_rad: float | None) -> Candidates:
+    """All (start, release) pairs on the grid; the start fixed where given."""
+    n = len(rm.q)
+    if start_rad is None:
+        starts = np.arange(0, n, SEARCH_STEP)
+        s_idx, r_idx = (a.ravel() for a in np.meshgrid(starts, np.arange(n), indexing="ij"))
+        q_s = rm.q[s_idx]
+        turn_s = rm.turn[s_idx]
+    else:
+        r_idx = np.arange(n)
+        s_idx = np.full(n, -1)
+        q_s = np.full(n, start_rad)
+        turn_s = np.full(n, np.interp(start_rad, rm.q, rm.turn))
+    q_r = rm.q[r_idx]
+    keep = np.abs(q_r - q_s) > 1e-6
+    s_idx, r_idx, q_s, q_r, turn_s = s_idx[keep], r_idx[keep], q_s[keep], q_r[keep], turn_s[keep]
+    sign = np.sign(q_r - q_s)
+    th = rm.theta1_0 + rm.turn[r_idx] - turn_s
+    c, s = np.cos(th), np.sin(th)
+    u = rm.u[r_idx]
+    v = sign[:, None] * np.column_stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]])
+    gain = np.hypot(v[:, 0], v[:, 1])
+    beyond = np.where(sign > 0, rm.upper - q_r, q_r - rm.lower)
+    caps = np.column_stack([
+        np.full(len(q_r), rm.rate_cap),
+        rate_within(np.abs(q_r - q_s), rm.accel, rm.jerk),
+        rate_within(np.maximum(beyond, 0.0), rm.accel, rm.jerk),
+    ])
+    names = np.array([rm.rate_cap_name, RUN_UP, BRAKE])
+    which = np.argmin(caps, axis=1)
+    rate = caps[np.arange(len(q_r)), which]
+    return Candidates(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, names[which])
+
+
+def closest(cands: Candidates, target: np.ndarray) -> tuple[int, np.ndarray]:
+    """Index of the pair whose reachable segment comes closest to `target`, and that point."""
+    along = np.clip(cands.unit @ target, 0.0, cands.max_speed)
+    points = along[:, None] * cands.unit
+    k = int(np.argmin(np.hypot(*(points - target).T)))
+    return k, points[k]
