@@ -22,10 +22,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from hopplan.commands import make_command
 from hopplan.errors import HopplanError, InputError
 from hopplan.output import atomic_path
 from hopplan.problem import Problem
-from hopplan.simulate import Release
+from hopplan.servo import make_servo
+from hopplan.simulate import Release, launch
 
 CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
 
@@ -86,11 +88,11 @@ class SweepRow:
             return row
         row["release_rate_deg_s"] = math.degrees(r.rate_rad_s)
         row["toss_time_s"] = r.time_s
-        for name, launch in (("ab1", r.ab1), ("ab2", r.ab2)):
-            row[f"{name}_vx"], row[f"{name}_vy"] = (float(v) for v in launch.velocity_m_s)
-            row[f"{name}_speed"] = launch.speed_m_s
-            row[f"{name}_direction_deg"] = math.degrees(launch.direction_rad)
-            row[f"{name}_spin_deg_s"] = math.degrees(launch.spin_rad_s)
+        for name, vehicle in (("ab1", r.ab1), ("ab2", r.ab2)):
+            row[f"{name}_vx"], row[f"{name}_vy"] = (float(v) for v in vehicle.velocity_m_s)
+            row[f"{name}_speed"] = vehicle.speed_m_s
+            row[f"{name}_direction_deg"] = math.degrees(vehicle.direction_rad)
+            row[f"{name}_spin_deg_s"] = math.degrees(vehicle.spin_rad_s)
         row["relative_speed"] = math.dist(r.ab1.velocity_m_s, r.ab2.velocity_m_s)
         if self.command_rate_rad_s is not None:
             row["command_rate_deg_s"] = math.degrees(self.command_rate_rad_s)
@@ -114,8 +116,6 @@ class RowMaker:
             raise InputError(f"--mode: unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
         if self.mode == "max" and (self.servo is not None or self.release_rate_rad_s is not None):
             raise InputError("--servo and --release-rate apply to --mode servo only")
-        from hopplan.servo import make_servo
-
         make_servo(self.problem, self.servo)  # an unknown servo name fails here, not in every row
 
     def __call__(self, point: SweepPoint) -> SweepRow:
@@ -128,10 +128,6 @@ class RowMaker:
 
     def _fly(self, point: SweepPoint) -> tuple[Release, float, str]:
         """(release, commanded release rate [rad/s], binding limit) of one pair."""
-        from hopplan.commands import make_command
-        from hopplan.servo import make_servo
-        from hopplan.simulate import launch
-
         if self.mode == "servo":
             rate = self.release_rate_rad_s
             if rate is None:
@@ -139,7 +135,7 @@ class RowMaker:
             command = make_command(self.problem, point.start_rad, point.release_rad, rate)
             release = launch(self.problem, command, servo=make_servo(self.problem, self.servo))
             return release, command.release_rate_rad_s, ""
-        from hopplan.plan import fastest_toss
+        from hopplan.plan import fastest_toss  # CasADi: loaded only where max mode runs
 
         # The fastest toss is one the servo can follow within its limits: the joint follows
         # its command exactly (the ideal servo), as the planner's torque check assumes.
@@ -176,11 +172,14 @@ def run_sweep(
             rows.append(maker(point))
             on_row(rows[-1])
         return rows
-    with ProcessPoolExecutor(max_workers=min(workers, len(points))) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)))
+    try:
         futures = [pool.submit(maker, point) for point in points]
         for future in as_completed(futures):
             on_row(future.result())
         return [future.result() for future in futures]
+    finally:  # on an interrupt, drop the rows not started yet instead of waiting for them
+        pool.shutdown(cancel_futures=True)
 
 
 def _on_dask(maker: RowMaker, points: Sequence[SweepPoint], address: str,

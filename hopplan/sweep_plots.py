@@ -48,6 +48,11 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
         ax.plot(ra, [r.columns()["relative_speed"] for r in group], style, color="k", ms=3, lw=0.8,
                 label=f"relative, {sa}")
     _no_rows_note(ax, rows)
+    released = {math.degrees(r.point.release_rad) for r in rows if r.ok}
+    if len(released) == 1:  # one release angle: a readable axis around it
+        ax.set_xlim(min(released) - 5.0, min(released) + 5.0)
+    top = max((r.columns()["relative_speed"] for r in rows if r.ok), default=0.0)
+    ax.set_ylim(0.0, 1.1 * top if top > 0 else None)
     ax.set_xlabel("release angle RA [deg]")
     ax.set_ylabel("launch speed [m/s]")
     ax.set_title(title)

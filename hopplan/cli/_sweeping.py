@@ -24,8 +24,8 @@ SchedulerOpt = Annotated[str | None, typer.Option(
     "its workers need hopplan installed.")]
 
 
-def degrees_list(text: str, option: str) -> list[float]:
-    """'60,45,30' -> radians; one InputError line naming the option for anything else."""
+def _numbers(text: str, option: str) -> list[float]:
+    """'60,45,30' -> [60.0, 45.0, 30.0]; one InputError line naming the option for anything else."""
     out = []
     for item in text.split(","):
         try:
@@ -34,20 +34,25 @@ def degrees_list(text: str, option: str) -> list[float]:
             raise InputError(f"{option}: {item.strip()!r} is not an angle in degrees (in {text!r})") from None
         if not math.isfinite(value):
             raise InputError(f"{option}: {item.strip()!r} is not a finite angle in degrees")
-        out.append(math.radians(value))
+        out.append(value)
     return out
+
+
+def degrees_list(text: str, option: str) -> list[float]:
+    """'60,45,30' [deg] -> radians."""
+    return [math.radians(v) for v in _numbers(text, option)]
 
 
 def degrees_range(text: str, option: str) -> list[float]:
     """'FROM:TO:STEP' [deg] -> radians from FROM toward TO, TO included where the step lands on it."""
-    parts = degrees_list(text.replace(":", ","), option) if text.count(":") == 2 else None
-    if parts is None:
+    if text.count(":") != 2:
         raise InputError(f"{option}: {text!r} is not FROM:TO:STEP in degrees, e.g. 60:30:-15")
-    start, stop, step = parts
+    start, stop, step = _numbers(text.replace(":", ","), option)
     if step == 0.0 or (stop - start) * step < 0.0:
         raise InputError(f"{option}: the step of {text!r} must be non-zero and go from FROM toward TO")
     n = math.floor((stop - start) / step + 1e-9) + 1
-    return [start + k * step for k in range(n)]
+    # Counted in degrees and rounded, so that 85:0:-5 ends at 0 deg exactly.
+    return [math.radians(round(start + k * step, 9)) for k in range(n)]
 
 
 def one_of(first: tuple[str, str | None], second: tuple[str, str | None],
