@@ -12,7 +12,6 @@ Every model's parameters and limits come from the problem file's [servo] table.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -21,7 +20,7 @@ from hopplan.errors import InputError
 from hopplan.problem import SERVO_MODELS, Problem
 from hopplan.problem import Servo as ServoSpec
 
-FRICTION_SMOOTHING_RAD_S = 1e-3  # tanh width that stands in for sign() at rest
+SETTLED_RAD_S = 1e-7  # a position loop this slow after its command ended is at rest for good
 
 
 def torque_limits(spec: ServoSpec, rate_rad_s: float) -> tuple[float, float]:
@@ -43,6 +42,10 @@ class ServoModel(Protocol):
         """Joint torque [N m] at time t [s] for joint angle q [rad] and rate qd [rad/s]."""
         ...
 
+    def settle(self, t: float, q: float, qd: float, command: JointCommand) -> float:
+        """After release: positive while the joint moves, crossing zero when it is at rest for good."""
+        ...
+
 
 @dataclass(frozen=True)
 class IdealServo:
@@ -51,6 +54,9 @@ class IdealServo:
 
     def torque(self, t: float, q: float, qd: float, command: JointCommand, released: bool) -> float:
         raise TypeError("the ideal servo prescribes the joint motion; it has no torque law")
+
+    def settle(self, t: float, q: float, qd: float, command: JointCommand) -> float:
+        return command.end_time_s - t
 
 
 @dataclass(frozen=True)
@@ -64,8 +70,17 @@ class RateLoopServo:
 
     def torque(self, t: float, q: float, qd: float, command: JointCommand, released: bool) -> float:
         target = 0.0 if released else command.direction * self.max_rate
-        friction = self.static_friction * math.tanh(qd / FRICTION_SMOOTHING_RAD_S)
-        return self.gain * (target - qd) - self.viscous_damping * qd - friction
+        drive = self.gain * (target - qd) - self.viscous_damping * qd
+        if released or qd * command.direction > 0:
+            # Moving toward the release angle, friction opposes it; after release this law
+            # holds until the joint stops (settle), so it stays smooth for the integrator.
+            return drive - command.direction * self.static_friction
+        # At rest: static friction holds the joint until the drive overcomes it.
+        return drive - min(max(drive, -self.static_friction), self.static_friction)
+
+    def settle(self, t: float, q: float, qd: float, command: JointCommand) -> float:
+        # Braking with Coulomb friction stops in finite time; once stopped, friction holds it.
+        return command.direction * qd
 
 
 @dataclass(frozen=True)
@@ -80,6 +95,13 @@ class PositionLoopServo:
         q_cmd, qd_cmd, _ = command.at(t)
         lo, hi = torque_limits(self.spec, qd)
         return min(max(self.kp * (q_cmd - q) + self.kd * (qd_cmd - qd), lo), hi)
+
+    def settle(self, t: float, q: float, qd: float, command: JointCommand) -> float:
+        # At rest relative to the body (it may hold a small offset against the spin's
+        # centrifugal torque, so the angle is not asked to equal the setpoint).
+        if t < command.end_time_s:
+            return 1.0
+        return abs(qd) / SETTLED_RAD_S - 1.0
 
 
 def make_servo(problem: Problem, name: str | None = None) -> ServoModel:

@@ -78,7 +78,7 @@ class Stack:
 
 @dataclass(eq=False)
 class _Phase:
-    """One chain being integrated, with what drives each of its free joints."""
+    """One chain's dynamics in centroidal form, with what drives each of its free joints."""
 
     chain: M.Chain
     command: JointCommand
@@ -88,33 +88,69 @@ class _Phase:
     released: bool
     q0: dict[str, float]  # spring rest angles
     data: pin.Data = field(init=False)
-    integrated: tuple[str, ...] = field(init=False)  # joints in y, in chain order
-    prescribed: tuple[str, ...] = field(init=False)
+    integrated: tuple[str, ...] = field(init=False)  # joints carried in y, in chain order
 
     def __post_init__(self) -> None:
-        self.data = self.chain.data()
-        if self.profile is None and self.servo.prescribes:
+        ch = self.chain
+        self.data = ch.data()
+        if self.profile is None and self.servo.prescribes and "q4" in ch.joints:
             self.profile = self.command
-        integrated, prescribed = [], []
-        for j in self.chain.joints:
-            (prescribed if j == "q4" and self.profile is not None else integrated).append(j)
-        self.integrated, self.prescribed = tuple(integrated), tuple(prescribed)
+        self.integrated = tuple(j for j in ch.joints if not (j == "q4" and self.profile is not None))
+        self._known = np.array([ch.joint_index(j) for j in ch.joints if j not in self.integrated], int)
+        self._unknown = np.array([0, 1, 2] + [ch.joint_index(j) for j in self.integrated], int)
+        self._slots = [(ch.joint_index(j) - 3, self.integrated.index(j) if j in self.integrated else -1)
+                       for j in ch.joints]
 
     @property
     def n(self) -> int:
         return len(self.integrated)
 
+    @property
+    def rigid(self) -> bool:
+        """No joint moves: the chain is one rigid body and its motion has a closed form."""
+        return self.chain.nj == 0
+
     def joints(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Angles, rates and (for prescribed joints) accelerations of the chain's free joints."""
         nj = self.chain.nj
         q, qd, qdd = np.zeros(nj), np.zeros(nj), np.zeros(nj)
-        for k, j in enumerate(self.chain.joints):
-            if j in self.prescribed:
+        for k, i in self._slots:
+            if i < 0:
                 q[k], qd[k], qdd[k] = self.profile.at(t)
             else:
-                i = self.integrated.index(j)
                 q[k], qd[k] = y[6 + i], y[6 + self.n + i]
         return q, qd, qdd
+
+    def velocity(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pinocchio (q, v) from the state: the root velocity follows from the momentum."""
+        ch = self.chain
+        qj, qdj, qddj = self.joints(t, y)
+        q = M.configuration(0.0, 0.0, y[5], qj)
+        A = pin.computeCentroidalMap(ch.model, self.data, q)[[0, 1, 5]]
+        h = np.array([ch.mass_kg * y[2], ch.mass_kg * y[3], y[4]])
+        vb = np.linalg.solve(A[:, :3], h - A[:, 3:] @ qdj)
+        q[0] = y[0] - self.data.com[0][0]  # root position from the CoM
+        q[1] = y[1] - self.data.com[0][1]
+        return q, np.concatenate([vb, qdj]), qddj
+
+    def dynamics(self, t: float, q: np.ndarray, v: np.ndarray, qddj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerations a and torques tau (nv): M a + nle = tau, unknown a where tau is known."""
+        ch = self.chain
+        tau = np.zeros(ch.model.nv)
+        for j in self.integrated:
+            i = ch.joint_index(j)
+            tau[i] = self.torque(t, j, q[i + 1], v[i])
+        if not self._known.size:
+            return pin.aba(ch.model, self.data, q, v, tau).copy(), tau
+        Mm = pin.crba(ch.model, self.data, q)
+        Mm = np.triu(Mm) + np.triu(Mm, 1).T
+        nle = pin.nonLinearEffects(ch.model, self.data, q, v)
+        K, U = self._known, self._unknown
+        a = np.zeros(ch.model.nv)
+        a[K] = qddj[K - 3]
+        a[U] = np.linalg.solve(Mm[np.ix_(U, U)], tau[U] - nle[U] - Mm[np.ix_(U, K)] @ a[K])
+        tau[K] = Mm[K] @ a + nle[K]
+        return a, tau
 
     def torque(self, t: float, name: str, q: float, qd: float) -> float:
         if name == "q4":
@@ -124,47 +160,30 @@ class _Phase:
 
     def state(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Pinocchio (q, v), joint accelerations a (nv) and joint torques tau (nv) at (t, y)."""
-        ch, data = self.chain, self.data
-        qj, qdj, qddj = self.joints(t, y)
-        q = M.configuration(0.0, 0.0, y[5], qj)
-        A = pin.computeCentroidalMap(ch.model, data, q)[[0, 1, 5]]
-        r_c = data.com[0][:2].copy()
-        h = np.array([ch.mass_kg * y[2], ch.mass_kg * y[3], y[4]])
-        vb = np.linalg.solve(A[:, :3], h - A[:, 3:] @ qdj)
-        q[:2] = y[:2] - r_c  # root position from the CoM
-        v = np.concatenate([vb, qdj])
-        Mm = pin.crba(ch.model, data, q)
-        Mm = np.triu(Mm) + np.triu(Mm, 1).T
-        nle = pin.nonLinearEffects(ch.model, data, q, v)
-        tau = np.zeros(ch.model.nv)
-        known = [ch.joint_index(j) for j in self.prescribed]
-        unknown = [0, 1, 2] + [ch.joint_index(j) for j in self.integrated]
-        for j in self.integrated:
-            i = ch.joint_index(j)
-            tau[i] = self.torque(t, j, q[i + 1], v[i])
-        a = np.zeros(ch.model.nv)
-        a[known] = qddj[[i - 3 for i in known]]
-        a[unknown] = np.linalg.solve(
-            Mm[np.ix_(unknown, unknown)], tau[unknown] - nle[unknown] - Mm[np.ix_(unknown, known)] @ a[known]
-        )
-        tau[known] = Mm[known] @ a + nle[known]
+        q, v, qddj = self.velocity(t, y)
+        if self.rigid:
+            return q, v, np.zeros(3), np.zeros(3)
+        a, tau = self.dynamics(t, q, v, qddj)
         return q, v, a, tau
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
-        q, v, a, _ = self.state(t, y)
-        ax, ay = self.physics.accel_m_s2
-        c = self.physics.drag_per_s
+        q, v, qddj = self.velocity(t, y)
         dy = np.empty_like(y)
         dy[0:2] = y[2:4]
-        dy[2] = ax - c * y[2]
-        dy[3] = ay - c * y[3]
+        dy[2:4] = self.ambient(y[2:4])
         dy[4] = 0.0
         dy[5] = v[2]
-        for i, j in enumerate(self.integrated):
-            k = self.chain.joint_index(j)
-            dy[6 + i] = v[k]
-            dy[6 + self.n + i] = a[k]
+        if self.n:
+            a, _ = self.dynamics(t, q, v, qddj)
+            for i, j in enumerate(self.integrated):
+                k = self.chain.joint_index(j)
+                dy[6 + i] = v[k]
+                dy[6 + self.n + i] = a[k]
         return dy
+
+    def ambient(self, vc: np.ndarray) -> np.ndarray:
+        """CoM acceleration from the uniform field and the drag [m/s^2]."""
+        return np.asarray(self.physics.accel_m_s2) - self.physics.drag_per_s * vc
 
     def initial(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Phase state y from a Pinocchio (q, v) of this chain."""
@@ -187,6 +206,84 @@ class _Phase:
         r = at - y[0:2]
         y[4] += r[0] * impulse[1] - r[1] * impulse[0]
         return y
+
+    def rest_time(self) -> float | None:
+        """When a prescribed joint stops for good (end of its profile), if it does."""
+        if self.profile is None:
+            return None
+        return getattr(self.profile, "end_time_s", None)
+
+    def settle_event(self) -> Callable[[float, np.ndarray], float] | None:
+        """Event: the servo-driven joint came to rest for good (after release)."""
+        if not self.released or "q4" not in self.integrated or self.n != 1:
+            return None
+
+        def settled(t: float, y: np.ndarray) -> float:
+            return self.servo.settle(t, y[6], y[7], self.command)
+
+        settled.direction = -1
+        return settled
+
+    def frozen(self, problem: Problem, t: float, y: np.ndarray) -> tuple[_Phase, np.ndarray]:
+        """The same chain with its joints locked where they are now, and its state."""
+        qj = self.joints(t, y)[0]
+        locked = {**self.chain.locked, **dict(zip(self.chain.joints, qj))}
+        ch = M.chain(problem, self.chain.links, (), locked)
+        rigid = _Phase(ch, self.command, self.servo, None, self.physics, self.released, self.q0)
+        return rigid, y[:6].copy()
+
+
+@dataclass(eq=False)
+class _Segment:
+    """One phase over [t0, t1]: a dense ODE solution, or a rigid chain's closed form."""
+
+    phase: _Phase
+    t0: float
+    t1: float
+    y0: np.ndarray
+    sol: Any = None  # solve_ivp result; None for a rigid chain
+
+    def y(self, t: float) -> np.ndarray:
+        if self.sol is not None:
+            return self.sol.sol(t)
+        c, vc = self._com(np.array([t]))
+        spin = self.phase.velocity(self.t0, self.y0)[1][2]
+        return np.array([c[0, 0], c[0, 1], vc[0, 0], vc[0, 1], self.y0[4], self.y0[5] + spin * (t - self.t0)])
+
+    def _com(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-form CoM position and velocity under the uniform field and linear drag."""
+        a = np.asarray(self.phase.physics.accel_m_s2)
+        c = self.phase.physics.drag_per_s
+        dt = (t - self.t0)[:, None]
+        c0, v0 = self.y0[0:2], self.y0[2:4]
+        if c == 0.0:
+            return c0 + v0 * dt + 0.5 * a * dt**2, v0 + a * dt
+        decay = np.exp(-c * dt)
+        v_inf = a / c
+        return c0 + v_inf * dt + (v0 - v_inf) * (1.0 - decay) / c, v_inf + (v0 - v_inf) * decay
+
+    def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """Link states (N, 6) = (x, y, theta, vx, vy, w) per link, and "q4" (N, 3): angle, rate, torque."""
+        if self.sol is not None:
+            rows = [_sample(self.phase, tk, self.sol.sol(tk)) for tk in t]
+            return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+        ph, ch = self.phase, self.phase.chain
+        spin = ph.velocity(self.t0, self.y0)[1][2]
+        base = _sample(ph, self.t0, self.y0)
+        c, vc = self._com(t)
+        theta = self.y0[5] + spin * (t - self.t0)
+        out = {}
+        for name in ch.links:
+            x, yy, th = base[name][:3]
+            d0 = np.array([x, yy]) - self.y0[0:2]  # from the CoM at t0, turning with the body
+            turn = theta - self.y0[5]
+            cs, sn = np.cos(turn), np.sin(turn)
+            dx, dy = cs * d0[0] - sn * d0[1], sn * d0[0] + cs * d0[1]
+            out[name] = np.column_stack([c[:, 0] + dx, c[:, 1] + dy, th + turn,
+                                         vc[:, 0] - spin * dy, vc[:, 1] + spin * dx, np.full_like(t, spin)])
+        if "q4" in ch.locked:
+            out["q4"] = np.column_stack([np.full_like(t, ch.locked["q4"]), np.zeros_like(t), np.zeros_like(t)])
+        return out
 
 
 @dataclass(frozen=True)
@@ -255,24 +352,48 @@ class Hop:
 
 def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
                event: Callable[[float, np.ndarray], float] | None = None) -> Any:
+    """Dense solution of a phase from t0 to t1 (or to a terminal event); None if t1 <= t0."""
     if t1 <= t0:
         return None
     events = None
     if event is not None:
         event.terminal = True
         events = [event]
-    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="DOP853", rtol=RTOL, atol=ATOL,
+    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="LSODA", rtol=RTOL, atol=ATOL,
                     dense_output=True, events=events)
     if not sol.success:
         raise SimulationError(f"integration failed: {sol.message}")
     return sol
 
 
+def _coast(problem: Problem, phase: _Phase, y0: np.ndarray, t0: float, t1: float) -> list[_Segment]:
+    """A vehicle's coast: integrate while its joint moves, then the closed form of a rigid body."""
+    if phase.rigid:
+        return [_Segment(phase, t0, t1, y0)]
+    t_rest = phase.rest_time()
+    event = phase.settle_event()
+    end = min(t1, t_rest) if t_rest is not None else t1
+    sol = _integrate(phase, y0, t0, end, event)
+    if sol is None:
+        t_stop, y_stop, segments = t0, y0, []
+    else:
+        stopped = event is not None and sol.status == 1
+        t_stop = float(sol.t_events[0][0]) if stopped else end
+        segments = [_Segment(phase, t0, t_stop, y0, sol)]
+        if t_stop >= t1:
+            return segments
+        y_stop = sol.sol(t_stop)
+        if not stopped and t_rest is None:
+            return segments
+    rigid, y_rigid = phase.frozen(problem, t_stop, y_stop)
+    return [*segments, _Segment(rigid, t_stop, t1, y_rigid)]
+
+
 @dataclass(eq=False)
 class _Separated:
-    """The toss integrated up to separation, and each vehicle's coast phase and start state."""
+    """The toss up to separation, and each vehicle's coast phase and start state."""
 
-    pieces: list  # (t_end, phase(s), solution(s), start state(s)) in time order
+    toss: list[_Segment]
     release: Release
     t_sep: float
     ab1: _Phase
@@ -321,7 +442,7 @@ def _toss(
     else:
         sol = _integrate(toss, y0, 0.0, release_time_s)
         t_rel = release_time_s
-    pieces = [(t_rel, toss, sol, y0)]
+    segments = [_Segment(toss, 0.0, t_rel, y0, sol)]
     y_rel = sol.sol(t_rel) if sol is not None else y0
     q4_rel, q4d_rel = (float(x[0]) for x in toss.joints(t_rel, y_rel)[:2])
     # The grippers may part a little later than the release instant.
@@ -329,12 +450,12 @@ def _toss(
     if physics.release_delay_s > 0:
         sol = _integrate(toss, y_rel, t_rel, t_sep)
         y_sep = sol.sol(t_sep)
-        pieces.append((t_sep, toss, sol, y_rel))
+        segments.append(_Segment(toss, t_rel, t_sep, y_rel, sol))
 
     # Hand-off: each vehicle keeps the momentum its links have at the separation instant.
     ab1 = phase(M.VEHICLES["AB1"], ("q4",), True)
     ab2 = phase(M.VEHICLES["AB2"], q6_free, True)
-    q, v, _, _ = toss.state(t_sep, y_sep)
+    q, v, _ = toss.velocity(t_sep, y_sep)
     model, data = toss.chain.model, toss.data
     pin.forwardKinematics(model, data, q, v)
     pin.updateFramePlacements(model, data)
@@ -345,10 +466,11 @@ def _toss(
     impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
     y1 = ab1.apply_impulse(ab1.initial(q[:5], v[:4]), impulse, grasp)
     y2 = ab2.apply_impulse(ab2.initial(q2, v2), -impulse, grasp)
-    s1, s2 = _sample(ab1, t_sep, y1), _sample(ab2, t_sep, y2)
-    release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), s1["L1"][5]),
-                      Launch(tuple(y2[2:4]), s2["L4"][5]))
-    return _Separated(pieces, release, t_sep, ab1, ab2, y1, y2)
+    spin1 = ab1.velocity(t_sep, y1)[1][2]
+    v2v = ab2.velocity(t_sep, y2)[1]
+    spin2 = v2v[2] + (v2v[3] if q6_free else 0.0)  # AB2's body L4 turns with L3 plus q6
+    release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2))
+    return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
 
 
 def launch(
@@ -399,10 +521,9 @@ def simulate(
     servo = servo or make_servo(problem)
     stack = stack or Stack.from_problem(problem, command.start_rad)
     sep = _toss(problem, command, servo, profile, stack, physics, release_time_s, duration_s)
-    coasts = (_integrate(sep.ab1, sep.y1, sep.t_sep, duration_s),
-              _integrate(sep.ab2, sep.y2, sep.t_sep, duration_s))
-    pieces = [*sep.pieces, (duration_s, (sep.ab1, sep.ab2), coasts, (sep.y1, sep.y2))]
-    cols = _columns(problem, t, pieces, command, sep.release.time_s)
+    coast = (_coast(problem, sep.ab1, sep.y1, sep.t_sep, duration_s),
+             _coast(problem, sep.ab2, sep.y2, sep.t_sep, duration_s))
+    cols = _columns(problem, t, sep, coast, command)
     return Hop(
         columns=cols,
         release=sep.release,
@@ -429,24 +550,29 @@ def _sample(phase: _Phase, t: float, y: np.ndarray) -> dict:
     return out
 
 
-def _columns(problem: Problem, t: np.ndarray, pieces: list, command: JointCommand,
-             t_rel: float) -> dict[str, np.ndarray]:
-    """Recording-style columns at times t from the phases' dense solutions."""
-    rows = []
-    for tk in t:
-        for t_end, phases, sols, y0s in pieces:
-            if tk <= t_end or t_end == pieces[-1][0]:
-                break
-        if isinstance(phases, tuple):
-            s = {}
-            for ph, sol, y0 in zip(phases, sols, y0s):
-                s.update(_sample(ph, tk, sol.sol(tk) if sol is not None else y0))
-        else:
-            s = _sample(phases, tk, sols.sol(tk) if sols is not None else y0s)
-        rows.append(s)
-    link = {n: np.array([r[n] for r in rows]) for n in M.LINKS}
-    q4 = np.array([r["q4"] for r in rows])
-    cmd = np.array([command.at(tk) for tk in t])
+def _sample_segments(segments: list[_Segment], t: np.ndarray) -> dict[str, np.ndarray]:
+    """Sample consecutive segments at sorted times t (each time to the segment that holds it)."""
+    parts: list[dict[str, np.ndarray]] = []
+    bounds = np.searchsorted(t, [s.t1 for s in segments[:-1]], side="right")
+    for seg, idx in zip(segments, np.split(np.arange(t.size), bounds)):
+        if idx.size:
+            parts.append(seg.sample(t[idx]))
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _columns(problem: Problem, t: np.ndarray, sep: _Separated, coast: tuple[list[_Segment], ...],
+             command: JointCommand) -> dict[str, np.ndarray]:
+    """Recording-style columns at times t: the stack before separation, the two vehicles after."""
+    before = t[t < sep.t_sep] if sep.t_sep > 0 else t[:0]
+    after = t[t >= sep.t_sep]
+    blocks = []
+    if before.size:
+        blocks.append(_sample_segments(sep.toss, before))
+    if after.size:
+        blocks.append({**_sample_segments(coast[0], after), **_sample_segments(coast[1], after)})
+    s = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    link, q4 = {n: s[n] for n in M.LINKS}, s["q4"]
+    cmd = np.array([command.at(tk) for tk in t]).reshape(-1, 3)
     mass = {n: getattr(problem.links, n).mass_kg for n in M.LINKS}
     cols = {
         "t": t,
@@ -455,7 +581,7 @@ def _columns(problem: Problem, t: np.ndarray, pieces: list, command: JointComman
         "q4": q4[:, 0], "q4_cmd": cmd[:, 0],
         "q4dot": q4[:, 1], "q4dot_cmd": cmd[:, 1], "tau4": q4[:, 2],
         "q5": link["L3"][:, 2] - link["L2"][:, 2], "q6": link["L4"][:, 2] - link["L3"][:, 2],
-        "gripper_open": (t >= t_rel).astype(float),
+        "gripper_open": (t >= sep.release.time_s).astype(float),
     }
     for n in M.LINKS:
         for k, key in enumerate(("x", "y", "theta", "vx", "vy", "omega")):

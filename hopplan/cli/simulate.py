@@ -13,12 +13,14 @@ from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir,
 @user_errors
 def command(
     problem: ProblemArg,
-    start_angle: Annotated[float | None, typer.Option("--start-angle", help="q4 at rest before the toss [deg].")] = None,
-    release_angle: Annotated[float | None, typer.Option("--release-angle", help="q4 at release [deg].")] = None,
-    release_rate: Annotated[float | None, typer.Option("--release-rate", help="Commanded q4 rate at release [deg/s].")] = None,
-    servo: Annotated[str | None, typer.Option("--servo", help="Servo model: ideal, rate_loop or position_loop (default: the problem file's).")] = None,
-    duration: Annotated[float | None, typer.Option("--duration", help="Length of the run [s].")] = None,
-    release_time: Annotated[float | None, typer.Option("--release-time", help="Release at this time [s] instead of at the release angle.")] = None,
+    start_angle: Annotated[float | None, typer.Option(help="q4 at rest before the toss [deg].")] = None,
+    release_angle: Annotated[float | None, typer.Option(help="q4 at release [deg].")] = None,
+    release_rate: Annotated[float | None, typer.Option(help="Commanded q4 rate at release [deg/s].")] = None,
+    servo: Annotated[str | None, typer.Option(
+        help="Servo model: ideal, rate_loop or position_loop (default: the problem file's).")] = None,
+    duration: Annotated[float | None, typer.Option(help="Length of the run [s].")] = None,
+    release_time: Annotated[float | None, typer.Option(
+        help="Release at this time [s] instead of at the release angle.")] = None,
     out: OutOpt = None,
     animate: AnimateOpt = False,
 ) -> None:
