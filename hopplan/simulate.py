@@ -320,6 +320,8 @@ class Release:
     rate_rad_s: float
     ab1: Launch
     ab2: Launch
+    ab1_pose: tuple[float, float, float]  # AB1 body (L1) x [m], y [m], theta [rad] at separation
+    ab2_pose: tuple[float, float, float]  # AB2 body (L4)
 
     def to_json(self) -> dict:
         return {
@@ -328,8 +330,14 @@ class Release:
             "release_rate_deg_s": math.degrees(self.rate_rad_s),
             "ab1": self.ab1.to_json(),
             "ab2": self.ab2.to_json(),
+            "ab1_pose": _pose_json(self.ab1_pose),
+            "ab2_pose": _pose_json(self.ab2_pose),
             "relative_speed": math.dist(self.ab1.velocity_m_s, self.ab2.velocity_m_s),
         }
+
+
+def _pose_json(pose: tuple[float, float, float]) -> dict:
+    return {"x": pose[0], "y": pose[1], "theta_deg": math.degrees(pose[2])}
 
 
 @dataclass(frozen=True, eq=False)
@@ -460,7 +468,8 @@ def _toss(
     pin.forwardKinematics(model, data, q, v)
     pin.updateFramePlacements(model, data)
     grasp = M.point(toss.chain, data, "L2", M.anchors(problem)["L2"][1])
-    x3, y3, th3 = M.link_poses(toss.chain, data, q)["L3"]
+    poses = M.link_poses(toss.chain, data, q)
+    x3, y3, th3 = poses["L3"]
     q2 = M.configuration(x3, y3, th3, q[5:])  # q6 rides along when it is free
     v2 = np.concatenate([M.local_velocity(q2, M.frame_velocity(toss.chain, data, "L3")), v[4:]])
     impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
@@ -469,7 +478,9 @@ def _toss(
     spin1 = ab1.velocity(t_sep, y1)[1][2]
     v2v = ab2.velocity(t_sep, y2)[1]
     spin2 = v2v[2] + (v2v[3] if q6_free else 0.0)  # AB2's body L4 turns with L3 plus q6
-    release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2))
+    angles = M.link_angles(toss.chain, y_sep[5], q[4:])
+    release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2),
+                      (*poses["L1"][:2], angles["L1"]), (*poses["L4"][:2], angles["L4"]))
     return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
 
 

@@ -1,0 +1,5 @@
+"""`python -m hopplan` is the `hopplan` command."""
+
+from hopplan.cli import main
+
+main()
