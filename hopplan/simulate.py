@@ -35,6 +35,18 @@ from hopplan.servo import ServoModel, make_servo
 
 RTOL = 1e-10
 ATOL = 1e-12
+_PLANAR_ROWS = (0, 1, 5)  # x, y momentum and z angular momentum rows of the centroidal map
+
+
+def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a 3x3 system by its adjugate (np.linalg.solve's overhead dominates at this size)."""
+    (a, b_, c), (d, e, f), (g, h, i) = A.tolist()
+    co = (e * i - f * h, f * g - d * i, d * h - e * g)
+    det = a * co[0] + b_ * co[1] + c * co[2]
+    inv = np.array([[co[0], c * h - b_ * i, b_ * f - c * e],
+                    [co[1], a * i - c * g, c * d - a * f],
+                    [co[2], b_ * g - a * h, a * e - b_ * d]]) / det
+    return inv @ b
 
 
 class SimulationError(HopplanError, RuntimeError):
@@ -126,11 +138,12 @@ class _Phase:
         ch = self.chain
         qj, qdj, qddj = self.joints(t, y)
         q = M.configuration(0.0, 0.0, y[5], qj)
-        A = pin.computeCentroidalMap(ch.model, self.data, q)[[0, 1, 5]]
+        A = pin.computeCentroidalMap(ch.model, self.data, q).take(_PLANAR_ROWS, axis=0)
         h = np.array([ch.mass_kg * y[2], ch.mass_kg * y[3], y[4]])
-        vb = np.linalg.solve(A[:, :3], h - A[:, 3:] @ qdj)
-        q[0] = y[0] - self.data.com[0][0]  # root position from the CoM
-        q[1] = y[1] - self.data.com[0][1]
+        vb = _solve3(A[:, :3], h - A[:, 3:] @ qdj)
+        com = self.data.com[0]
+        q[0] = y[0] - com[0]  # root position from the CoM
+        q[1] = y[1] - com[1]
         return q, np.concatenate([vb, qdj]), qddj
 
     def dynamics(self, t: float, q: np.ndarray, v: np.ndarray, qddj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
