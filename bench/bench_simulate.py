@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from pathlib import Path
 
 from hopplan.commands import make_command
@@ -38,8 +39,8 @@ def main() -> None:
                                math.radians(d.release_rate_deg_s))
         for servo_name in ("ideal", "rate_loop", "position_loop"):
             servo = make_servo(problem, servo_name)
-            full = cpu_seconds(lambda: simulate(problem, command, servo=servo, duration_s=20.0, output_rate_hz=100.0))
-            toss = cpu_seconds(lambda: launch(problem, command, servo=servo))
+            full = cpu_seconds(partial(simulate, problem, command, servo=servo, duration_s=20.0, output_rate_hz=100.0))
+            toss = cpu_seconds(partial(launch, problem, command, servo=servo))
             flag = "ok" if full < 0.2 else "OVER 0.2 s"
             print(f"{name:<12} {servo_name:<14} {full * 1e3:>19.1f} ms {flag:<3} {toss * 1e3:>9.1f} ms")
 

@@ -73,8 +73,12 @@ def test_coast_ab2_constant_velocity_and_spin_ab1_momentum_constant(nps):
     # ... and AB1's own momentum stays what it left with.
     m = {n: getattr(problem.links, n) for n in ("L1", "L2")}
     px = sum(m[n].mass_kg * c[f"{n.lower()}_vx"][after] for n in m)
-    lz = sum(m[n].mass_kg * (c[f"{n.lower()}_x"] * c[f"{n.lower()}_vy"] - c[f"{n.lower()}_y"] * c[f"{n.lower()}_vx"])[after]
-             + m[n].inertia_kg_m2 * c[f"{n.lower()}_omega"][after] for n in m)
+    def lz_of(n):
+        k = n.lower()
+        r_cross_v = c[f"{k}_x"] * c[f"{k}_vy"] - c[f"{k}_y"] * c[f"{k}_vx"]
+        return (m[n].mass_kg * r_cross_v + m[n].inertia_kg_m2 * c[f"{k}_omega"])[after]
+
+    lz = lz_of("L1") + lz_of("L2")
     peak = max(np.max(np.abs(m[n].mass_kg * c[f"{n.lower()}_vx"])) for n in m)
     assert np.ptp(px) / peak < 1e-9
     assert np.ptp(lz) / np.max(np.abs(lz)) < 1e-9
