@@ -23,9 +23,6 @@ from hopplan.errors import InputError
 from hopplan.problem import Problem
 from hopplan.sweep import RowMaker, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
 
-DEFAULT_STEP_DEG = 10.0
-DEFAULT_SECTOR_DEG = 5.0
-
 
 @dataclass(frozen=True)
 class Reach:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
+
 from hopplan.commands import make_command
 from hopplan.errors import HopplanError, InputError
 from hopplan.output import atomic_path
@@ -122,8 +124,10 @@ class RowMaker:
         heading = math.radians(self.problem.initial_pose.theta_deg)
         try:
             release, rate, limit = self._fly(point)
-        except HopplanError as exc:
+        except HopplanError as exc:  # outside the limits, no command, no feasible toss, ...
             return SweepRow(point, heading, None, status=str(exc))
+        except np.linalg.LinAlgError as exc:  # a singular solve inside the simulation
+            return SweepRow(point, heading, None, status=f"the simulation failed: {exc}")
         return SweepRow(point, heading, release, rate, limit)
 
     def _fly(self, point: SweepPoint) -> tuple[Release, float, str]:

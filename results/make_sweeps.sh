@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates results/sweep/ and results/reach/ (issue 4: sweeps and the reachable set).
 #
-#   bash results/make_sweeps.sh          (from anywhere; about 5 minutes on 2 cores)
+#   bash results/make_sweeps.sh          (from anywhere; about 4 minutes on 2 cores)
 #
 # sweep/<config>/: sweep.csv, sweep.md, launch_speed.png (paper Fig. 11) and
 #                  launch_direction.png (Fig. 13) for the paper's configurations:

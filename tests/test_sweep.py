@@ -118,6 +118,25 @@ def test_pairs_that_cannot_be_flown_are_rows_with_their_reason(serial_rows, poin
         assert c["start_angle_deg"] == pytest.approx(math.degrees(row.point.start_rad))
 
 
+def test_a_simulation_that_fails_is_a_row_and_the_sweep_goes_on(nps, monkeypatch):
+    import numpy as np
+
+    from hopplan.simulate import SimulationError
+
+    def flaky(problem, command, **kw):
+        if math.isclose(command.release_rad, rad(50)):
+            raise SimulationError("q4 never reached the release angle 50 deg")
+        if math.isclose(command.release_rad, rad(40)):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return launch(problem, command, **kw)
+
+    monkeypatch.setattr(sw, "launch", flaky)
+    rows = sw.run_sweep(sw.RowMaker(nps, "servo", "ideal"), sw.grid([rad(90)], [rad(60), rad(50), rad(40)]),
+                        workers=1)
+    assert [r.status for r in rows] == ["ok", "q4 never reached the release angle 50 deg",
+                                        "the simulation failed: Singular matrix"]
+
+
 def test_parallel_rows_equal_the_serial_rows_in_order(nps, points, serial_rows):
     seen = []
     rows = sw.run_sweep(sw.RowMaker(nps, "servo"), points, workers=2, on_row=seen.append)

@@ -9,7 +9,9 @@ import typer
 
 from hopplan.cli._sweeping import ModeOpt, SchedulerOpt, WorkersOpt, progress_bar, report_failures
 from hopplan.cli.common import OutOpt, ProblemArg, out_dir, user_errors
-from hopplan.reach import DEFAULT_SECTOR_DEG, DEFAULT_STEP_DEG
+
+DEFAULT_STEP_DEG = 10.0  # 22 angles across a 210 deg joint range: 462 pairs
+DEFAULT_SECTOR_DEG = 5.0
 
 StepOpt = Annotated[float, typer.Option(
     "--step", help="Grid spacing of the start and release angles across the q4 joint limits [deg].")]
