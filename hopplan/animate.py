@@ -11,7 +11,6 @@ as a GIF beside it. Every file is written whole (atomically).
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -192,11 +191,12 @@ def _writer(path: Path):
 def _render(problem: Problem, panels: list[_Panel], path: Path, title: str, speed: str,
             release_time_s: float | None) -> Path:
     plt = plots._plt()
+    from matplotlib.animation import FFMpegWriter
 
     path = Path(path)
     if path.suffix.lower() not in (".gif", ".mp4"):
         raise InputError(f"{path}: an animation is written as .gif or .mp4, not {path.suffix or 'no suffix'}")
-    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
+    if path.suffix.lower() == ".mp4" and not FFMpegWriter.isAvailable():
         path = path.with_suffix(".gif")  # no ffmpeg here: the GIF is what can be written
     limits = _limits(problem, panels)
     # Fixed margins [in] (no layout engine: the layout must not change between frames).
