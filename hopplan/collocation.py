@@ -41,13 +41,14 @@ W_EFFORT = 1.0  # [1 / (N^2 m^2 s)]
 W_TIME = 0.05  # [1 / s]
 
 MIN_TOSS_TIME_S = 0.02
+LIMIT_MARGIN_RAD = 1e-6  # kept from the joint limits, above IPOPT's constraint tolerance
 MAX_TOSS_TIME_S = 30.0
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-8,
     "ipopt.mu_strategy": "adaptive",
-    "ipopt.max_iter": 300,
+    "ipopt.max_iter": 100,  # a cold solve takes 10-40, a warm one 5-25
     "print_time": False,
     "expand": True,
 }
@@ -170,7 +171,10 @@ class TossProblem:
         opti.subject_to((v1 - aim) / aim_scale == 0)
 
         # Path constraints at every node.
-        opti.subject_to(opti.bounded(q4j.lower, q, q4j.upper))  # joint limits
+        margin = LIMIT_MARGIN_RAD  # joint limits; the start itself may sit on one
+        opti.subject_to(opti.bounded(q4j.lower + margin, q[1:], q4j.upper - margin))
+        if free_start:
+            opti.subject_to(opti.bounded(q4j.lower, start, q4j.upper))
         rate_cap = min(c.max_velocity_rad_s, s.no_load_speed_rad_s)
         opti.subject_to(opti.bounded(0, sign * qd, rate_cap))  # toward release, command/no-load
         opti.subject_to(opti.bounded(-c.max_acceleration_rad_s2, accel, c.max_acceleration_rad_s2))
@@ -183,7 +187,8 @@ class TossProblem:
         opti.subject_to(-stall * (1 + qd / w0) <= U)
         # After release the command brakes to rest; that must stay inside the joint limits.
         beyond = 0.5 * (1 + sign) * (q4j.upper - q[N]) + 0.5 * (1 - sign) * (q[N] - q4j.lower)
-        opti.subject_to(_run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3) <= beyond)
+        run_up = _run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3)
+        opti.subject_to(run_up <= beyond - LIMIT_MARGIN_RAD)
         opti.subject_to(opti.bounded(MIN_TOSS_TIME_S, T, MAX_TOSS_TIME_S))
 
         opti.solver("ipopt", IPOPT_OPTIONS)

@@ -42,7 +42,7 @@ MAX_VERIFICATIONS = 5  # simulator runs per plan: the first aim and up to 4 corr
 SCREEN_DIRECTION_RAD = math.radians(10.0)  # widest direction step between grid neighbours
 SCREEN_MARGIN = 0.02  # a target this close (fraction of speed) to the grid's reach is tried
 SEED_SPREAD_RAD = math.radians(5.0)
-EDGE_BISECTIONS = 12  # solves that locate the edge of the reach when no plan meets a target
+EDGE_BISECTIONS = 8  # solves that locate the edge of the reach when no plan meets a target
 CANDIDATES_TRIED = 3  # starting points the solver gets before a target counts as unreachable
 
 
@@ -178,7 +178,7 @@ class Plan:
     command: JointCommand
     release: Release  # the verification: the command flown through the servo model
     aim: np.ndarray  # the AB1 launch velocity the accepted toss was solved for [m/s]
-    servo: str
+    servo: ServoModel
     verifications: int
     iterations: int  # IPOPT iterations over all solves of this plan
     timings_s: dict = field(default_factory=dict)  # solve, command, verify, total
@@ -219,7 +219,7 @@ class Plan:
                 "direction_tolerance_deg": d.direction_tolerance_deg,
             },
             "aim": {"direction_deg": _direction_deg(self.aim), "speed": float(np.hypot(*self.aim))},
-            "servo": self.servo,
+            "servo": self.servo.name,
             "simulated_release": {"time_s": rel.time_s, "angle_deg": math.degrees(rel.angle_rad),
                                   "rate_deg_s": math.degrees(rel.rate_rad_s)},
             "planned_toss": {
@@ -341,11 +341,14 @@ def _unreachable(problem: Problem, target: Target, start_rad: float | None, rm: 
     )
 
 
-def _command(problem: Problem, sol: Solution) -> JointCommand:
-    """The Ruckig command for a solved toss (angles and rate clipped onto the limits IPOPT met to 1e-8)."""
+def _command(problem: Problem, sol: Solution, start_rad: float | None) -> JointCommand:
+    """The Ruckig command for a solved toss (a fixed start exactly; the rest clipped onto the
+    limits, which IPOPT meets to its tolerance)."""
     q4 = problem.joints.q4
     cap = min(problem.command.max_velocity_rad_s, problem.servo.no_load_speed_rad_s)
     start, release = (float(np.clip(a, q4.lower, q4.upper)) for a in (sol.start_rad, sol.release_rad))
+    if start_rad is not None:
+        start = start_rad
     rate = float(np.clip(sol.release_rate_rad_s, -cap, cap))
     return make_command(problem, start, release, rate, toss_time_s=sol.toss_time_s)
 
@@ -399,7 +402,7 @@ def plan(
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        cmd = _command(problem, sol)
+        cmd = _command(problem, sol, start_rad)
         t1 = time.perf_counter()
         rel = launch(problem, cmd, servo=servo, release_time_s=cmd.release_time_s)
         t2 = time.perf_counter()
@@ -412,7 +415,7 @@ def plan(
             best = (speed_err, dir_err, score)
         if score <= 1.0:
             timings["total"] = time.perf_counter() - t_total
-            return Plan(problem, target, start_rad is None, sol, cmd, rel, aim.copy(), servo.name, k,
+            return Plan(problem, target, start_rad is None, sol, cmd, rel, aim.copy(), servo, k,
                         iterations, timings)
         if k == MAX_VERIFICATIONS:
             break

@@ -1,0 +1,113 @@
+"""The files an accepted plan is written as: commands.csv, the verified hop, figures, plan.json.
+
+Only a `Plan` (which exists only once its verification passed) can be written, and
+each file is written whole (output.atomic_path); plan.json comes last, so a folder
+with a plan.json holds a complete plan.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hopplan import plots
+from hopplan.commands import write_commands_csv
+from hopplan.hopfiles import write_hop
+from hopplan.output import write_json
+from hopplan.plan import Plan
+from hopplan.servo import torque_limits
+from hopplan.simulate import Hop, simulate
+
+JOINT_PLOT_AFTER_BRAKE_S = 0.5  # the joint figure shows the toss, the brake and this much more
+
+
+def _torque_frac(spec, rate: np.ndarray, tau: np.ndarray) -> float:
+    """Largest |torque| as a fraction of the torque-speed limit at its rate."""
+    worst = 0.0
+    for w, t in zip(rate, tau, strict=True):
+        lo, hi = torque_limits(spec, float(w))
+        bound = hi if t >= 0 else -lo
+        worst = max(worst, abs(t) / bound if bound > 0 else (0.0 if t == 0 else math.inf))
+    return worst
+
+
+def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
+    """Every limit the plan is held to, its value and how close planned, commanded and flown came."""
+    prob, sol = p.problem, p.solution
+    c, s, q4 = prob.command, prob.servo, prob.joints.q4
+    dt = 1.0 / c.rate_hz
+    jerk = np.diff(commands["q4ddot_cmd"]) / dt
+    cols = hop.columns
+    deg = math.degrees
+
+    def peak(x: np.ndarray) -> float:
+        return float(np.max(np.abs(x)))
+
+    return {
+        "q4_angle_deg": {
+            "lower": q4.lower_deg, "upper": q4.upper_deg,
+            "commanded_min": deg(commands["q4_cmd"].min()), "commanded_max": deg(commands["q4_cmd"].max()),
+            "simulated_min": deg(np.nanmin(cols["q4"])), "simulated_max": deg(np.nanmax(cols["q4"])),
+        },
+        "command_velocity_deg_s": {
+            "limit": deg(c.max_velocity_rad_s), "planned_peak": deg(peak(sol.q4dot)),
+            "commanded_peak": deg(peak(commands["q4dot_cmd"])),
+            "used_frac": peak(commands["q4dot_cmd"]) / c.max_velocity_rad_s,
+        },
+        "command_acceleration_deg_s2": {
+            "limit": deg(c.max_acceleration_rad_s2), "planned_peak": deg(peak(sol.q4ddot)),
+            "commanded_peak": deg(peak(commands["q4ddot_cmd"])),
+            "used_frac": peak(commands["q4ddot_cmd"]) / c.max_acceleration_rad_s2,
+        },
+        "command_jerk_deg_s3": {
+            "limit": deg(c.max_jerk_rad_s3), "commanded_peak_differenced": deg(peak(jerk)),
+            "used_frac": peak(jerk) / c.max_jerk_rad_s3,
+        },
+        "servo_speed_deg_s": {
+            "no_load": deg(s.no_load_speed_rad_s), "planned_peak": deg(peak(sol.q4dot)),
+            "simulated_peak": deg(peak(cols["q4dot"])), "used_frac": peak(cols["q4dot"]) / s.no_load_speed_rad_s,
+        },
+        "servo_torque_speed": {
+            "stall_torque_n_m": s.stall_torque_n_m,
+            "planned_peak_n_m": peak(sol.tau), "simulated_peak_n_m": peak(cols["tau4"]),
+            "planned_used_frac": _torque_frac(s, sol.q4dot, sol.tau),
+            "simulated_used_frac": _torque_frac(s, cols["q4dot"], cols["tau4"]),
+        },
+    }
+
+
+def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
+    """Write an accepted plan into folder `out`; return the paths written.
+
+    commands.csv (the servo's setpoints at the [command] rate), the verified hop as
+    write_hop writes it (trajectory.csv, summary.json, ghost.png, momentum.png, and
+    hop.gif with `animate`), joint.png with the planned, commanded and simulated q4,
+    and plan.json (last).
+    """
+    prob, cmd, sol = p.problem, p.command, p.solution
+    hop = simulate(prob, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
+                   duration_s=prob.defaults.plan.duration_s)
+    paths = [out / "commands.csv"]
+    write_commands_csv(cmd, paths[0], prob.command.rate_hz)
+    paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan")
+
+    commands = cmd.sample(prob.command.rate_hz)
+    c = hop.columns
+    shown = c["t"] <= cmd.end_time_s + JOINT_PLOT_AFTER_BRAKE_S
+    target = p.target
+    title = (f"{prob.name}: plan for {target.speed_m_s:.3g} m/s toward "
+             f"{math.degrees(target.direction_rad):.1f} deg, {p.servo.name} servo")
+    plots.joint_plot(
+        {"planned (collocation)": {"t": sol.t, "q4": sol.q4, "q4dot": sol.q4dot, "tau4": sol.tau},
+         "commanded (Ruckig)": {"t": commands["t"], "q4": commands["q4_cmd"], "q4dot": commands["q4dot_cmd"]},
+         "simulated": {"t": c["t"][shown], "q4": c["q4"][shown], "q4dot": c["q4dot"][shown],
+                       "tau4": c["tau4"][shown]}},
+        out / "joint.png", title=f"Proximal joint q4: {title}", release_time_s=cmd.release_time_s)
+
+    doc = p.to_json()
+    doc["limits"] = limits_report(p, hop, commands)
+    doc["files"] = [path.name for path in paths] + ["plan.json"]
+    write_json(out / "plan.json", doc)
+    return [*paths, out / "plan.json"]
