@@ -97,6 +97,7 @@ def make_command(
 ) -> JointCommand:
     """Command from (start, at rest) to (release, |rate| toward it), then brake to rest.
 
+    The toss never runs faster than the release rate: it accelerates to it and holds it.
     `toss_time_s`, where given, stretches the toss segment to that duration (Ruckig's
     minimum duration). The brake must stop inside the q4 joint limits.
     """
@@ -115,6 +116,7 @@ def make_command(
 
     inp = InputParameter(1)
     _limits(problem, inp)
+    inp.max_velocity = [abs(rate)]  # accelerate to the release rate and hold it: no overshoot
     inp.current_position, inp.current_velocity, inp.current_acceleration = [start_rad], [0.0], [0.0]
     inp.target_position, inp.target_velocity, inp.target_acceleration = [release_rad], [rate], [0.0]
     if toss_time_s is not None:

@@ -39,7 +39,8 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     plots.joint_plot(
         {"commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
          "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
-        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s)
+        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s,
+        until_s=min(float(c["t"][-1]), 1.5 * command.end_time_s + 0.5))
     if animate:
         from hopplan.animate import animate_hop
 

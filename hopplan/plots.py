@@ -58,8 +58,14 @@ def _draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) ->
     from matplotlib.patches import Rectangle
     from matplotlib.transforms import Affine2D
 
+    arms = M.anchors(problem)
     for name, (x, y, th) in poses.items():
         spec = getattr(problem.links, name)
+        if name in M.BODY_LINK.values():  # the mounting bracket from the body to its joint
+            joint = next(a for a in arms[name] if a is not None)
+            c, s = math.cos(th), math.sin(th)
+            ax.plot([x, x + c * joint[0] - s * joint[1]], [y, y + s * joint[0] + c * joint[1]],
+                    color=COLORS[name], alpha=alpha, lw=1.0)
         w = spec.width_m or spec.length_m
         rect = Rectangle((-spec.length_m / 2, -w / 2), spec.length_m, w, fill=False,
                          edgecolor=COLORS[name], alpha=alpha, lw=1.2,
@@ -121,9 +127,10 @@ def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, 
 
 
 def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: str,
-               release_time_s: float | None = None) -> None:
+               release_time_s: float | None = None, until_s: float | None = None) -> None:
     """q4 angle [deg], rate [deg/s] and torque [N m] over time, one line per named series.
 
+    `until_s` limits the time axis (the joint's motion is over long before the coast ends).
     `series` maps a label ("commanded", "simulated", ...) to columns t, q4, q4dot and
     optionally tau4 (radians inside, plotted in degrees).
     """
@@ -141,5 +148,7 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     axes[-1].set_xlabel("time [s]")
+    if until_s is not None:
+        axes[-1].set_xlim(left=0.0, right=until_s)
     axes[0].set_title(title)
     save(fig, path)
