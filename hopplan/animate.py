@@ -23,7 +23,7 @@ from hopplan.problem import Problem
 
 FPS = 12
 MAX_FRAMES = 60  # 5 s of animation at FPS
-DPI = 72
+DPI = 80
 POSE_COLUMNS = ("ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")
 
 
