@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import resource
 import time
 from pathlib import Path
 
@@ -20,6 +21,15 @@ from hopplan.sweep import RowMaker, grid, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_S = 5.0  # for 200 release angles in servo mode
+
+
+LOAD = os.getloadavg()
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the pool's workers)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> None:
@@ -46,15 +56,19 @@ def main() -> None:
     per_toss = (time.perf_counter() - t0) / 5
     print(f"one row, serial:          {per_toss * 1e3:8.1f} ms")
 
+    cpu0 = _cpu_s()
     t0 = time.perf_counter()
     rows = run_sweep(maker, points, workers=args.workers)
     wall = time.perf_counter() - t0
+    cpu = _cpu_s() - cpu0
     failed = sum(not r.ok for r in rows)
     tosses = [r.release.time_s for r in rows if r.ok]
     print(f"local, {args.workers} workers:       {wall:8.2f} s  {len(rows) / wall:7.1f} rows/s  "
           f"({failed} rows failed; simulated tosses {min(tosses):.2f} to {max(tosses):.2f} s long, "
           f"mean {sum(tosses) / len(tosses):.2f} s)")
     assert [r.columns() for r in rows[:5]] == [r.columns() for r in serial], "parallel rows differ"
+    print(f"CPU time of the sweep:    {cpu:8.2f} s  ({cpu / len(rows) * 1e3:.1f} ms per row; "
+          f"load average {LOAD[0]:.2f} before the run: other work on this machine shares its cores)")
     if args.mode == "servo" and len(points) == 200:
         verdict = "meets" if wall < TARGET_S else "MISSES"
         print(f"target: 200 release angles in under {TARGET_S:g} s: {verdict} it ({wall:.2f} s)")
