@@ -86,17 +86,18 @@ def reachable_set(
     return Reach(tuple(rows), envelope(rows, sector_rad))
 
 
-def write_reach(reach: Reach, problem: Problem, out: Path, *, mode: str, step_deg: float,
-                sector_deg: float) -> list[Path]:
+def write_reach(reach: Reach, maker: RowMaker, out: Path, *, step_deg: float, sector_deg: float) -> list[Path]:
     """reach.csv / reach.md (the envelope), reach_grid.csv (every pair) and reach.png (polar plot)."""
     from hopplan.sweep_plots import reach_plot
 
-    what = f"{mode} mode, grid step {step_deg:g} deg"
+    problem = maker.problem
+    what = f"{maker.mode} mode, grid step {step_deg:g} deg"
     title = (f"{problem.name}: reachable set, {what}: fastest launch per {sector_deg:g} deg sector of "
              "AB1's launch direction")
     paths = [out / "reach.csv", out / "reach.md", out / "reach_grid.csv", out / "reach.png"]
     write_csv(reach.envelope, paths[0])
-    write_markdown(reach.envelope, paths[1], title=title, notes=summary_lines(reach))
+    notes = [f"Problem file: {problem.label}.", maker.describe(), "", *summary_lines(reach)]
+    write_markdown(reach.envelope, paths[1], title=title, notes=notes)
     write_csv(reach.rows, paths[2])
     reach_plot(reach.rows, reach.envelope, math.radians(sector_deg), paths[3],
                title=f"Reachable set of {problem.name}\n{what}")

@@ -120,6 +120,16 @@ class RowMaker:
             raise InputError("--servo and --release-rate apply to --mode servo only")
         make_servo(self.problem, self.servo)  # an unknown servo name fails here, not in every row
 
+    def describe(self) -> str:
+        """One sentence on how the rows were flown, for the tables' readers."""
+        if self.mode == "max":
+            return ("Mode max: the fastest toss the [command] and [servo] limits allow for each pair "
+                    "(hopplan.plan.fastest_toss), the joint following its command exactly (ideal servo).")
+        rate = self.release_rate_rad_s
+        rate_deg = math.degrees(rate) if rate is not None else self.problem.defaults.simulate.release_rate_deg_s
+        return (f"Mode servo: the {make_servo(self.problem, self.servo).name} servo model flies the command "
+                f"from the start to the release angle at {rate_deg:g} deg/s ([command] limits).")
+
     def __call__(self, point: SweepPoint) -> SweepRow:
         heading = math.radians(self.problem.initial_pose.theta_deg)
         try:
@@ -166,6 +176,8 @@ def run_sweep(
     or on the Dask cluster at `scheduler`; `on_row` is called as each row completes."""
     on_row = on_row or (lambda row: None)
     if scheduler is not None:
+        if workers is not None:
+            raise InputError("give --workers or --scheduler, not both (the cluster has its own workers)")
         return _on_dask(maker, points, scheduler, on_row)
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers < 1:

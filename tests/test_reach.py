@@ -74,7 +74,7 @@ def test_envelope_rows_are_fastest_tosses_with_zero_momentum(ames, reach):
 
 
 def test_write_reach_files(ames, reach, tmp_path):
-    paths = rc.write_reach(reach, ames, tmp_path, mode="max", step_deg=70.0, sector_deg=5.0)
+    paths = rc.write_reach(reach, RowMaker(ames, "max"), tmp_path, step_deg=70.0, sector_deg=5.0)
     assert [p.name for p in paths] == ["reach.csv", "reach.md", "reach_grid.csv", "reach.png"]
     with paths[0].open() as f:
         assert len(list(csv.DictReader(f))) == len(reach.envelope)
@@ -82,6 +82,7 @@ def test_write_reach_files(ames, reach, tmp_path):
         assert len(list(csv.DictReader(f))) == len(reach.rows)
     md = paths[1].read_text()
     assert f"{sum(r.ok for r in reach.rows)} of {len(reach.rows)} (start, release) pairs" in md
+    assert "Mode max: the fastest toss" in md and "ames_irg_s3.toml" in md
     assert paths[3].read_bytes()[:4] == b"\x89PNG"
 
 

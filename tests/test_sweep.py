@@ -167,6 +167,8 @@ def test_bad_options_fail_before_any_row(nps):
         sw.RowMaker(nps, "max", "ideal")
     with pytest.raises(InputError, match="--workers must be at least 1"):
         sw.run_sweep(sw.RowMaker(nps), [], workers=0)
+    with pytest.raises(InputError, match="give --workers or --scheduler, not both"):
+        sw.run_sweep(sw.RowMaker(nps), [], workers=2, scheduler="tcp://127.0.0.1:9")
 
 
 def test_csv_and_markdown_hold_every_row(serial_rows, tmp_path):
@@ -225,6 +227,7 @@ def test_cli_sweep_writes_tables_and_figures(tmp_path):
     assert result.exit_code == 0, result.output
     assert "SA 90 deg, RA 60 deg: AB1" in result.output
     assert "1 of 3 rows could not be flown" in result.output
+    assert "Mode servo: the ideal servo model flies the command" in (out / "sweep.md").read_text()
     for name in ("sweep.csv", "sweep.md", "launch_speed.png", "launch_direction.png"):
         assert (out / name).stat().st_size > 500, name
     assert (out / "launch_speed.png").read_bytes()[:4] == b"\x89PNG"

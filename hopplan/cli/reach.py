@@ -40,7 +40,7 @@ def command(
     with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
         reach = reachable_set(maker, math.radians(step), math.radians(sector), workers=workers,
                               scheduler=scheduler, on_row=advance)
-    paths = write_reach(reach, prob, out_dir(out, "reach"), mode=mode, step_deg=step, sector_deg=sector)
+    paths = write_reach(reach, maker, out_dir(out, "reach"), step_deg=step, sector_deg=sector)
     for line in summary_lines(reach):
         print(line)
     report_failures(reach.rows, print)

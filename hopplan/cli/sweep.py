@@ -71,7 +71,8 @@ def command(
     paths = [folder / "sweep.csv", folder / "sweep.md", folder / "launch_speed.png",
              folder / "launch_direction.png"]
     write_csv(rows, paths[0])
-    write_markdown(rows, paths[1], title=f"Launch per release angle, {what}")
+    write_markdown(rows, paths[1], title=f"Launch per release angle, {what}",
+                   notes=[f"Problem file: {prob.label}.", maker.describe()])
     speed_plot(rows, paths[2], title=f"Launch speed vs release angle, {what}")
     direction_plot(rows, paths[3], title=f"Launch direction per release angle, {what}")
     if len(rows) <= SHOWN_ROWS:
