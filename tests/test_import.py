@@ -22,7 +22,7 @@ from hopplan.cli import build_app
 from hopplan.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
-EPOCH = 1_700_000_000.0  # the bags' clock [s]
+EPOCH = 1_700_000_000  # the bags' clock [s, Unix time]
 RELEASE_S = 1.0125  # a setpoint time (TC), between pose samples
 TILT2_DEG = 1.0
 SINK2_M = 0.002
@@ -93,15 +93,16 @@ def write_bag(path: Path, topics: dict[str, list[tuple[float, object]]], types: 
     with Writer(path) as writer:
         for topic, msgs in topics.items():
             conn = writer.add_connection(topic, types[topic], typestore=store)
-            for stamp, msg in msgs:
-                writer.write(conn, round(stamp * 1e9), store.serialize_ros1(msg, types[topic]))
+            for t_s, msg in msgs:
+                writer.write(conn, EPOCH * 10**9 + round(t_s * 1e9), store.serialize_ros1(msg, types[topic]))
     return path
 
 
-def _header(store, stamp: float):
+def _header(store, t_s: float):
+    """A header stamped t_s after EPOCH, in integer seconds and nanoseconds as ROS has them."""
     Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
-    sec = math.floor(stamp)
-    return Header(seq=0, stamp=Time(sec=sec, nanosec=round((stamp - sec) * 1e9)), frame_id="world")
+    ns = EPOCH * 10**9 + round(t_s * 1e9)
+    return Header(seq=0, stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="world")
 
 
 def _pose(store, p, q):
@@ -120,7 +121,7 @@ def pose_msgs(vehicle: str, t: np.ndarray, kind: str = "PoseStamped",
     quat = rot.as_quat()
     out = []
     for k, tk in enumerate(t):
-        stamp = EPOCH + shift_s + tk
+        stamp = shift_s + tk
         if kind == "PoseStamped":
             msg = store.types["geometry_msgs/msg/PoseStamped"](header=_header(store, stamp),
                                                                pose=_pose(store, pos[k], quat[k]))
@@ -142,7 +143,7 @@ def joint_msgs(t: np.ndarray, values: dict[str, np.ndarray]) -> list[tuple[float
 
     store = typestore()
     js = store.types["sensor_msgs/msg/JointState"]
-    return [(EPOCH + tk, js(header=_header(store, EPOCH + tk), name=list(values),
+    return [(tk, js(header=_header(store, tk), name=list(values),
                             position=np.array([v[k] for v in values.values()]), velocity=np.zeros(0),
                             effort=np.zeros(0))) for k, tk in enumerate(t)]
 
@@ -190,7 +191,7 @@ def check_motion(out: Path, *, joint: bool) -> None:
     rec = read_recording(out)
     t = rec.t
     inside = T1[: np.searchsorted(T1, T2[-1], side="right")]  # AB1's samples, inside AB2's span
-    np.testing.assert_allclose(t, inside, atol=1e-6)
+    np.testing.assert_allclose(t, inside, atol=1e-9)  # the stamps' nanoseconds survive
     want = truth(t)
     for col in ("ab1_x", "ab1_y", "ab2_x", "ab2_y"):
         np.testing.assert_allclose(rec.columns[col], want[col], atol=2e-6, err_msg=col)

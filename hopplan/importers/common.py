@@ -94,6 +94,7 @@ class Tracks:
     q4: Series | None = None  # proximal joint telemetry, in the source's joint convention
     q4_cmd: Series | None = None  # proximal joint setpoints sent, same convention
     gripper: Series | None = None  # gripper goals sent; the first change is the release command
+    clock_origin_ns: int = 0  # what t = 0 of the tracks is on the source's own clock (Unix time for bags)
     extra_meta: dict[str, str] = field(default_factory=dict)
 
 
@@ -200,8 +201,9 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
     (a0, a1), (b0, b1) = tracks.ab1.span(), tracks.ab2.span()
     lo, hi = max(a0, b0), min(a1, b1)
     if hi <= lo:
-        raise InputError(f"the clocks do not overlap: {tracks.ab1.label} covers {a0:.3f} to {a1:.3f} s, "
-                         f"{tracks.ab2.label} covers {b0:.3f} to {b1:.3f} s")
+        origin = tracks.clock_origin_ns * 1e-9
+        raise InputError(f"the clocks do not overlap: {tracks.ab1.label} covers {origin + a0:.3f} to "
+                         f"{origin + a1:.3f} s, {tracks.ab2.label} covers {origin + b0:.3f} to {origin + b1:.3f} s")
     times = tracks.ab1.t[(tracks.ab1.t >= lo) & (tracks.ab1.t <= hi)]
     if times.size < 2:
         raise InputError(f"{tracks.ab1.label} and {tracks.ab2.label} share fewer than two samples in time")
@@ -209,6 +211,8 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
     poses = {}
     for name, track, spec in (("ab1", tracks.ab1, cfg.ab1), ("ab2", tracks.ab2, cfg.ab2)):
         pos, rot, good = resample_pose(track, times)
+        if not good.any():
+            raise InputError(f"{track.label}: not tracked at any of the times both vehicles share")
         poses[name] = (*_body(rot, pos, spec), good)
     first = int(np.flatnonzero(poses["ab1"][3])[0])
     basis = plane_basis(poses["ab1"][2][first])
@@ -266,6 +270,6 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
     if release_time_s is not None:
         head["release_time"] = f"{release_time_s:.6f}"
     head["source"] = tracks.source
-    head["time_origin_s"] = f"{times[0]:.9f}"
+    head["time_origin_s"] = f"{(tracks.clock_origin_ns + round(times[0] * 1e9)) * 1e-9:.6f}"
     head["plane_normal"] = " ".join(_fmt(x) for x in n)
     return Imported(columns, {**head, **meta, **tracks.extra_meta})

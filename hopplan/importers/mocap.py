@@ -65,6 +65,16 @@ def _floats(rows: list[list[str]], col: int, path: Path, first_line: int) -> np.
     return out
 
 
+def _times(t: np.ndarray, path: Path, first_line: int, column: str) -> np.ndarray:
+    """The time or frame column, which every data row must have."""
+    empty = np.flatnonzero(~np.isfinite(t))
+    if empty.size:
+        raise InputError(f"{path}: row {first_line + empty[0]}: column {column} is empty")
+    if t.size < 2:
+        raise InputError(f"{path}: fewer than two frames")
+    return t
+
+
 def _rotation(angles_or_quat: np.ndarray, order: str | None, degrees: bool) -> np.ndarray:
     """Quaternions x y z w (N, 4) from quaternion columns (order None) or Euler angles; NaN rows kept."""
     out = np.full((len(angles_or_quat), 4), np.nan)
@@ -106,7 +116,7 @@ def read_motive(path: Path, ab1: str, ab2: str) -> Tracks:
         if c < len(types) and types[c] == "Rigid Body" and c < len(names):
             bodies.setdefault(names[c], []).append(c)
     data = _block(rows[header + 1:])
-    t = _floats(data, 1, path, header + 2)
+    t = _times(_floats(data, 1, path, header + 2), path, header + 2, "Time (Seconds)")
     tracks = []
     for vehicle, name in (("AB1", ab1), ("AB2", ab2)):
         cols = _pick(bodies, name, path, vehicle, "rigid body", "rigid bodies")
@@ -148,7 +158,7 @@ def read_vicon(path: Path, ab1: str, ab2: str) -> Tracks:
         if current is not None and axes[c]:
             objects.setdefault(current, []).append(c)
     data = _block(rows[5:])
-    frame = _floats(data, 0, path, 6)
+    frame = _times(_floats(data, 0, path, 6), path, 6, "Frame")
     tracks = []
     for vehicle, name in (("AB1", ab1), ("AB2", ab2)):
         by = {axes[c]: c for c in _pick(objects, name, path, vehicle, "object", "objects")}

@@ -66,10 +66,10 @@ def is_bag(path: Path) -> bool:
         return fh.read(len(MAGIC)) == MAGIC
 
 
-def _stamp(msg, record_ns: int) -> float:
-    """Header stamp [s]; the bag's record time where the header has none."""
+def _stamp_ns(msg, record_ns: int) -> int:
+    """Header stamp [ns]; the bag's record time where the header has none."""
     s = msg.header.stamp
-    return s.sec + s.nanosec * 1e-9 if (s.sec or s.nanosec) else record_ns * 1e-9
+    return s.sec * 1_000_000_000 + s.nanosec if (s.sec or s.nanosec) else record_ns
 
 
 class _Bag:
@@ -86,6 +86,7 @@ class _Bag:
         except (AnyReaderError, ReaderError, OSError) as exc:
             raise InputError(f"{path}: cannot read the bag: {exc}") from None
         self.topics = sorted({c.topic for c in self.reader.connections})
+        self.start_ns = int(self.reader.start_time)
 
     def close(self) -> None:
         self.reader.close()
@@ -103,25 +104,29 @@ class _Bag:
                              "the robots with --ab1 NAMESPACE --ab2 NAMESPACE")
         return under[0] if under else None
 
-    def messages(self, topic: str):
+    def messages(self, topic: str, origin_ns: int):
+        """(time [s] from origin_ns, message) of every message on `topic`; integer ns until the
+        subtraction keeps the stamps' resolution (a float of Unix time in seconds has only 0.2 us)."""
         conns = [c for c in self.reader.connections if c.topic == topic]
         for conn, record_ns, raw in self.reader.messages(connections=conns):
-            yield record_ns, self.reader.deserialize(raw, conn.msgtype)
+            msg = self.reader.deserialize(raw, conn.msgtype)
+            yield (_stamp_ns(msg, record_ns) - origin_ns) * 1e-9, msg
 
     def missing(self, what: str) -> InputError:
         return InputError(f"{self.path}: no {what} topic; the bag has: {', '.join(self.topics) or 'no topics'}")
 
 
-def _pose_track(bag: _Bag, vehicle: str, namespace: str | None, pose_topic: str | None) -> tuple[PoseTrack, str]:
+def _pose_track(bag: _Bag, vehicle: str, namespace: str | None, pose_topic: str | None,
+                origin_ns: int) -> tuple[PoseTrack, str]:
     names = (pose_topic,) if pose_topic else POSE_TOPICS
     topic = next((t for t in (bag.find(n, namespace) for n in names) if t), None)
     if topic is None:
         raise bag.missing(f"{vehicle} localization ({' or '.join(names)}"
                           + (f" under /{namespace.strip('/')}" if namespace else "") + ")")
     t, p, q = [], [], []
-    for record_ns, msg in bag.messages(topic):
+    for stamp, msg in bag.messages(topic, origin_ns):
         pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose  # ...WithCovariance
-        t.append(_stamp(msg, record_ns))
+        t.append(stamp)
         p.append((pose.position.x, pose.position.y, pose.position.z))
         o = pose.orientation
         q.append((o.x, o.y, o.z, o.w))
@@ -130,14 +135,14 @@ def _pose_track(bag: _Bag, vehicle: str, namespace: str | None, pose_topic: str 
     return track, topic
 
 
-def _joint(bag: _Bag, topic: str, joint: str) -> Series | None:
+def _joint(bag: _Bag, topic: str, joint: str, origin_ns: int) -> Series | None:
     """One joint's position by name from a sensor_msgs/JointState topic; None if it never appears."""
     t, v = [], []
-    for record_ns, msg in bag.messages(topic):
+    for stamp, msg in bag.messages(topic, origin_ns):
         if joint in msg.name:
             k = list(msg.name).index(joint)
             if k < len(msg.position):
-                t.append(_stamp(msg, record_ns))
+                t.append(stamp)
                 v.append(float(msg.position[k]))
     return Series(f"{joint} on {topic} in {bag.path}", np.array(t), np.array(v)) if t else None
 
@@ -174,16 +179,18 @@ def _read(bags: list[_Bag], problem: Problem, ab1: str | None, ab2: str | None,
         bag1, bag2 = bags
     else:
         bag1, bag2 = _owner(bags, "AB1", ab1, pose_topic), _owner(bags, "AB2", ab2, pose_topic)
-    track1, topic1 = _pose_track(bag1, "AB1", ab1, pose_topic)
-    track2, topic2 = _pose_track(bag2, "AB2", ab2, pose_topic)
+    origin = min(bag1.start_ns, bag2.start_ns)  # one clock for both robots
+    track1, topic1 = _pose_track(bag1, "AB1", ab1, pose_topic, origin)
+    track2, topic2 = _pose_track(bag2, "AB2", ab2, pose_topic, origin)
     cfg = problem.tracking
     states, goals = bag1.find(JOINT_STATES, ab1), bag1.find(JOINT_GOALS, ab1)
-    q4 = _joint(bag1, states, cfg.proximal_joint) if states else None
-    q4_cmd = _joint(bag1, goals, cfg.proximal_joint) if goals else None
-    gripper = _joint(bag1, goals, cfg.gripper_joint) if goals else None
+    q4 = _joint(bag1, states, cfg.proximal_joint, origin) if states else None
+    q4_cmd = _joint(bag1, goals, cfg.proximal_joint, origin) if goals else None
+    gripper = _joint(bag1, goals, cfg.gripper_joint, origin) if goals else None
     if q4 is None and q4_cmd is None and (states or goals):
         raise InputError(f"{bag1.path}: joint '{cfg.proximal_joint}' (tracking.proximal_joint of "
                          f"{problem.label}) is in neither {states or JOINT_STATES} nor {goals or JOINT_GOALS}")
     sources = sorted({str(b.path) for b in (bag1, bag2)})
     return Tracks(track1, track2, f"hopplan import of Astrobee bag(s) {', '.join(sources)}", q4=q4,
-                  q4_cmd=q4_cmd, gripper=gripper, extra_meta={"pose_topics": f"AB1 {topic1}, AB2 {topic2}"})
+                  q4_cmd=q4_cmd, gripper=gripper, clock_origin_ns=origin,
+                  extra_meta={"pose_topics": f"AB1 {topic1}, AB2 {topic2}"})
