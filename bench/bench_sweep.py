@@ -4,6 +4,7 @@ Target (issue 4): 200 release angles in --mode servo in under 5 s on the 2-core 
 
     python bench/bench_sweep.py                 # NPS, SA 90 deg, 200 release angles, servo mode
     python bench/bench_sweep.py --dask          # also on a 2-process Dask LocalCluster
+    python bench/bench_sweep.py --spacing 0.25  # 200 release angles from 85 to 35.25 deg (the paper's range)
     python bench/bench_sweep.py --mode max --angles 100
 """
 
@@ -36,7 +37,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problem", default=str(ROOT / "problems" / "nps_fss_s3.toml"))
     ap.add_argument("--start-angle", type=float, default=90.0, help="[deg]")
-    ap.add_argument("--angles", type=int, default=200, help="release angles, 1 deg apart below the start")
+    ap.add_argument("--angles", type=int, default=200, help="release angles, from 5 deg below the start down")
+    ap.add_argument("--spacing", type=float, default=1.0, help="between release angles [deg]")
     ap.add_argument("--mode", default="servo", choices=("servo", "max"))
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--dask", action="store_true", help="also run on a Dask LocalCluster")
@@ -45,7 +47,7 @@ def main() -> None:
     problem = load_problem(args.problem)
     maker = RowMaker(problem, args.mode)
     start = math.radians(args.start_angle)
-    releases = [start - math.radians(5.0 + k) for k in range(args.angles)]
+    releases = [start - math.radians(5.0 + k * args.spacing) for k in range(args.angles)]
     points = grid([start], releases)
     print(f"{problem.name}: SA {args.start_angle:g} deg, {len(points)} release angles "
           f"{math.degrees(releases[0]):g} to {math.degrees(releases[-1]):g} deg, {args.mode} mode, "

@@ -152,6 +152,20 @@ def test_dask_local_cluster_gives_the_same_rows_in_the_same_order(nps, points, s
     assert [r.columns() for r in rows] == [r.columns() for r in serial_rows]
 
 
+def test_cli_scheduler_writes_the_same_table_as_a_local_run(tmp_path):
+    from distributed import LocalCluster
+
+    args = ["sweep", str(NPS), "--release-angles", "60,30,95", "--servo", "ideal"]
+    local = CliRunner().invoke(build_app(), [*args, "--workers", "2", "--out", str(tmp_path / "local")])
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
+        remote = CliRunner().invoke(build_app(), [*args, "--scheduler", cluster.scheduler_address,
+                                                  "--out", str(tmp_path / "dask")])
+    assert local.exit_code == remote.exit_code == 0, remote.output
+    csv_local = (tmp_path / "local" / "sweep.csv").read_text()
+    assert csv_local == (tmp_path / "dask" / "sweep.csv").read_text()
+    assert csv_local.count("\n") == 4
+
+
 def test_an_unreachable_scheduler_is_one_input_error(nps, monkeypatch):
     monkeypatch.setattr(sw, "CONNECT_TIMEOUT_S", 0.5)
     with pytest.raises(InputError, match=r"--scheduler tcp://127.0.0.1:9: cannot connect"):
