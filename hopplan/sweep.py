@@ -119,6 +119,12 @@ class RowMaker:
         if self.mode == "max" and (self.servo is not None or self.release_rate_rad_s is not None):
             raise InputError("--servo and --release-rate apply to --mode servo only")
         make_servo(self.problem, self.servo)  # an unknown servo name fails here, not in every row
+        limit = self.problem.command.max_velocity_rad_s
+        if self.release_rate_rad_s is not None and not 0.0 < self.release_rate_rad_s <= limit:
+            raise InputError(
+                f"--release-rate {math.degrees(self.release_rate_rad_s):g} deg/s must be above 0 and at most "
+                f"the command limit {math.degrees(limit):.4g} deg/s ([command] max_velocity_rad_s of "
+                f"{self.problem.label})")
 
     def describe(self) -> str:
         """One sentence on how the rows were flown, for the tables' readers."""

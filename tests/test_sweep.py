@@ -177,6 +177,10 @@ def test_bad_options_fail_before_any_row(nps):
         sw.RowMaker(nps, "fast")
     with pytest.raises(InputError, match="--servo: unknown servo model"):
         sw.RowMaker(nps, "servo", "stepper")
+    with pytest.raises(InputError, match=r"--release-rate 0 deg/s must be above 0"):
+        sw.RowMaker(nps, "servo", release_rate_rad_s=0.0)
+    with pytest.raises(InputError, match=r"at most the command limit 85.94 deg/s \(\[command\] max_velocity_rad_s"):
+        sw.RowMaker(nps, "servo", release_rate_rad_s=rad(100))
     with pytest.raises(InputError, match="--mode servo only"):
         sw.RowMaker(nps, "max", "ideal")
     with pytest.raises(InputError, match="--workers must be at least 1"):
