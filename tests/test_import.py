@@ -385,3 +385,14 @@ def test_missing_source_file(problem_file, tmp_path) -> None:
     result = run(tmp_path / "none.bag", "--problem", problem_file, "--out", tmp_path / "r.csv")
     assert result.exit_code == 2
     assert "none.bag: no such file" in result.output
+
+
+def test_bad_tracking_table_is_named(tmp_path) -> None:
+    problem = tmp_path / "p.toml"
+    problem.write_text((ROOT / "problems/ames_irg_s3.toml").read_text()
+                       + TRACKING.replace("link_x_axis = [1.0, 0.0, 0.0]", "link_x_axis = [0.0, 2.0, 0.0]"))
+    src = tmp_path / "take.csv"
+    motive_file(src, euler=False, mm=False)
+    result = run(src, "--problem", problem, "--out", tmp_path / "r.csv", "--ab1", "Bumble", "--ab2", "Queen")
+    assert result.exit_code == 2
+    assert "p.toml: tracking.ab1: link_x_axis must lie across proximal_axis" in result.output
