@@ -133,8 +133,9 @@ class RowMaker:
                     "(hopplan.plan.fastest_toss), the joint following its command exactly (ideal servo).")
         rate = self.release_rate_rad_s
         rate_deg = math.degrees(rate) if rate is not None else self.problem.defaults.simulate.release_rate_deg_s
-        return (f"Mode servo: the {make_servo(self.problem, self.servo).name} servo model flies the command "
-                f"from the start to the release angle at {rate_deg:g} deg/s ([command] limits).")
+        return (f"Mode servo: the {make_servo(self.problem, self.servo).name} servo model flies the nominal "
+                f"command, from rest at the start angle to {rate_deg:g} deg/s at the release angle "
+                "within the [command] limits.")
 
     def __call__(self, point: SweepPoint) -> SweepRow:
         heading = math.radians(self.problem.initial_pose.theta_deg)

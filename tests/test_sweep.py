@@ -245,7 +245,7 @@ def test_cli_sweep_writes_tables_and_figures(tmp_path):
     assert result.exit_code == 0, result.output
     assert "SA 90 deg, RA 60 deg: AB1" in result.output
     assert "1 of 3 rows could not be flown" in result.output
-    assert "Mode servo: the ideal servo model flies the command" in (out / "sweep.md").read_text()
+    assert "Mode servo: the ideal servo model flies the nominal command" in (out / "sweep.md").read_text()
     for name in ("sweep.csv", "sweep.md", "launch_speed.png", "launch_direction.png"):
         assert (out / name).stat().st_size > 500, name
     assert (out / "launch_speed.png").read_bytes()[:4] == b"\x89PNG"
