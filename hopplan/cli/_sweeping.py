@@ -8,11 +8,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from hopplan.errors import InputError
+
+if TYPE_CHECKING:  # the sweep library is imported inside each command, not at --help
+    from hopplan.sweep import SweepRow
 
 ModeOpt = Annotated[str, typer.Option(
     "--mode", help="servo: fly the problem's servo on the nominal command; max: the fastest toss the "
@@ -70,7 +73,7 @@ def one_of(first: tuple[str, str | None], second: tuple[str, str | None],
 
 
 @contextmanager
-def progress_bar(total: int, what: str) -> Iterator[Callable[[object], None]]:
+def progress_bar(total: int, what: str) -> Iterator[Callable[[SweepRow], None]]:
     """A rich progress bar on the terminal (stderr) while rows complete; yields the per-row callback."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
@@ -83,7 +86,7 @@ def progress_bar(total: int, what: str) -> Iterator[Callable[[object], None]]:
         yield lambda row: bar.advance(task)
 
 
-def report_failures(rows: Sequence, out: Callable[[str], None]) -> None:
+def report_failures(rows: Sequence[SweepRow], out: Callable[[str], None]) -> None:
     """One line on how many rows failed and the first reason (the rest are in the table)."""
     failed = [r for r in rows if not r.ok]
     if failed:
