@@ -157,6 +157,8 @@ T1 = np.arange(0.0, DURATION_S + 1e-9, 0.02)  # AB1 localization, 50 Hz
 T2 = np.arange(-0.5, DURATION_S - 0.4 + 1e-9, 0.025)  # AB2 localization, 40 Hz, starts earlier, ends earlier
 TJ = np.arange(-0.2, DURATION_S + 1e-9, 0.01)  # joint telemetry, 100 Hz
 TC = np.arange(-0.2, DURATION_S + 1e-9, 0.05) + 0.0125  # setpoints and gripper goals, 20 Hz
+# Gripper goals: open, closed on the handrail before AB1's record starts, opened at the release.
+GRIPPER = np.where((TC > -0.1) & (TC < RELEASE_S - 1e-9), 0.0, 100.0)
 PS, JS, EKF = "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/JointState", "ff_msgs/msg/EkfState"
 
 
@@ -167,7 +169,7 @@ def ab1_topics(ns: str = "") -> tuple[dict, dict]:
         f"{ns}/joint_states": joint_msgs(TJ, {"top_aft_arm_distal_joint": 0 * TJ,
                                               arm: raw_joint(truth(TJ)["q4"])}),
         f"{ns}/joint_goals": joint_msgs(TC, {arm: raw_joint(truth(TC)["q4"]),
-                                             grip: np.where(TC < RELEASE_S - 1e-9, 0.0, 100.0)}),
+                                             grip: GRIPPER}),
     }
     return topics, {f"{ns}/loc/pose": PS, f"{ns}/joint_states": JS, f"{ns}/joint_goals": JS}
 

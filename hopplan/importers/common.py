@@ -93,7 +93,7 @@ class Tracks:
     source: str  # one line for the recording's `source:` key
     q4: Series | None = None  # proximal joint telemetry, in the source's joint convention
     q4_cmd: Series | None = None  # proximal joint setpoints sent, same convention
-    gripper: Series | None = None  # gripper goals sent; the first change is the release command
+    gripper: Series | None = None  # gripper goals sent; the first change in the recording is the release
     clock_origin_ns: int = 0  # what t = 0 of the tracks is on the source's own clock (Unix time for bags)
     extra_meta: dict[str, str] = field(default_factory=dict)
 
@@ -237,10 +237,14 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
     if tracks.q4_cmd is not None:
         columns["q4_cmd"] = cfg.joint_sign * resample_series(tracks.q4_cmd, times, hold=True) + offset
 
-    if release_time_s is None and tracks.gripper is not None:
+    if release_time_s is None and tracks.gripper is not None and tracks.gripper.t.size:
+        # The release: the first gripper goal in the recording that differs from the one in force
+        # at its start (the grasp), so a grasp commanded before the recording is not taken for it.
         g = tracks.gripper
-        changed = np.flatnonzero(np.abs(g.value - g.value[0]) > 1e-9) if g.value.size else []
-        if len(changed):
+        held = resample_series(g, times[:1], hold=True)[0]
+        held = g.value[0] if not math.isfinite(held) else held
+        changed = np.flatnonzero((g.t > times[0]) & (np.abs(g.value - held) > 1e-9))
+        if changed.size:
             release_time_s = float(g.t[changed[0]] - times[0])
 
     def joint_at(t_s: float | None) -> float:
