@@ -19,6 +19,8 @@ def layout(path: Path) -> str:
     """'bag', 'motive' or 'vicon'; an InputError naming the file for anything else."""
     from hopplan.importers import mocap, rosbag
 
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder (a ROS2 bag?): hopplan reads ROS1 bags and CSV exports")
     if not path.is_file():
         raise InputError(f"{path}: no such file")
     if rosbag.is_bag(path):
