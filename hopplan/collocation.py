@@ -1,11 +1,14 @@
 """The toss as an optimal-control problem: direct collocation with CasADi Opti and IPOPT.
 
 Decision variables: on a mesh of N intervals over a free toss time T, the state
-x = (q4, q4dot, theta1) at the N + 1 nodes (theta1: AB1 body angle, table frame)
-and the servo torque tau at the nodes (piecewise linear in between); the start
-angle too where the user leaves it free. The dynamics are the zero-momentum toss
-(`symbolic.TossMaps.forward`), imposed by Hermite-Simpson defects. The release
-is the last node, so the release angle and rate are decisions as well.
+x = (q4, q4dot) and the servo torque tau at the N + 1 nodes; the start angle too
+where the user leaves it free. The dynamics are the zero-momentum toss
+(`symbolic.TossMaps.forward`), imposed by trapezoidal defects. The release is the
+last node, so the release angle and rate are decisions as well. AB1's body angle
+at release, which sets the launch direction, is not integrated on the mesh: at
+zero momentum it is theta0 + Theta(q_release) - Theta(q_start) whatever the path
+(PHYSICS.md), with Theta the release map's turn (the symbolic spin integrated on
+a fine q4 grid, as a cubic B-spline), so the direction is exact to ~1e-9 rad.
 
 One `TossProblem` is built per problem and start mode and re-solved with new
 parameter values (the aimed launch velocity, the toss direction, the start) and
@@ -24,6 +27,7 @@ import numpy as np
 
 from hopplan.errors import HopplanError
 from hopplan.problem import Problem
+from hopplan.release_map import release_map
 from hopplan.symbolic import cached_toss_maps
 
 # Objective: among the plans that meet the target, prefer, in this order,
@@ -64,7 +68,6 @@ class Guess:
 
     q4: np.ndarray
     q4dot: np.ndarray
-    theta1: np.ndarray
     tau: np.ndarray
     toss_time_s: float
 
@@ -110,7 +113,7 @@ class Solution:
         return 1.0 if self.release_rad > self.start_rad else -1.0
 
     def guess(self) -> Guess:
-        return Guess(self.q4, self.q4dot, self.theta1, self.tau, self.toss_time_s)
+        return Guess(self.q4, self.q4dot, self.tau, self.toss_time_s)
 
 
 def _run_up(rate: ca.MX, accel: float, jerk: float) -> ca.MX:
@@ -132,8 +135,8 @@ class TossProblem:
         self.opti = opti
 
         # Variables: states and torque on the mesh, the toss time, the start angle.
-        X = opti.variable(3, N + 1)
-        q, qd, th = X[0, :], X[1, :], X[2, :]
+        X = opti.variable(2, N + 1)
+        q, qd = X[0, :], X[1, :]
         U = opti.variable(1, N + 1)
         T = opti.variable()
         start = opti.variable() if free_start else opti.parameter()
@@ -143,17 +146,20 @@ class TossProblem:
         self.X, self.U, self.T, self.start, self.aim, self.aim_scale, self.sign = (
             X, U, T, start, aim, aim_scale, sign)
 
-        # Dynamics: zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau), AB1 spin).
-        xs, us = ca.SX.sym("x", 3), ca.SX.sym("u")
-        rhs = ca.Function("rhs", [xs, us], [ca.vertcat(
-            xs[1], maps.forward(xs[0], xs[1], us), maps.root_rate(xs[0], xs[1])[2])])
+        # Dynamics: zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau)).
+        xs, us = ca.SX.sym("x", 2), ca.SX.sym("u")
+        rhs = ca.Function("rhs", [xs, us], [ca.vertcat(xs[1], maps.forward(xs[0], xs[1], us))])
         h = T / N
         F = rhs.map(N + 1)(X, U)
         opti.subject_to(X[:, 1:] - X[:, :-1] == h / 2 * (F[:, :-1] + F[:, 1:]))  # trapezoidal
         accel = F[1, :]
 
         # Objective (see W_SPIN, W_EFFORT).
-        v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], th[N])
+        rm = release_map(problem)
+        self.turn = ca.interpolant("turn", "bspline", [rm.q], rm.turn)
+        self.theta0 = math.radians(problem.initial_pose.theta_deg)
+        theta1 = self.theta0 + self.turn(q[N]) - self.turn(q[0])  # AB1 body angle at release
+        v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], theta1)
         effort = h / 2 * ca.sum2(U[:, :-1] ** 2 + U[:, 1:] ** 2)
         self.spin_cost, self.effort_cost = W_SPIN * spin1**2, W_EFFORT * effort + W_TIME * T
         opti.minimize(self.spin_cost + self.effort_cost)
@@ -164,7 +170,6 @@ class TossProblem:
         # (Ruckig) starts and ends the toss at zero acceleration.
         opti.subject_to(q[0] == start)
         opti.subject_to(qd[0] == 0)
-        opti.subject_to(th[0] == math.radians(problem.initial_pose.theta_deg))
         opti.subject_to(accel[0] == 0)
         opti.subject_to(accel[N] == 0)
         # The launch: AB1's CoM velocity right after release is the aim.
@@ -203,7 +208,7 @@ class TossProblem:
             opti.set_initial(self.start, float(guess.q4[0]))
         else:
             opti.set_value(self.start, start_rad)
-        opti.set_initial(self.X, np.vstack([guess.q4, guess.q4dot, guess.theta1]))
+        opti.set_initial(self.X, np.vstack([guess.q4, guess.q4dot]))
         opti.set_initial(self.U, guess.tau[None, :])
         opti.set_initial(self.T, guess.toss_time_s)
         t0 = time.perf_counter()
@@ -221,7 +226,8 @@ class TossProblem:
         v1, spin1, v2, spin2 = (sol.value(e) for e in self.launch)
         return Solution(
             t=np.linspace(0.0, T, self.nodes + 1),
-            q4=X[0], q4dot=X[1], q4ddot=np.atleast_1d(sol.value(self.accel)).ravel(), theta1=X[2],
+            q4=X[0], q4dot=X[1], q4ddot=np.atleast_1d(sol.value(self.accel)).ravel(),
+            theta1=self.theta0 + np.asarray(self.turn(X[0])).ravel() - float(self.turn(X[0][0])),
             tau=np.atleast_1d(sol.value(self.U)).ravel(),
             v_ab1=np.atleast_1d(v1), spin_ab1_rad_s=float(spin1),
             v_ab2=np.atleast_1d(v2), spin_ab2_rad_s=float(spin2),

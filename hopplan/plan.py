@@ -43,6 +43,7 @@ SCREEN_DIRECTION_RAD = math.radians(10.0)  # widest direction step between grid 
 SCREEN_MARGIN = 0.02  # a target this close (fraction of speed) to the grid's reach is tried
 SEED_SPREAD_RAD = math.radians(5.0)
 EDGE_BISECTIONS = 8  # solves that locate the edge of the reach when no plan meets a target
+GUESS_STRETCH = 1.5  # the planned tosses run 1.2-2 times Ruckig's time-optimal one
 CANDIDATES_TRIED = 3  # starting points the solver gets before a target counts as unreachable
 
 
@@ -254,19 +255,15 @@ def _vehicles(ab1: Launch, ab2: Launch) -> dict:
 
 
 def _guess(problem: Problem, start_rad: float, release_rad: float, rate_rad_s: float) -> Guess:
-    """An initial guess from Ruckig: the command's toss, stretched toward a steady run-up."""
+    """An initial guess from Ruckig: the time-optimal toss, stretched by GUESS_STRETCH."""
     maps, nodes = cached_toss_maps(problem), problem.defaults.plan.nodes
     quick = make_command(problem, start_rad, release_rad, rate_rad_s)
-    steady = 2.0 * abs(release_rad - start_rad) / abs(rate_rad_s)  # uniform acceleration
     toss = make_command(problem, start_rad, release_rad, rate_rad_s,
-                        toss_time_s=max(quick.toss.duration, steady)).toss
+                        toss_time_s=GUESS_STRETCH * quick.toss.duration).toss
     t = np.linspace(0.0, toss.duration, nodes + 1)
     q, qd, qdd = np.array([[x[0] for x in toss.at_time(ti)] for ti in t]).T
     tau = np.asarray(maps.inverse.map(nodes + 1)(q, qd, qdd)).ravel()
-    spin = np.asarray(maps.root_rate.map(nodes + 1)(q, qd))[2]
-    theta = math.radians(problem.initial_pose.theta_deg) + np.concatenate(
-        [[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(t))])
-    return Guess(q, qd, theta, tau, toss.duration)
+    return Guess(q, qd, tau, toss.duration)
 
 
 def _seeds(problem: Problem, target: Target, start_rad: float | None) -> list[tuple[float, Guess]]:

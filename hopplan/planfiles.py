@@ -81,14 +81,15 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
 def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     """Write an accepted plan into folder `out`; return the paths written.
 
-    commands.csv (the servo's setpoints at the [command] rate), the verified hop as
-    write_hop writes it (trajectory.csv, summary.json, ghost.png, momentum.png, and
-    hop.gif with `animate`), joint.png with the planned, commanded and simulated q4,
-    and plan.json (last).
+    commands.csv (the servo's setpoints at the [command] rate); the verified hop as
+    write_hop writes it, flown [defaults.plan] duration_s past the release
+    (trajectory.csv, summary.json, ghost.png, momentum.png, and hop.gif with
+    `animate`); joint.png redrawn with the planned, commanded and simulated q4; and
+    plan.json, last.
     """
     prob, cmd, sol = p.problem, p.command, p.solution
     hop = simulate(prob, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
-                   duration_s=prob.defaults.plan.duration_s)
+                   duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / "commands.csv"]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)
     paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan")

@@ -143,10 +143,12 @@ class SimulateDefaults(_Spec):
 
 
 class PlanDefaults(_Spec):
-    speed_tolerance_frac: Positive = 0.03
-    direction_tolerance_deg: Positive = 1.5
-    nodes: Annotated[int, Field(ge=4)] = 30
-    duration_s: Positive = 20.0
+    """The planner's acceptance tolerances, its mesh, and how long the verified hop is written."""
+
+    speed_tolerance_frac: Positive = 0.03  # |simulated - target| speed over the target speed
+    direction_tolerance_deg: Positive = 1.5  # simulated launch direction from the target's
+    nodes: Annotated[int, Field(ge=4)] = 30  # collocation intervals over the toss
+    duration_s: Positive = 20.0  # the verified hop is flown and written this long after release
 
 
 class Defaults(_Spec):

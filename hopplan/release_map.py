@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import cumulative_simpson
 
 from hopplan.problem import Problem
 from hopplan.symbolic import cached_toss_maps
@@ -54,7 +55,7 @@ def _build(problem: Problem) -> ReleaseMap:
     ones, zeros = np.ones(n), np.zeros(n)
     v_ab1, spin, _, _ = maps.launch.map(n)(q, ones, zeros)
     spin = np.asarray(spin).ravel()
-    turn = np.concatenate([[0.0], np.cumsum(0.5 * (spin[1:] + spin[:-1]) * np.diff(q))])
+    turn = cumulative_simpson(spin, x=q, initial=0.0)
     inertia = np.asarray(maps.inverse.map(n)(q, zeros, ones)).ravel()
     c = problem.command
     caps = {COMMAND_VELOCITY: c.max_velocity_rad_s, NO_LOAD_SPEED: problem.servo.no_load_speed_rad_s}

@@ -25,10 +25,10 @@ FIXED_KEYS = {"target", "start_angle_deg", "release_angle_deg", "release_rate_de
               "initial_pose", "verified", "status"}
 # (problem, direction [deg], speed [m/s], start angle [deg] or None: the planner picks it)
 FEASIBLE = [
-    (NPS, -143, 0.02, 90), (NPS, 67, 0.02, 90), (NPS, 67, 0.05, 90),
+    (NPS, -143, 0.015, 90), (NPS, 67, 0.02, 90), (NPS, 67, 0.05, 90),
     (NPS, -143, 0.05, None), (NPS, -23, 0.05, None), (NPS, 127, 0.02, None), (NPS, 37, 0.02, None),
     (AMES, -23, 0.02, -20), (AMES, -23, 0.05, -20),
-    (AMES, -53, 0.05, None), (AMES, 97, 0.02, None), (AMES, 157, 0.02, None), (AMES, 7, 0.05, None),
+    (AMES, -53, 0.05, None), (AMES, 127, 0.02, None), (AMES, 157, 0.02, None), (AMES, 7, 0.05, None),
 ]
 
 

@@ -1,0 +1,78 @@
+"""Bench: time per verified plan (solve, command, verification), cold and warm-started.
+
+Targets on this 2-core machine: one verified plan under 0.5 s after start-up (the
+CasADi functions and the collocation problem of the problem file built once), and
+plans warm-started from a neighbour under 0.1 s each.
+
+Run: python bench/bench_plan.py
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from functools import partial
+from pathlib import Path
+
+from hopplan.plan import Plan, Target, plan
+from hopplan.problem import load_problem
+
+ROOT = Path(__file__).resolve().parents[1]
+# problem file -> (direction [deg], speed [m/s], start angle [deg] or None) targets planned cold
+COLD = {
+    "nps_fss_s3.toml": [(67, 0.02, 90), (-143, 0.015, 90), (-23, 0.05, None), (127, 0.02, None), (37, 0.02, None)],
+    "ames_irg_s3.toml": [(-23, 0.03, -20), (-53, 0.05, None), (127, 0.02, None), (157, 0.02, None)],
+}
+# a walk of neighbouring targets, each planned warm from the one before
+WALK = {"nps_fss_s3.toml": ((-23, 0.05, None), 1.0, 0.001), "ames_irg_s3.toml": ((-23, 0.03, -20), -0.3, 0.0005)}
+WALK_STEPS = 10
+
+
+def timed(fn):
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t0, time.process_time() - c0
+
+
+def row(label: str, p: Plan, wall: float, cpu: float) -> str:
+    t = p.timings_s
+    return (f"  {label:<32} solve {t['solve']:.3f}  command {t['command']:.4f}  verify {t['verify']:.3f}  "
+            f"total {wall:.3f} s (cpu {cpu:.3f} s)  {p.iterations:3d} it  {p.verifications} sim")
+
+
+def main() -> None:
+    for name, cases in COLD.items():
+        problem = load_problem(ROOT / "problems" / name)
+        print(f"{name}")
+        d, s, a = cases[0]
+        start = None if a is None else math.radians(a)
+        first, wall, cpu = timed(partial(plan, problem, Target.from_degrees(d, s), start_rad=start))
+        print(row("first plan (incl. start-up)", first, wall, cpu))
+        # Start-up done for both start modes: build the other one too.
+        plan(problem, Target.from_degrees(*cases[-1][:2]),
+             start_rad=None if cases[-1][2] is None else math.radians(cases[-1][2]))
+        walls = []
+        for d, s, a in cases:
+            start = None if a is None else math.radians(a)
+            p, wall, cpu = timed(partial(plan, problem, Target.from_degrees(d, s), start_rad=start))
+            walls.append(wall)
+            print(row(f"cold {d:+4d} deg {s:.3f} m/s SA {a}", p, wall, cpu))
+        print(f"  cold after start-up: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s")
+
+        (d, s, a), step_deg, step_speed = WALK[name]
+        start = None if a is None else math.radians(a)
+        prev = plan(problem, Target.from_degrees(d, s), start_rad=start)
+        walls = []
+        for k in range(1, WALK_STEPS + 1):
+            target = Target.from_degrees(d + k * step_deg, s + k * step_speed)
+            p, wall, cpu = timed(partial(plan, problem, target, start_rad=start, warm=prev))
+            walls.append(wall)
+            print(row(f"warm {math.degrees(target.direction_rad):+7.2f} deg {target.speed_m_s:.4f} m/s",
+                      p, wall, cpu))
+            prev = p
+        print(f"  warm neighbours: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s")
+
+
+if __name__ == "__main__":
+    main()
