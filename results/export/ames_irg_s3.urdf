@@ -1,0 +1,101 @@
+<?xml version="1.0"?>
+<robot name="ames_irg_s3">
+  <!-- written by hopplan from problems/ames_irg_s3.toml; planar root not included: load with pinocchio.buildModelFromUrdf(path, pinocchio.JointModelPlanar()) -->
+  <link name="L1">
+    <inertial>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <mass value="9.58" />
+      <inertia ixx="0.143" ixy="0.0" ixz="0.0" iyy="0.143" iyz="0.0" izz="0.143" />
+    </inertial>
+    <visual>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <geometry>
+        <box size="0.3175 0.3175 0.3175" />
+      </geometry>
+    </visual>
+  </link>
+  <joint name="L1_com_joint" type="fixed">
+    <parent link="L1" />
+    <child link="L1_com" />
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0" />
+  </joint>
+  <link name="L1_com" />
+  <link name="L2">
+    <inertial>
+      <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <mass value="0.5" />
+      <inertia ixx="0.00107" ixy="0.0" ixz="0.0" iyy="0.00107" iyz="0.0" izz="0.00107" />
+    </inertial>
+    <visual>
+      <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <geometry>
+        <box size="0.16 0.03 0.03" />
+      </geometry>
+    </visual>
+  </link>
+  <joint name="L2_com_joint" type="fixed">
+    <parent link="L2" />
+    <child link="L2_com" />
+    <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+  </joint>
+  <link name="L2_com" />
+  <joint name="q4" type="revolute">
+    <parent link="L1" />
+    <child link="L2" />
+    <origin xyz="0.18875 0.0 0.0" rpy="0.0 0.0 0.0" />
+    <axis xyz="0 0 1" />
+    <limit lower="-2.0943951023931953" upper="1.5707963267948966" effort="8.4" velocity="4.712" />
+  </joint>
+  <link name="L3">
+    <inertial>
+      <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <mass value="0.5" />
+      <inertia ixx="0.00107" ixy="0.0" ixz="0.0" iyy="0.00107" iyz="0.0" izz="0.00107" />
+    </inertial>
+    <visual>
+      <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <geometry>
+        <box size="0.16 0.03 0.03" />
+      </geometry>
+    </visual>
+  </link>
+  <joint name="L3_com_joint" type="fixed">
+    <parent link="L3" />
+    <child link="L3_com" />
+    <origin xyz="0.08 0.0 0.0" rpy="0.0 0.0 0.0" />
+  </joint>
+  <link name="L3_com" />
+  <joint name="q5" type="revolute">
+    <parent link="L2" />
+    <child link="L3" />
+    <origin xyz="0.16 0.0 0.0" rpy="0.0 0.0 0.0" />
+    <axis xyz="0 0 1" />
+    <limit lower="-3.141592653589793" upper="3.141592653589793" effort="0.0" velocity="0.0" />
+  </joint>
+  <link name="L4">
+    <inertial>
+      <origin xyz="0.18875 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <mass value="9.58" />
+      <inertia ixx="0.162" ixy="0.0" ixz="0.0" iyy="0.162" iyz="0.0" izz="0.162" />
+    </inertial>
+    <visual>
+      <origin xyz="0.18875 0.0 0.0" rpy="0.0 0.0 0.0" />
+      <geometry>
+        <box size="0.3175 0.3175 0.3175" />
+      </geometry>
+    </visual>
+  </link>
+  <joint name="L4_com_joint" type="fixed">
+    <parent link="L4" />
+    <child link="L4_com" />
+    <origin xyz="0.18875 0.0 0.0" rpy="0.0 0.0 0.0" />
+  </joint>
+  <link name="L4_com" />
+  <joint name="q6" type="revolute">
+    <parent link="L3" />
+    <child link="L4" />
+    <origin xyz="0.16 0.0 0.0" rpy="0.0 0.0 0.0" />
+    <axis xyz="0 0 1" />
+    <limit lower="-2.0943951023931953" upper="1.5707963267948966" effort="0.0" velocity="0.0" />
+  </joint>
+</robot>
