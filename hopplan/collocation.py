@@ -194,13 +194,21 @@ class TossProblem:
         beyond = 0.5 * (1 + sign) * (q4j.upper - q[N]) + 0.5 * (1 - sign) * (q[N] - q4j.lower)
         run_up = _run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3)
         opti.subject_to(run_up <= beyond - LIMIT_MARGIN_RAD)
-        opti.subject_to(opti.bounded(MIN_TOSS_TIME_S, T, MAX_TOSS_TIME_S))
+        self.T_lo, self.T_hi = opti.parameter(), opti.parameter()  # a free or a fixed toss time
+        opti.subject_to(opti.bounded(self.T_lo, T, self.T_hi))
 
         opti.solver("ipopt", IPOPT_OPTIONS)
 
-    def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None) -> Solution:
-        """Meet AB1 launch velocity `aim` [m/s] with a toss of direction `sign`, from `guess`."""
+    def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None,
+              toss_time_s: float | None = None) -> Solution:
+        """Meet AB1 launch velocity `aim` [m/s] with a toss of direction `sign`, from `guess`.
+
+        `toss_time_s` fixes the toss time (else it is free in [MIN_TOSS_TIME_S, MAX_TOSS_TIME_S]).
+        """
         opti = self.opti
+        fixed = toss_time_s is not None
+        opti.set_value(self.T_lo, toss_time_s if fixed else MIN_TOSS_TIME_S)
+        opti.set_value(self.T_hi, toss_time_s if fixed else MAX_TOSS_TIME_S)
         opti.set_value(self.aim, aim)
         opti.set_value(self.aim_scale, max(float(np.hypot(*aim)), 1e-6))
         opti.set_value(self.sign, sign)
@@ -210,7 +218,7 @@ class TossProblem:
             opti.set_value(self.start, start_rad)
         opti.set_initial(self.X, np.vstack([guess.q4, guess.q4dot]))
         opti.set_initial(self.U, guess.tau[None, :])
-        opti.set_initial(self.T, guess.toss_time_s)
+        opti.set_initial(self.T, toss_time_s if fixed else guess.toss_time_s)
         t0 = time.perf_counter()
         try:
             sol = opti.solve()

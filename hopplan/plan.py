@@ -44,6 +44,7 @@ SCREEN_MARGIN = 0.02  # a target this close (fraction of speed) to the grid's re
 SEED_SPREAD_RAD = math.radians(5.0)
 EDGE_BISECTIONS = 8  # solves that locate the edge of the reach when no plan meets a target
 GUESS_STRETCH = 1.5  # the planned tosses run 1.2-2 times Ruckig's time-optimal one
+TOSS_TIME_MATCH_S = 1e-3  # a command this much longer than the plan gets the plan re-solved
 CANDIDATES_TRIED = 3  # starting points the solver gets before a target counts as unreachable
 
 
@@ -380,31 +381,45 @@ def plan(
         aim = tv.copy()
         seeds = _seeds(problem, target, start_rad)
 
-    sol = None
-    for sign, guess in seeds:
+    def solve(aim: np.ndarray, sign: float, guess: Guess) -> tuple[Solution, JointCommand]:
+        """Solve and make the command. Ruckig may only find a toss longer than planned
+        (its profiles cannot take every duration); then the toss is planned again at
+        the command's duration, so plan and command are one motion in time."""
+        nonlocal iterations
         t0 = time.perf_counter()
+        sol = tp.solve(aim, sign, guess, start_rad)
+        iterations += sol.iterations
+        t1 = time.perf_counter()
+        cmd = _command(problem, sol, start_rad)
+        t2 = time.perf_counter()
+        if cmd.release_time_s > sol.toss_time_s + TOSS_TIME_MATCH_S:
+            sol = tp.solve(aim, sign, sol.guess(), start_rad, toss_time_s=cmd.release_time_s)
+            iterations += sol.iterations
+            t3 = time.perf_counter()
+            cmd = _command(problem, sol, start_rad)
+            t1, t2 = t1 + (t3 - t2), time.perf_counter()
+        timings["solve"] += t1 - t0
+        timings["command"] += t2 - t1
+        return sol, cmd
+
+    found = None
+    for sign, guess in seeds:
         try:
-            sol = tp.solve(aim, sign, guess, start_rad)
+            found = solve(aim, sign, guess)
         except CollocationError:
             continue
-        finally:
-            timings["solve"] += time.perf_counter() - t0
         break
-    if sol is None:
+    if found is None:
         if warm is not None:  # the neighbour's seed did not carry over: start afresh
             return plan(problem, target, start_rad=start_rad, servo=servo)
         raise _no_plan(problem, target, start_rad, seeds)
-    iterations += sol.iterations
+    sol, cmd = found
 
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        cmd = _command(problem, sol, start_rad)
-        t1 = time.perf_counter()
         rel = launch(problem, cmd, servo=servo, release_time_s=cmd.release_time_s)
-        t2 = time.perf_counter()
-        timings["command"] += t1 - t0
-        timings["verify"] += t2 - t1
+        timings["verify"] += time.perf_counter() - t0
         v_sim = np.array(rel.ab1.velocity_m_s)
         speed_err, dir_err = misses(target, v_sim)
         score = max(abs(speed_err) / d.speed_tolerance_frac, abs(dir_err) / d.direction_tolerance_deg)
@@ -417,24 +432,20 @@ def plan(
         if k == MAX_VERIFICATIONS:
             break
         aim = aim + (tv - v_sim)  # move the aim by the miss and plan again from this toss
-        t0 = time.perf_counter()
         try:
-            sol = tp.solve(aim, sol.sign, sol.guess(), start_rad)
+            sol, cmd = solve(aim, sol.sign, sol.guess())
         except CollocationError as exc:
             why = f"; the corrected aim cannot be planned ({exc})"
-            raise _missed(target, best, k, problem, why) from None
-        finally:
-            timings["solve"] += time.perf_counter() - t0
-        iterations += sol.iterations
-    raise _missed(target, best, MAX_VERIFICATIONS, problem, "")
+            raise _missed(target, best, k, problem, servo.name, why) from None
+    raise _missed(target, best, MAX_VERIFICATIONS, problem, servo.name, "")
 
 
 def _missed(target: Target, best: tuple[float, float, float], runs: int, problem: Problem,
-            why: str) -> VerificationError:
+            servo_name: str, why: str) -> VerificationError:
     d = problem.defaults.plan
     return VerificationError(
         f"the plan for {target.speed_m_s:.4g} m/s toward {math.degrees(target.direction_rad):.2f} deg "
-        f"missed in the simulator ({problem.servo.model} servo) after {runs} run(s): best miss "
+        f"missed in the simulator ({servo_name} servo) after {runs} run(s): best miss "
         f"{100 * best[0]:+.2f} % of speed (tolerance {100 * d.speed_tolerance_frac:g} %) and "
         f"{best[1]:+.2f} deg of direction (tolerance {d.direction_tolerance_deg:g} deg){why}"
     )

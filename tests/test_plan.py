@@ -173,7 +173,7 @@ def test_bad_speed_is_exit_2(tmp_path):
 
 def test_servo_that_ignores_the_command_rate_fails_verification(nps):
     """The paper's rate loop drives toward its own maximum rate: the planner cannot correct it (exit 4)."""
-    with pytest.raises(VerificationError, match=r"missed in the simulator .* best miss"):
+    with pytest.raises(VerificationError, match=r"missed in the simulator \(rate_loop servo\) .* best miss"):
         P.plan(nps, P.Target.from_degrees(67, 0.02), start_rad=rad(90), servo=make_servo(nps, "rate_loop"))
     assert VerificationError.exit_code == 4
 
