@@ -6,10 +6,12 @@ whole (atomically) as PNG. Link shapes are drawn from the model's geometry.
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
 from hopplan import model as M
 from hopplan.output import atomic_path
@@ -35,16 +37,21 @@ def save(fig, path: Path) -> None:
     _plt().close(fig)
 
 
+@functools.cache
+def _vehicle_chains(problem: Problem) -> tuple[tuple[M.Chain, pin.Data], tuple[M.Chain, pin.Data]]:
+    """AB1 (L1-L2 on q4) and AB2 (L3-L4 on q6) as chains, with their data; built once per problem."""
+    ab1 = M.chain(problem, M.VEHICLES["AB1"], ("q4",))
+    ab2 = M.chain(problem, M.VEHICLES["AB2"], ("q6",))
+    return (ab1, ab1.data()), (ab2, ab2.data())
+
+
 def link_poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict[str, tuple[float, float, float]]:
     """All four link poses at sample k, from the body poses and joint angles (the model's geometry)."""
+    (ab1, d1), (ab2, d2) = _vehicle_chains(problem)
     q4 = cols["q4"][k] if "q4" in cols and np.isfinite(cols["q4"][k]) else cols["q4_cmd"][k]
-    ab1 = M.chain(problem, M.VEHICLES["AB1"], ("q4",))
-    poses = M.link_poses(ab1, ab1.data(), M.configuration(cols["ab1_x"][k], cols["ab1_y"][k],
-                                                          cols["ab1_theta"][k], [q4]))
+    poses = M.link_poses(ab1, d1, M.configuration(cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k], [q4]))
     q6 = cols["q6"][k] if "q6" in cols else problem.joints.q6.initial
-    ab2 = M.chain(problem, M.VEHICLES["AB2"], ("q6",))
     # AB2's chain is rooted at L3: find the L3 pose that puts L4 where the recording has it.
-    d2 = ab2.data()
     rel = M.link_poses(ab2, d2, M.configuration(0.0, 0.0, 0.0, [q6]))["L4"]
     th3 = cols["ab2_theta"][k] - rel[2]
     c, s = math.cos(th3), math.sin(th3)
