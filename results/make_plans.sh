@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Regenerates results/plan/ (issue 3: the planner).
+#
+#   bash results/make_plans.sh          (from anywhere; about a minute on 2 cores)
+#
+# plan/<case>/: plan.json, commands.csv, trajectory.csv, summary.json, ghost.png, momentum.png,
+#               joint.png (planned vs commanded vs simulated q4) and, for the first, hop.gif:
+#   nps_sa90_paper   NPS FSS from SA 90 deg toward the paper's nominal launch (-127.5 deg, 0.035 m/s)
+#   nps_sa90_67deg   NPS FSS from SA 90 deg toward 67 deg at 0.03 m/s
+#   nps_free_30deg   NPS FSS, start angle chosen by the planner, toward 30 deg at 0.05 m/s
+#   ames_sa-20       Ames IRG Astrobee from SA -20 deg toward -23 deg at 0.03 m/s
+#   ames_free_127deg Ames IRG, start angle chosen, toward 127 deg at 0.02 m/s
+# plan/unreachable.txt: what `hopplan plan` says (exit code 3) for targets out of reach.
+# plan/bench.txt: python bench/bench_plan.py on this machine.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+NPS=problems/nps_fss_s3.toml
+AMES=problems/ames_irg_s3.toml
+P=results/plan
+
+hopplan plan "$NPS" --direction -127.5 --speed 0.035 --start-angle 90 --out "$P/nps_sa90_paper" --animate
+hopplan plan "$NPS" --direction 67 --speed 0.03 --start-angle 90 --out "$P/nps_sa90_67deg"
+hopplan plan "$NPS" --direction 30 --speed 0.05 --out "$P/nps_free_30deg"
+hopplan plan "$AMES" --direction -23 --speed 0.03 --start-angle -20 --out "$P/ames_sa-20"
+hopplan plan "$AMES" --direction 127 --speed 0.02 --out "$P/ames_free_127deg"
+
+{
+  for args in "$NPS --direction -100 --speed 0.04 --start-angle 90" \
+              "$NPS --direction 157 --speed 0.05 --start-angle 90" \
+              "$AMES --direction 157 --speed 0.5"; do
+    echo "\$ hopplan plan $args"
+    # shellcheck disable=SC2086
+    hopplan plan $args --out "$P/unreachable_tmp" 2>&1 && code=0 || code=$?
+    echo "exit code $code"
+    echo
+  done
+} > "$P/unreachable.txt"
+rm -rf "$P/unreachable_tmp"
+python bench/bench_plan.py > "$P/bench.txt"
