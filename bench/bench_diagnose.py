@@ -1,0 +1,39 @@
+"""Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
+
+python bench/bench_diagnose.py  -> prints the wall time of prepare + all fits + pair search.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from hopplan.diagnose import diagnose
+from hopplan.diagnose_study import PROBLEM, draw
+from hopplan.problem import load_problem
+from hopplan.recording import read_recording, write_recording
+from hopplan.synth import synthesize
+
+
+def main() -> None:
+    import numpy as np
+
+    problem = load_problem(PROBLEM)
+    for name in ("nominal", "table_tilt", "servo_slowdown"):
+        effects = draw(name, np.random.default_rng(7), problem)
+        cols, meta = synthesize(problem, effects, 7, duration_s=20.0)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "run.csv"
+            write_recording(path, cols, meta)
+            rec = read_recording(path)
+            t0 = time.perf_counter()
+            d = diagnose(rec, problem)
+            wall = time.perf_counter() - t0
+        n_fits = 1 + len(d.singles) + len(d.pairs)
+        print(f"{name:<16} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s "
+              f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'})")
+
+
+if __name__ == "__main__":
+    main()

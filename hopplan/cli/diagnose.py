@@ -1,0 +1,51 @@
+"""Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from hopplan.cli.common import AnimateOpt, OutOpt, out_dir, user_errors
+
+
+@user_errors
+def command(
+    recording: Annotated[Path, typer.Argument(help="Recording (hopplan-recording v1 CSV).")],
+    problem: Annotated[Path | None, typer.Option(
+        "--problem", help="Problem file (default: problems/<the recording's problem>.toml).")] = None,
+    out: OutOpt = None,
+    json_path: Annotated[Path | None, typer.Option("--json", help="Write the diagnosis as JSON here.")] = None,
+    animate: AnimateOpt = False,
+) -> None:
+    """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
+    from hopplan.diagnose import diagnose
+    from hopplan.diagnose_report import figures, report
+    from hopplan.errors import InputError
+    from hopplan.output import write_json
+    from hopplan.problem import load_problem
+    from hopplan.recording import read_recording
+
+    rec = read_recording(recording)
+    if problem is None:
+        problem = Path("problems") / f"{rec.meta['problem']}.toml"
+        if not problem.exists():
+            raise InputError(f"{recording}: problem {rec.meta['problem']!r}: no {problem}; give --problem")
+    prob = load_problem(problem)
+    d = diagnose(rec, prob)
+    folder = out_dir(out, "diagnose")
+    written = figures(d, d.nominal_columns, d.refit_columns, folder)
+    if json_path is not None:
+        write_json(json_path, d.to_json())
+        written.append(json_path)
+    if animate:
+        from hopplan.animate import animate_compare
+
+        model = {"t": d.prepared.t, **{k: v for k, v in d.refit_columns.items() if k != "q4"},
+                 "q4": d.prepared.joint.values(d.prepared.t)[0]}
+        written.append(animate_compare(prob, rec.columns, model, folder / "compare.gif",
+                                       title=f"{recording.name}: recording vs refit ({d.chosen.label})",
+                                       release_time_s=d.prepared.release_time_s))
+    print(report(d))
+    print("wrote " + ", ".join(str(p) for p in written))

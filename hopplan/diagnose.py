@@ -1,0 +1,618 @@
+"""Diagnose a recording: where it leaves the nominal model, which left-out physics explains it.
+
+Pipeline (issue 5):
+1. prepare: the toss start, the rest segment's stack configuration and noise level,
+   the release time, and the joint motion to replay (the measured q4, else q4_cmd).
+2. predict with the nominal model (fastsim, the joint replayed) and locate the
+   mismatch per channel and phase (rest, toss, coast), with its shape.
+3. fit every candidate effect of effects.LIBRARY by least squares on the simulated
+   trajectories, compare by BIC (chi-square with the measured noise + k ln N), then a
+   forward search for a second effect. An effect is named only when it improves the
+   fit clearly: BIC lower by SIGNIFICANT_DBIC and by SIGNIFICANT_FRACTION of the
+   nominal misfit, so that a real engine's small imperfections are not named.
+4. report: parameters with 95 % intervals (from the Jacobian, widened by the fit's
+   reduced chi-square when above 1, and combined with MODEL_REL_ERROR of the value: the
+   replayed joint's own error, which the synthetic study measures), RMS per channel before and after, warnings
+   where parameters cannot be told apart.
+
+Every model fits one nuisance: the joint rate at separation (the encoder's rate is
+the replay's least certain number), with a Gaussian prior of the encoder's size. The
+measured joint against its command is a channel of its own: nominally it tracks the
+command up to a fitted lag (q4 = cmd - b qd_cmd - a qdd_cmd), which any well-tracking
+servo meets; servo_slowdown replaces that with its own joint motion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import make_smoothing_spline
+from scipy.optimize import least_squares
+
+from hopplan import fastsim
+from hopplan.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
+from hopplan.errors import InputError
+from hopplan.problem import Problem
+from hopplan.recording import Recording
+from hopplan.replay import Replay, tracking_basis
+from hopplan.simulate import Stack
+
+CHANNELS = fastsim.POSE_COLUMNS
+JOINT = "q4"
+SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and by
+SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
+SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model's excess misfit
+MIN_REST_S = 0.2
+NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
+PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
+MODEL_REL_ERROR = 0.04  # relative error the replayed-joint model adds (calibrated: results/diagnose)
+CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
+BAND_WINDOW_S = 0.5  # residual smoothing window of the mismatch location
+BAND_Z = 5.0
+TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR over the last TRACKING_LAGS command samples
+TRACKING_STEP_S = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """A recording made ready for fitting (recording clock throughout)."""
+
+    recording: Recording
+    problem: Problem
+    t: np.ndarray
+    observed: dict[str, np.ndarray]  # pose channels and q4 (NaN: dropped)
+    sigma: dict[str, float]  # noise per channel (rest segment)
+    toss_start_s: float
+    release_time_s: float
+    release_source: str
+    stack: Stack
+    joint: Replay  # the joint motion the vehicles are predicted with
+    joint_source: str  # "q4" (measured) or "q4_cmd"
+    command: Replay | None  # the q4_cmd column, interpolated
+    tracking: np.ndarray | None  # q4 as the command through the fitted linear tracker (nominal servo)
+    release_angle_rad: float
+    rate_prior_rad_s: float
+    notes: tuple[str, ...] = ()
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return CHANNELS + ((JOINT,) if self.has_joint_channel else ())
+
+    @property
+    def has_joint_channel(self) -> bool:
+        return self.joint_source == "q4" and self.command is not None
+
+
+def _segment_noise(x: np.ndarray, t: np.ndarray) -> float:
+    ok = np.isfinite(x)
+    if ok.sum() < 5:
+        return math.nan
+    coef = np.polyfit(t[ok] - t[ok].mean(), x[ok], 1)
+    return float(np.std(x[ok] - np.polyval(coef, t[ok] - t[ok].mean()), ddof=2))
+
+
+def _diff_noise(x: np.ndarray) -> float:
+    """Noise from second differences (smooth motion at 100 Hz has almost none of its own)."""
+    d2 = np.diff(x[np.isfinite(x)], 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
+    """When the joint leaves its starting value (jerk-limited onset extrapolated back)."""
+    ok = np.isfinite(q)
+    tq, qq = t[ok], q[ok]
+    moved = np.flatnonzero(np.abs(qq - qq[0]) > threshold)
+    if moved.size == 0:
+        raise InputError("the joint never moves: no toss in this recording")
+    k = moved[0]
+    if k + 1 < qq.size and k >= 1:
+        d1, d2 = abs(qq[k] - qq[0]), abs(qq[k + 1] - qq[0])
+        r = (d2 / d1) ** (1.0 / 3.0) if d1 > 0 else 0.0
+        if r > 1.0:
+            t0 = (tq[k + 1] - r * tq[k]) / (1.0 - r)
+            if tq[k - 1] - 0.1 <= t0 <= tq[k]:
+                return float(t0)
+    return float(tq[max(k - 1, 0)])
+
+
+def prepare(recording: Recording, problem: Problem) -> Prepared:
+    """Toss start, rest-segment stack and noise, release time, and the joint to replay."""
+    rec, t = recording, recording.t
+    notes: list[str] = []
+    res = math.radians(problem.servo.encoder_resolution_deg)
+    has_q4, has_cmd = rec.has("q4"), rec.has("q4_cmd")
+    if not (has_q4 or has_cmd):
+        raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded: the joint motion is unknown")
+    command = None
+    if has_cmd:
+        qc = rec.columns["q4_cmd"]
+        ok = np.isfinite(qc)
+        command = Replay.from_samples(t[ok], qc[ok], lam=1e-12)
+        t0 = _toss_start(t, qc, 1e-7)
+    else:
+        t0 = _toss_start(t, rec.columns["q4"], 1.5 * res)
+    observed = {c: rec.columns[c] for c in CHANNELS}
+    if has_q4:
+        observed[JOINT] = rec.columns["q4"]
+
+    rest = t < t0 - 0.05
+    sigma: dict[str, float] = {}
+    for c, x in observed.items():
+        unit = "rad" if c.endswith("theta") or c == JOINT else "m"
+        s = _segment_noise(x[rest], t[rest]) if np.sum(rest) >= MIN_REST_S * 100 else math.nan
+        if not math.isfinite(s):
+            s = _diff_noise(x)
+        floor = res / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
+        sigma[c] = max(s, floor)
+    if np.sum(rest) < MIN_REST_S * 100:
+        notes.append(f"rest segment before the toss is short ({np.sum(rest)} samples): the noise level "
+                     f"comes from second differences and the stack from the first samples")
+        rest = np.arange(t.size) < max(3, np.sum(rest))
+
+    release_angle = rec.release_angle_rad
+    if rec.release_time_s is not None:
+        t_rel, rel_source = rec.release_time_s, "header"
+    else:
+        rough = command if command is not None else Replay.from_samples(t, rec.columns["q4"])
+        t_rel = _crossing(rough, t, t0, release_angle, rec.start_angle_rad)
+        rel_source = f"{'q4_cmd' if command is not None else 'q4'} reaches the release angle"
+    if not t0 < t_rel < t[-1]:
+        raise InputError(f"{rec.label}: release_time {t_rel:g} s is not between the toss start "
+                         f"({t0:.3f} s) and the last sample ({t[-1]:g} s)")
+    tracking = None
+    if has_q4 and command is not None:
+        joint, tracking = _track(t, rec.columns["q4"], command)
+        source = "q4"
+    elif has_q4:
+        q = rec.columns["q4"]
+        joint = Replay.from_pieces([_smooth(t, q)], [])
+        source = "q4"
+    else:
+        joint, source = command, "q4_cmd"
+    stack = _stack(problem, {c: observed[c][rest] for c in CHANNELS}, float(joint.values(np.array([t0]))[0][0]),
+                   sigma)
+    # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
+    rate_prior = (sigma.get(JOINT, res) * 6.0 if has_q4 else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
+    return Prepared(rec, problem, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,
+                    tracking, release_angle, max(rate_prior, 1e-4), tuple(notes))
+
+
+def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ok = np.isfinite(q)
+    sp = make_smoothing_spline(t[ok], q[ok])
+    return t, sp(t)
+
+
+def _track(t: np.ndarray, q4: np.ndarray, command: Replay) -> tuple[Replay, np.ndarray]:
+    """The joint as its command through a fitted linear tracker plus the smoothed remainder;
+    returns the replay and the tracker's q4 (the joint channel's nominal prediction)."""
+    cmd = command.values(t)[0]
+    basis = tracking_basis(lambda x: command.values(x)[0], t, TRACKING_LAGS, TRACKING_STEP_S)
+    ok = np.isfinite(q4)
+    coef, *_ = np.linalg.lstsq(basis[ok], (q4 - cmd)[ok], rcond=None)
+    tracked = cmd + basis @ coef
+    _, smooth = _smooth(t, q4 - tracked)
+    return Replay.from_pieces([(t, tracked + smooth)], []), tracked
+
+
+def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: float) -> float:
+    tt = np.arange(t0, t[-1], 0.001)
+    q, _ = joint.values(tt)
+    sign = 1.0 if angle >= start else -1.0
+    k = np.flatnonzero(sign * (q - angle) >= 0)
+    if k.size == 0:
+        raise InputError("the joint never reaches the release angle and the header has no release_time")
+    return float(tt[k[0]])
+
+
+def _stack(problem: Problem, rest: dict[str, np.ndarray], q4: float, sigma: dict[str, float]) -> Stack:
+    """Stack at rest: AB1's pose from the rest mean; q5, q6 from where AB2 sits relative to AB1."""
+    m = {c: float(np.nanmean(x)) for c, x in rest.items()}
+    geom = fastsim.Geometry.from_problem(problem)
+    th1 = m["ab1_theta"]
+
+    def res(x: np.ndarray) -> np.ndarray:
+        pos, phi, _ = geom.links(np.array([q4]), x[0], x[1])
+        c, s = math.cos(th1), math.sin(th1)
+        p = pos["L4"][0]
+        px, py = m["ab1_x"] + c * p[0] - s * p[1], m["ab1_y"] + s * p[0] + c * p[1]
+        return np.array([(px - m["ab2_x"]) / sigma["ab2_x"], (py - m["ab2_y"]) / sigma["ab2_y"],
+                         (th1 + phi["L4"][0] - m["ab2_theta"]) / sigma["ab2_theta"]])
+
+    x0 = np.array([problem.joints.q5.initial, problem.joints.q6.initial])
+    sol = least_squares(res, x0)
+    return Stack(m["ab1_x"], m["ab1_y"], th1, q4, float(sol.x[0]), float(sol.x[1]))
+
+
+# --------------------------------------------------------------------------- models
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A set of effects fitted together (empty: the nominal model)."""
+
+    effects: tuple[Effect, ...]
+
+    @property
+    def label(self) -> str:
+        return " + ".join(e.label for e in self.effects) or "nominal"
+
+    @property
+    def params(self) -> list[tuple[Effect, object]]:
+        return [(e, p) for e in self.effects for p in e.params]
+
+    def scenario(self, x: np.ndarray) -> Scenario:
+        values, k = [], 0
+        for e in self.effects:
+            n = len(e.params)
+            values.append((e, {p.name: float(v) for p, v in zip(e.params, x[k:k + n], strict=True)}))
+            k += n
+        return scenario_of(values)
+
+
+def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
+            t: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Pose channels (and q4 where measured) at recording times t under a scenario."""
+    t = prep.t if t is None else t
+    problem = scenario.problem(prep.problem)
+    origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
+    slowdown = _slowdown(prep, scenario) if scenario.slowdown is not None else None
+    profile = prep.joint.shifted(prep.toss_start_s)  # q4 at toss time tau: the joint column at tau + t0
+    if slowdown is not None and prep.joint_source == "q4_cmd":
+        profile = slowdown
+    out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
+                          scenario.physics, rate_offset_rad_s=rate_offset_rad_s)
+    if prep.has_joint_channel:
+        out[JOINT] = _joint_prediction(prep, slowdown, t)
+    return out
+
+
+def _slowdown(prep: Prepared, scenario: Scenario) -> SlowdownProfile:
+    cmd = prep.command if prep.command is not None else prep.joint
+    start = float(cmd.values(np.array([prep.toss_start_s]))[0][0])
+    rest = float(cmd.values(np.array([prep.t[-1]]))[0][0])
+    return SlowdownProfile.make(scenario.slowdown, start, prep.release_angle_rad, rest,
+                                prep.release_time_s - prep.toss_start_s)
+
+
+def _joint_prediction(prep: Prepared, slowdown: SlowdownProfile | None, t: np.ndarray) -> np.ndarray:
+    """q4 from its command: the fitted linear tracker (nominal), or the slowed servo's motion."""
+    if slowdown is not None:
+        return slowdown.values(t - prep.toss_start_s)[0]
+    return prep.tracking
+
+
+def _residuals(prep: Prepared, cand: Candidate, x: np.ndarray, rate_offset: float) -> np.ndarray:
+    pred = predict(prep, cand.scenario(x), rate_offset)
+    parts = []
+    for c in prep.channels:
+        y = prep.observed[c]
+        ok = np.isfinite(y)
+        parts.append((y[ok] - pred[c][ok]) / prep.sigma[c])
+    parts.append(np.array([rate_offset / prep.rate_prior_rad_s]))
+    return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One candidate fitted to the recording."""
+
+    label: str
+    effects: tuple[str, ...]
+    values: dict[str, dict[str, float]]  # effect label -> parameter -> value
+    ci95: dict[str, dict[str, tuple[float, float]]]
+    units: dict[str, dict[str, str]]
+    chi2: float
+    n: int
+    k: int
+    rate_offset_rad_s: float
+    warnings: tuple[str, ...]
+    x: tuple[float, ...] = field(repr=False)
+
+    @property
+    def bic(self) -> float:
+        return self.chi2 + self.k * math.log(self.n)
+
+    def to_json(self) -> dict:
+        return {"label": self.label, "params": self.values, "ci95": {e: {p: _interval(v) for p, v in d.items()}
+                                                                       for e, d in self.ci95.items()},
+                "units": self.units, "chi2": self.chi2, "n": self.n, "k": self.k, "bic": self.bic,
+                "rate_offset_deg_s": math.degrees(self.rate_offset_rad_s), "warnings": list(self.warnings)}
+
+
+def _interval(v: tuple[float, float]) -> list[float] | None:
+    """A 95 % interval for JSON; None where the parameter is not determined."""
+    return list(v) if all(math.isfinite(x) for x in v) else None
+
+
+def _starts(prep: Prepared, cand: Candidate) -> list[np.ndarray]:
+    """Starting points: each effect's own, and a few more for the ones with several minima."""
+    base = [s for e in cand.effects for s in e.start]
+    starts = [np.array(base, dtype=float)]
+    for i, e in enumerate(cand.effects):
+        k = sum(len(x.params) for x in cand.effects[:i])
+        extra: list[tuple[float, ...]] = []
+        if e.name == "release_delay":
+            extra = [(0.08,), (0.2,)]
+        elif e.name == "servo_slowdown":
+            extra = [(1.0, 1.0), (10.0, 0.3)]
+        elif e.name == "time_offset":
+            extra = [(0.05,), (-0.05,)]
+        for ex in extra:
+            s = starts[0].copy()
+            s[k:k + len(ex)] = ex
+            starts.append(s)
+    return starts
+
+
+def fit(prep: Prepared, cand: Candidate) -> Fit:
+    """Least squares over the candidate's parameters and the rate nuisance (scaled variables)."""
+    specs = [p for _, p in cand.params]
+    scale = np.array([p.scale for p in specs] + [prep.rate_prior_rad_s])
+    lo = np.array([p.lo for p in specs] + [-20 * prep.rate_prior_rad_s]) / scale
+    hi = np.array([p.hi for p in specs] + [20 * prep.rate_prior_rad_s]) / scale
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        x = z * scale
+        return _residuals(prep, cand, x[:-1], x[-1])
+
+    best = None
+    for s in _starts(prep, cand):
+        z0 = np.clip(np.append(s, 0.0) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0, max_nfev=60 * (len(z0) + 1))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    x = best.x * scale
+    r = best.fun
+    chi2 = float(np.sum(r[:-1] ** 2))
+    n = r.size - 1
+    k = len(specs)
+    values: dict[str, dict[str, float]] = {}
+    ci: dict[str, dict[str, tuple[float, float]]] = {}
+    units: dict[str, dict[str, str]] = {}
+    warnings: list[str] = []
+    cov = _covariance(best.jac, scale, chi2 / max(n - k - 1, 1))
+    names = [f"{e.label}.{p.name}" for e, p in cand.params] + ["rate_offset"]
+    for i, (e, p) in enumerate(cand.params):
+        stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
+        half = math.hypot(stat, MODEL_REL_ERROR * abs(x[i]))
+        values.setdefault(e.label, {})[p.name] = float(x[i])
+        ci.setdefault(e.label, {})[p.name] = (float(x[i] - half), float(x[i] + half))
+        units.setdefault(e.label, {})[p.name] = p.unit
+        if np.isclose(x[i], p.lo, atol=1e-6 * p.scale) or np.isclose(x[i], p.hi, atol=1e-6 * p.scale):
+            warnings.append(f"{e.label}: {p.name} ended at its bound {x[i]:.4g} {p.unit}")
+    if cov is None:
+        warnings.append(f"{cand.label}: the parameters cannot be told apart (singular Jacobian)")
+    else:
+        d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+        corr = cov / np.outer(d, d)
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                if abs(corr[i, j]) > CORRELATED:
+                    warnings.append(f"{names[i]} and {names[j]} cannot be told apart "
+                                    f"(correlation {corr[i, j]:+.3f})")
+    return Fit(cand.label, tuple(e.label for e in cand.effects), values, ci, units, chi2, n, k,
+               float(x[-1]), tuple(warnings), tuple(float(v) for v in x))
+
+
+def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
+    """Parameter covariance from the Jacobian (scaled variables), widened if the fit is poor."""
+    jtj = jac.T @ jac
+    try:
+        cov_z = np.linalg.inv(jtj)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(cov_z)) or np.linalg.cond(jtj) > 1e14:
+        return None
+    return cov_z * np.outer(scale, scale) * max(reduced_chi2, 1.0)
+
+
+# --------------------------------------------------------------------------- locate
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """Where the nominal model leaves the noise band, and what the residual looks like."""
+
+    phase: str | None  # rest, toss, coast; None: nowhere
+    t_start: float | None
+    t_end: float | None
+    channels: tuple[str, ...]
+    by_phase: dict[str, list[str]]
+    shapes: tuple[str, ...]
+
+    def to_json(self) -> dict:
+        return {"phase": self.phase, "t_start": self.t_start, "t_end": self.t_end,
+                "channels": list(self.channels), "by_phase": self.by_phase, "shapes": list(self.shapes)}
+
+
+def phase_of(prep: Prepared, t: np.ndarray) -> np.ndarray:
+    return np.where(t < prep.toss_start_s, "rest", np.where(t <= prep.release_time_s, "toss", "coast"))
+
+
+def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
+    """Per channel and phase, where the smoothed residual leaves the noise band; its shape."""
+    t = prep.t
+    w = max(3, round(BAND_WINDOW_S / np.median(np.diff(t))))
+    phases = phase_of(prep, t)
+    first: dict[str, float] = {}
+    last: dict[str, float] = {}
+    by_phase: dict[str, list[str]] = {"rest": [], "toss": [], "coast": []}
+    for c in prep.channels:
+        z = (prep.observed[c] - pred[c]) / prep.sigma[c]
+        z = np.where(np.isfinite(z), z, 0.0)
+        smooth = np.convolve(z, np.ones(w) / w, mode="same") * math.sqrt(w)
+        out = np.abs(smooth) > BAND_Z
+        if c == JOINT:
+            out &= phases != "rest"  # a quantised joint at rest sits in one bin: a bias, not a mismatch
+        if not np.any(out):
+            continue
+        first[c], last[c] = float(t[np.argmax(out)]), float(t[len(out) - 1 - np.argmax(out[::-1])])
+        for ph in by_phase:
+            if np.any(out & (phases == ph)):
+                by_phase[ph].append(c)
+    if not first:
+        return Mismatch(None, None, None, (), by_phase, ())
+    t_start = min(first.values())
+    phase = str(phase_of(prep, np.array([t_start]))[0])
+    return Mismatch(phase, t_start, max(last.values()), tuple(sorted(first, key=first.get)), by_phase,
+                    _shapes(prep, pred))
+
+
+def _shapes(prep: Prepared, pred: dict[str, np.ndarray]) -> tuple[str, ...]:
+    """What the residual's form says (system CoM drift, velocity step, joint lag)."""
+    t, out = prep.t, []
+    g = fastsim.Geometry.from_problem(prep.problem)
+    m1, m4 = g.mass["L1"], g.mass["L4"]
+    coast = t > prep.release_time_s
+    tau = t[coast] - prep.release_time_s
+    for axis in ("x", "y"):
+        r1 = prep.observed[f"ab1_{axis}"] - pred[f"ab1_{axis}"]
+        r2 = prep.observed[f"ab2_{axis}"] - pred[f"ab2_{axis}"]
+        com = (m1 * r1 + m4 * r2) / (m1 + m4)
+        rel = r1 - r2
+        for what, r in (("system CoM", com), ("AB1 - AB2 separation", rel)):
+            ok = np.isfinite(r[coast])
+            if ok.sum() < 10:
+                continue
+            c2, c1, _ = np.polyfit(tau[ok], r[coast][ok], 2)
+            end = tau[ok][-1]
+            sig = prep.sigma[f"ab1_{axis}"] * 3 / math.sqrt(ok.sum()) * 10
+            quad, lin = abs(c2) * end**2, abs(c1) * end
+            if max(quad, lin) < sig:
+                continue
+            kind = "grows quadratically (a force)" if quad > lin else "grows linearly (a velocity step at release)"
+            out.append(f"{what} {axis}: the coast gap {kind}, {max(quad, lin) * 1000:.2f} mm by the end")
+    if prep.has_joint_channel:
+        before = (t > prep.toss_start_s) & (t <= prep.release_time_s)
+        r = (prep.observed[JOINT] - pred[JOINT])[before]
+        r = r[np.isfinite(r)]
+        if r.size and np.max(np.abs(r)) > 5 * prep.sigma[JOINT]:
+            out.append(f"q4 departs from its command before release by up to "
+                       f"{math.degrees(np.max(np.abs(r))):.2f} deg (the joint lags or slows)")
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------- search
+
+
+def rms(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, float]:
+    """RMS residual per channel [m or rad]."""
+    return {c: float(np.sqrt(np.nanmean((prep.observed[c] - pred[c]) ** 2))) for c in prep.channels}
+
+
+def candidates(prep: Prepared) -> list[Effect]:
+    """The library's effects that this recording can show (bounds set for its problem)."""
+    out = []
+    for e in LIBRARY:
+        if e.name == "coupling_compliance":
+            continue  # needs a flexible q6 in the fast predictor (not built yet)
+        if e.name == "servo_slowdown" and prep.joint_source == "q4" and not prep.has_joint_channel:
+            continue
+        out.append(e.bounded(prep.problem))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnosis:
+    """The answer: mismatch, named effects with intervals, RMS before/after, every criterion."""
+
+    prepared: Prepared
+    mismatch: Mismatch
+    nominal: Fit
+    singles: tuple[Fit, ...]
+    pairs: tuple[Fit, ...]
+    chosen: Fit
+    named: tuple[str, ...]
+    rms_before: dict[str, float]
+    rms_after: dict[str, float]
+    verdict: str
+    nominal_columns: dict[str, np.ndarray] = field(repr=False)
+    refit_columns: dict[str, np.ndarray] = field(repr=False)
+
+    def delta_bic(self, f: Fit) -> float:
+        return f.bic - self.nominal.bic
+
+    def to_json(self) -> dict:
+        eff = []
+        for label in self.named:
+            eff.append({"name": label.split("(")[0], "label": label, "params": self.chosen.values[label],
+                        "units": self.chosen.units[label],
+                        "ci95": {p: _interval(v) for p, v in self.chosen.ci95[label].items()},
+                        "delta_bic": self.delta_bic(self.chosen)})
+            if "(" in label:
+                eff[-1]["params"] = {"vehicle": label.split("(")[1].rstrip(")"), **eff[-1]["params"]}
+        p = self.prepared
+        return {
+            "recording": p.recording.label,
+            "problem": p.problem.name,
+            "mismatch": self.mismatch.to_json(),
+            "effects": eff,
+            "rms_before": self.rms_before,
+            "rms_after": self.rms_after,
+            "verdict": self.verdict,
+            "criterion": {"name": "BIC = chi2 (noise from the rest segment) + k ln N",
+                          "significant_if": f"delta_bic < -max({SIGNIFICANT_DBIC:g}, {SIGNIFICANT_PER_SAMPLE:g} N) "
+                                            f"and removes "
+                                            f"{SIGNIFICANT_FRACTION:.0%} of the nominal excess chi2",
+                          "candidates": {f.label: {"delta_bic": self.delta_bic(f), "chi2": f.chi2, "k": f.k}
+                                         for f in (self.nominal, *self.singles, *self.pairs)}},
+            "fits": {f.label: f.to_json() for f in (self.nominal, *self.singles, *self.pairs)},
+            "warnings": list(self.chosen.warnings),
+            "estimated": {"toss_start_s": p.toss_start_s, "release_time_s": p.release_time_s,
+                          "release_time_from": p.release_source, "joint_replayed_from": p.joint_source,
+                          "stack": dataclasses.asdict(p.stack), "noise": p.sigma,
+                          "rate_prior_deg_s": math.degrees(p.rate_prior_rad_s)},
+            "notes": list(p.notes),
+        }
+
+
+def significant(better: Fit, base: Fit) -> bool:
+    """`better` improves on `base` clearly: BIC lower by a margin and a share of base's excess misfit."""
+    excess = max(base.chi2 - base.n, 0.0)
+    margin = max(SIGNIFICANT_DBIC, SIGNIFICANT_PER_SAMPLE * base.n)
+    return better.bic - base.bic < -margin and base.chi2 - better.chi2 > SIGNIFICANT_FRACTION * excess
+
+
+def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
+    """Fit every candidate, search for a pair, and name what improves the fit clearly."""
+    prep = prepare(recording, problem)
+    nominal = fit(prep, Candidate(()))
+    pred0 = predict(prep, Scenario(), nominal.rate_offset_rad_s)
+    mismatch = locate(prep, pred0)
+    effects = candidates(prep)
+    singles = tuple(fit(prep, Candidate((e,))) for e in effects)
+    chosen, named, pairs = nominal, (), ()
+    best = min(singles, key=lambda f: f.bic)
+    if significant(best, nominal):
+        chosen = best
+        first = next(e for e in effects if e.label == best.label)
+        ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
+        shortlist = {f.label for f in ranked[:PAIR_SHORTLIST]}
+        others = [e for e in effects if e.label in shortlist and e.name != first.name]
+        pairs = tuple(fit(prep, Candidate((first, e))) for e in others)
+        best_pair = min(pairs, key=lambda f: f.bic) if pairs else None
+        if best_pair is not None and significant(best_pair, best):
+            chosen = best_pair
+        named = chosen.effects
+    cand = Candidate(tuple(e for lbl in chosen.effects for e in effects if e.label == lbl))
+    pred1 = predict(prep, cand.scenario(np.array(chosen.x[:-1])), chosen.rate_offset_rad_s)
+    return Diagnosis(prep, mismatch, nominal, singles, pairs, chosen, named, rms(prep, pred0),
+                     rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, named), pred0, pred1)
+
+
+def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, named: tuple[str, ...]) -> str:
+    if not named:
+        where = "" if mismatch.phase is None else f" (a small mismatch from the {mismatch.phase} at " \
+                                                  f"{mismatch.t_start:.2f} s is not explained clearly by any candidate)"
+        return f"Nothing significant: the nominal model explains the recording within its noise{where}."
+    parts = []
+    for label in named:
+        vals = ", ".join(f"{p} = {v:.4g} {chosen.units[label][p]}" for p, v in chosen.values[label].items())
+        parts.append(f"{label} ({vals})")
+    return (f"The recording shows {' and '.join(parts)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
+            f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"
+                                if mismatch.phase else "") + ".")

@@ -1,0 +1,92 @@
+"""What a diagnosis shows a person: a one-page terminal report and the figures.
+
+Figures: recording vs nominal vs refit for each pose channel (and q4), and the
+residuals before and after in noise units with the located window shaded.
+Degrees only here (labelled); the library works in SI and radians.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hopplan import plots
+from hopplan.diagnose import Diagnosis
+
+UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
+
+
+def _unit(channel: str) -> tuple[str, float]:
+    return UNITS["rad" if channel.endswith("theta") or channel == "q4" else "m"]
+
+
+def report(d: Diagnosis) -> str:
+    """The one-page text report."""
+    p, m = d.prepared, d.mismatch
+    lines = [f"diagnosis of {p.recording.label} ({p.problem.name})",
+             f"  toss starts {p.toss_start_s:.3f} s, release {p.release_time_s:.3f} s ({p.release_source}); "
+             f"joint replayed from {p.joint_source}",
+             "  noise (rest segment): " + ", ".join(
+                 f"{c} {p.sigma[c] * _unit(c)[1]:.3g} {_unit(c)[0]}" for c in p.channels)]
+    if m.phase is None:
+        lines.append("mismatch: none outside the noise band")
+    else:
+        lines.append(f"mismatch: from the {m.phase} at {m.t_start:.2f} s to {m.t_end:.2f} s in "
+                     f"{', '.join(m.channels)}")
+        lines += [f"  {s}" for s in m.shapes]
+    lines.append("candidates (delta BIC vs nominal; negative is better):")
+    for f in sorted((d.nominal, *d.singles, *d.pairs), key=lambda f: f.bic):
+        mark = "*" if f.label == d.chosen.label and d.named else " "
+        lines.append(f" {mark} {f.label:<38} {d.delta_bic(f):>14.1f}   chi2/N {f.chi2 / f.n:8.3f}")
+    if d.named:
+        lines.append("named effects (95 % intervals):")
+        for label in d.named:
+            for name, v in d.chosen.values[label].items():
+                lo, hi = d.chosen.ci95[label][name]
+                lines.append(f"  {label}.{name} = {v:.5g} [{lo:.5g}, {hi:.5g}] {d.chosen.units[label][name]}")
+    lines.append("RMS per channel, before -> after:")
+    for c in p.channels:
+        u, k = _unit(c)
+        lines.append(f"  {c:<10} {d.rms_before[c] * k:10.4g} -> {d.rms_after[c] * k:10.4g} {u}")
+    lines += [f"warning: {w}" for w in d.chosen.warnings]
+    lines += [f"note: {n}" for n in p.notes]
+    lines.append(f"verdict: {d.verdict}")
+    return "\n".join(lines)
+
+
+def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
+    """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
+    plt = plots._plt()
+    p = d.prepared
+    t = p.t
+    chans = p.channels
+    paths = [out / "trajectories.png", out / "residuals.png"]
+    fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
+    for ax, c in zip(axes, chans, strict=True):
+        u, k = _unit(c)
+        ax.plot(t, p.observed[c] * k, ".", ms=1.5, color="0.5", label="recording")
+        ax.plot(t, nominal[c] * k, "-", lw=1.0, color="tab:red", label="nominal model")
+        ax.plot(t, refit[c] * k, "--", lw=1.0, color="tab:blue", label=f"refit ({d.chosen.label})")
+        ax.set_ylabel(f"{c} [{u}]")
+        ax.axvline(p.release_time_s, color="k", lw=0.6, ls=":")
+    axes[0].legend(loc="best", fontsize=7)
+    axes[-1].set_xlabel("time t [s] (dotted: release)")
+    fig.suptitle(f"Recording vs nominal vs refit: {p.recording.label}", fontsize=10)
+    plots.save(fig, paths[0])
+
+    fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
+    for ax, c in zip(axes, chans, strict=True):
+        ax.plot(t, (p.observed[c] - nominal[c]) / p.sigma[c], lw=0.6, color="tab:red", label="before (nominal)")
+        ax.plot(t, (p.observed[c] - refit[c]) / p.sigma[c], lw=0.6, color="tab:blue", label="after (refit)")
+        if d.mismatch.phase is not None:
+            ax.axvspan(d.mismatch.t_start, d.mismatch.t_end, color="orange", alpha=0.15, label="located mismatch")
+        ax.axhline(3, color="0.6", lw=0.5, ls="--")
+        ax.axhline(-3, color="0.6", lw=0.5, ls="--")
+        ax.set_ylabel(f"{c} [noise sigma]")
+    axes[0].legend(loc="best", fontsize=7)
+    axes[-1].set_xlabel("time t [s]")
+    fig.suptitle(f"Residuals in noise units (dashed: +-3 sigma): {p.recording.label}", fontsize=10)
+    plots.save(fig, paths[1])
+    return paths

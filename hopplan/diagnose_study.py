@@ -1,0 +1,131 @@
+"""The blind study of the diagnosis: synthetic recordings with random concealed effects.
+
+`python -m hopplan.diagnose_study results/diagnose [--per-effect N] [--duration S] [--seed K]`
+writes confusion.csv (true effect vs named effect), params.csv (recovered parameters,
+their 95 % intervals, errors), and summary.md. The random draws (`draw`) are the same
+ones the tests use: each effect sized to be clearly present, random signs and seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from hopplan.effects import LIBRARY, NAMES, Effect
+from hopplan.problem import Problem, load_problem
+
+PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
+
+
+def _signed(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi))
+
+
+def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Effect, dict[str, float]]]:
+    """Random parameters of effect `name` (or [] for 'nominal'), clearly above the noise."""
+    if name == "nominal":
+        return []
+    if name == "mass_error":
+        vehicle = str(rng.choice(["AB1", "AB2"]))
+        e = next(x for x in LIBRARY if x.vehicle == vehicle).bounded(problem)
+        m = getattr(problem.links, "L1" if vehicle == "AB1" else "L4").mass_kg
+        return [(e, {"mass_kg": m * (1.0 + _signed(rng, 0.1, 0.3))})]
+    e = next(x for x in LIBRARY if x.name == name)
+    values = {
+        "table_tilt": lambda: {"ax": _signed(rng, 3e-4, 2e-3), "ay": _signed(rng, 3e-4, 2e-3)},
+        "drag": lambda: {"c": rng.uniform(0.02, 0.1)},
+        "release_impulse": lambda: {"jx": _signed(rng, 3e-3, 2e-2), "jy": _signed(rng, 3e-3, 2e-2)},
+        "release_delay": lambda: {"dt": rng.uniform(0.03, 0.15)},
+        "servo_slowdown": lambda: {"gain": rng.uniform(2.0, 8.0), "max_rate": rng.uniform(0.6, 1.2)},
+        "time_offset": lambda: {"dt": _signed(rng, 0.03, 0.1)},
+        "coupling_compliance": lambda: {"k": rng.uniform(20.0, 200.0), "c": rng.uniform(0.1, 1.0)},
+    }[name]()
+    return [(e, {k: float(v) for k, v in values.items()})]
+
+
+STUDIED = ("nominal", *(n for n in NAMES if n != "coupling_compliance"))
+
+
+def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None) -> dict:
+    """Synthesize one recording with effect `name`, diagnose it blind, score it."""
+    from hopplan.diagnose import diagnose
+    from hopplan.recording import read_recording, write_recording
+    from hopplan.synth import synthesize
+
+    problem = load_problem(PROBLEM)
+    rng = np.random.default_rng(seed)
+    effects = draw(name, rng, problem)
+    cols, meta = synthesize(problem, effects, seed, duration_s=duration_s)
+    path = (folder or Path("/tmp")) / f"study_{name}_{seed}.csv"
+    write_recording(path, cols, meta)
+    d = diagnose(read_recording(path), problem)
+    if folder is None:
+        path.unlink()
+    truth = effects[0] if effects else None
+    row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
+           "params": []}
+    if truth is not None and truth[0].label in d.chosen.values:
+        for p, v in truth[1].items():
+            est = d.chosen.values[truth[0].label][p]
+            lo, hi = d.chosen.ci95[truth[0].label][p]
+            row["params"].append({"param": f"{truth[0].label}.{p}", "true": v, "estimate": est, "lo": lo,
+                                  "hi": hi, "inside": bool(lo <= v <= hi)})
+    return row
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--per-effect", type=int, default=6)
+    ap.add_argument("--duration", type=float, default=10.0, help="run length after the rest segment [s]")
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args(argv)
+    jobs = [(name, a.seed + 100 * i + k, a.duration) for i, name in enumerate(STUDIED) for k in range(a.per_effect)]
+    with ProcessPoolExecutor(a.workers) as pool:
+        rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
+    a.out.mkdir(parents=True, exist_ok=True)
+    named = sorted({r["named"] for r in rows} | {"nothing"})
+    with (a.out / "confusion.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["true \\ named", *named])
+        for name in STUDIED:
+            w.writerow([name, *(sum(r["true"] == name and r["named"] == n for r in rows) for n in named)])
+    with (a.out / "params.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["true_effect", "seed", "named", "param", "true", "estimate", "ci95_lo", "ci95_hi",
+                    "rel_error", "inside_ci95"])
+        for r in rows:
+            for p in r["params"]:
+                w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
+                            f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
+                            p["inside"]])
+    right = sum(r["named"].split("+")[0] == (r["true"] if r["true"] != "nominal" else "nothing") for r in rows)
+    exact = sum(r["named"] == (r["true"] if r["true"] != "nominal" else "nothing") for r in rows)
+    params = [p for r in rows for p in r["params"]]
+    inside = sum(p["inside"] for p in params)
+    med = {}
+    for r in rows:
+        for p in r["params"]:
+            med.setdefault(p["param"].split(".")[0].split("(")[0] + "." + p["param"].split(".")[1], []).append(
+                abs(p["estimate"] - p["true"]) / abs(p["true"]))
+    lines = [f"# Diagnosis study: {len(rows)} synthetic recordings ({a.duration:g} s after a 1 s rest, "
+             f"nps_fss_s3, seeds from {a.seed})", "",
+             f"- first named effect right: {right}/{len(rows)}; "
+             f"exactly right (nothing more named): {exact}/{len(rows)}",
+             f"- true parameter inside its 95 % interval: {inside}/{len(params)}", "",
+             "| parameter | median relative error | max relative error |", "|---|---|---|"]
+    lines += [f"| {k} | {np.median(v):.2%} | {np.max(v):.2%} |" for k, v in sorted(med.items())]
+    lines += ["", "Confusion matrix: confusion.csv; every recovered parameter: params.csv.",
+              f"Regenerate: python -m hopplan.diagnose_study {a.out} --per-effect {a.per_effect} "
+              f"--duration {a.duration:g} --seed {a.seed}"]
+    (a.out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""Synthetic recordings: the simulator with concealed effects, measured like a testbed.
+
+The hop is flown with simulate.simulate (the problem's servo on the nominal
+command, or a slowed servo) with the effects' physics; the gripper is commanded
+open at the end of the command's toss segment. Before the toss the stack is held
+still for a rest segment. Then it is measured: motion capture with Gaussian noise
+(0.5 mm on positions, 0.003 rad on headings), the encoder quantised at the
+problem's resolution (0.088 deg), all on a 100 Hz clock. The header says only
+what a testbed would: problem, commanded angles, the commanded release time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hopplan.commands import make_command
+from hopplan.effects import Effect, SlowdownProfile, scenario_of
+from hopplan.problem import Problem
+from hopplan.simulate import simulate
+
+MOCAP_POSITION_NOISE_M = 0.5e-3
+MOCAP_ANGLE_NOISE_RAD = 0.003
+RATE_HZ = 100.0
+REST_S = 1.0
+POSITIONS = ("ab1_x", "ab1_y", "ab2_x", "ab2_y")
+HEADINGS = ("ab1_theta", "ab2_theta")
+
+
+def synthesize(
+    problem: Problem,
+    effects: list[tuple[Effect, dict[str, float]]],
+    seed: int,
+    *,
+    duration_s: float | None = None,
+    rest_s: float = REST_S,
+    position_noise_m: float = MOCAP_POSITION_NOISE_M,
+    angle_noise_rad: float = MOCAP_ANGLE_NOISE_RAD,
+) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """Recording columns (t, poses, q4, q4_cmd) and metadata of one synthetic run."""
+    d = problem.defaults.simulate
+    duration_s = duration_s or d.duration_s
+    command = make_command(problem, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
+                           math.radians(d.release_rate_deg_s))
+    scenario = scenario_of(effects)
+    flown = scenario.problem(problem)
+    t_rel = command.release_time_s
+    profile = None
+    if scenario.slowdown is not None:
+        profile = SlowdownProfile.make(scenario.slowdown, command.start_rad, command.release_rad,
+                                       command.rest_rad, t_rel)
+    dt = 1.0 / RATE_HZ
+    t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
+    # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.
+    t_joint = t_toss - scenario.joint_delay_s
+    times = np.unique(np.clip(np.concatenate([t_toss, t_joint]), 0.0, duration_s))
+    hop = simulate(flown, command, profile=profile, physics=scenario.physics, release_time_s=t_rel,
+                   times=times)
+    c = hop.columns
+
+    def at(name: str, tt: np.ndarray) -> np.ndarray:
+        return np.interp(np.clip(tt, 0.0, duration_s), c["t"], c[name])
+
+    n_rest = round(rest_s * RATE_HZ)
+    t = np.concatenate([np.arange(n_rest) * dt, rest_s + t_toss])
+    toss = np.concatenate([np.zeros(n_rest), t_toss])  # the toss clock (held at 0 while at rest)
+    joint = np.concatenate([np.full(n_rest, -1.0), t_joint])
+    rng = np.random.default_rng(seed)
+    cols: dict[str, np.ndarray] = {"t": t}
+    for name in POSITIONS:
+        cols[name] = at(name, toss) + rng.normal(0.0, position_noise_m, t.size)
+    for name in HEADINGS:
+        cols[name] = at(name, toss) + rng.normal(0.0, angle_noise_rad, t.size)
+    res = math.radians(problem.servo.encoder_resolution_deg)
+    cols["q4"] = np.round(at("q4", joint) / res) * res
+    cols["q4_cmd"] = np.array([command.at(x)[0] for x in joint])
+    meta = {
+        "problem": problem.name,
+        "start_angle_deg": f"{d.start_angle_deg:g}",
+        "release_angle_deg": f"{d.release_angle_deg:g}",
+        "release_time": f"{rest_s + t_rel:.3f}",
+        "source": f"hopplan synth (seed {seed})",
+    }
+    return cols, meta

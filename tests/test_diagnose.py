@@ -1,0 +1,100 @@
+"""hopplan diagnose: blind recovery of concealed effects, nothing invented, bad input refused."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hopplan import fastsim
+from hopplan.cli import build_app
+from hopplan.commands import make_command
+from hopplan.diagnose_study import run_one
+from hopplan.problem import load_problem
+from hopplan.recording import write_recording
+from hopplan.servo import make_servo
+from hopplan.simulate import Physics, Stack, simulate
+from hopplan.synth import synthesize
+
+PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
+runner = CliRunner()
+
+
+class _CommandProfile:
+    def __init__(self, command) -> None:
+        self.command = command
+
+    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
+        return a[:, 0], a[:, 1]
+
+
+def test_fast_predictor_matches_the_simulator() -> None:
+    p = load_problem(PROBLEM)
+    d = p.defaults.simulate
+    cmd = make_command(p, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
+                       math.radians(d.release_rate_deg_s))
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
+                   release_delay_s=0.05)
+    t = np.arange(0.0, 5.0, 0.01)
+    ref = simulate(p, cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
+                   release_time_s=cmd.release_time_s, times=t).columns
+    fast = fastsim.predict(p, stack, _CommandProfile(cmd), t, cmd.release_time_s, phys)
+    for c in fastsim.POSE_COLUMNS:
+        assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
+
+
+CASES = [("table_tilt", 11), ("drag", 12), ("release_impulse", 13), ("release_delay", 14),
+         ("mass_error", 15), ("servo_slowdown", 16), ("time_offset", 17)]
+
+
+@pytest.mark.parametrize(("name", "seed"), CASES)
+def test_blind_recovery(name: str, seed: int) -> None:
+    row = run_one(name, seed, 6.0)
+    assert row["named"].split("+")[0] == name, row
+    assert row["params"], row
+    for p in row["params"]:
+        assert p["inside"], p
+
+
+def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [], 21, duration_s=6.0)
+    rec = tmp_path / "nominal.csv"
+    write_recording(rec, cols, meta)
+    out, js = tmp_path / "out", tmp_path / "d.json"
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--out", str(out),
+                                    "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(js.read_text())
+    assert d["effects"] == []
+    assert "Nothing significant" in d["verdict"]
+    assert set(d["rms_before"]) >= set(fastsim.POSE_COLUMNS)
+    assert (out / "trajectories.png").stat().st_size > 0 and (out / "residuals.png").stat().st_size > 0
+    assert "verdict:" in r.output
+
+
+def _write(path: Path, header: str, rows: list[str]) -> Path:
+    meta = "# hopplan-recording: 1\n# problem: nps_fss_s3\n# start_angle_deg: 90\n# release_angle_deg: 45\n"
+    path.write_text(meta + header + "\n" + "\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize(("header", "rows", "words"), [
+    ("t,ab1_x,ab1_y,ab2_x,ab2_y,ab2_theta,q4", ["0,0,0,0.27,0.49,1.57,1.57"] * 3, ["missing column", "ab1_theta"]),
+    ("t,ab1_x,ab1_y,ab1_theta,ab2_x,ab2_y,ab2_theta",
+     ["0,0,0,0,0.27,0.49,1.57", "0.01,0,0,0,0.27,0.49,1.57", "0.01,0,0,0,0.27,0.49,1.57"], ["row 8", "increase"]),
+])
+def test_bad_recording_exit_2(tmp_path: Path, header: str, rows: list[str], words: list[str]) -> None:
+    rec = _write(tmp_path / "bad.csv", header, rows)
+    js = tmp_path / "d.json"
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--json", str(js)])
+    assert r.exit_code == 2, r.output
+    for w in words:
+        assert w in r.output
+    assert not js.exists()
