@@ -27,7 +27,7 @@ import numpy as np
 
 from hopplan.errors import HopplanError
 from hopplan.problem import Problem
-from hopplan.release_map import release_map
+from hopplan.release_map import turn_table
 from hopplan.symbolic import cached_toss_maps
 
 # Objective: among the plans that meet the target, prefer, in this order,
@@ -45,6 +45,7 @@ W_EFFORT = 1.0  # [1 / (N^2 m^2 s)]
 W_TIME = 0.05  # [1 / s]
 
 MIN_TOSS_TIME_S = 0.02
+TURN_PAD_RAD = math.radians(10.0)
 LIMIT_MARGIN_RAD = 1e-6  # kept from the joint limits, above IPOPT's constraint tolerance
 MAX_TOSS_TIME_S = 30.0
 IPOPT_OPTIONS = {
@@ -155,8 +156,9 @@ class TossProblem:
         accel = F[1, :]
 
         # Objective (see W_SPIN, W_EFFORT).
-        rm = release_map(problem)
-        self.turn = ca.interpolant("turn", "bspline", [rm.q], rm.turn)
+        # Theta on a grid a little wider than the joint limits: iterates may step past a limit.
+        grid, turn = turn_table(problem, TURN_PAD_RAD)
+        self.turn = ca.interpolant("turn", "bspline", [grid], turn)
         self.theta0 = math.radians(problem.initial_pose.theta_deg)
         theta1 = self.theta0 + self.turn(q[N]) - self.turn(q[0])  # AB1 body angle at release
         v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], theta1)
@@ -181,7 +183,7 @@ class TossProblem:
         if free_start:
             opti.subject_to(opti.bounded(q4j.lower, start, q4j.upper))
         rate_cap = min(c.max_velocity_rad_s, s.no_load_speed_rad_s)
-        opti.subject_to(opti.bounded(0, sign * qd, rate_cap))  # toward release, command/no-load
+        opti.subject_to(opti.bounded(0, sign * qd[1:], rate_cap))  # toward release, command/no-load
         opti.subject_to(opti.bounded(-c.max_acceleration_rad_s2, accel, c.max_acceleration_rad_s2))
         jerk = accel[1:] - accel[:-1]  # command jerk limit over each interval
         opti.subject_to(jerk <= c.max_jerk_rad_s3 * h)

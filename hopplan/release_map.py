@@ -47,15 +47,26 @@ class ReleaseMap:
     upper: float
 
 
+def turn_table(problem: Problem, pad_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """q4 grid over the joint limits (widened by `pad_rad` each side) and AB1's body turn
+    Theta on it [rad]: the zero-momentum spin per q4 rate, integrated (Simpson) from the
+    grid's first angle. Only differences of Theta mean anything."""
+    maps = cached_toss_maps(problem)
+    q4 = problem.joints.q4
+    lo, hi = q4.lower - pad_rad, q4.upper + pad_rad
+    q = np.linspace(lo, hi, round((hi - lo) / GRID_STEP_RAD) + 1)
+    spin = np.asarray(maps.root_rate.map(len(q))(q, np.ones(len(q))))[2]
+    return q, cumulative_simpson(spin, x=q, initial=0.0)
+
+
 def _build(problem: Problem) -> ReleaseMap:
     maps = cached_toss_maps(problem)
     q4 = problem.joints.q4
-    n = round((q4.upper - q4.lower) / GRID_STEP_RAD) + 1
-    q = np.linspace(q4.lower, q4.upper, n)
+    q, turn = turn_table(problem)
+    n = len(q)
     ones, zeros = np.ones(n), np.zeros(n)
     v_ab1, spin, _, _ = maps.launch.map(n)(q, ones, zeros)
     spin = np.asarray(spin).ravel()
-    turn = cumulative_simpson(spin, x=q, initial=0.0)
     inertia = np.asarray(maps.inverse.map(n)(q, zeros, ones)).ravel()
     c = problem.command
     caps = {COMMAND_VELOCITY: c.max_velocity_rad_s, NO_LOAD_SPEED: problem.servo.no_load_speed_rad_s}
