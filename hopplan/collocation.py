@@ -89,6 +89,7 @@ class Solution:
     spin_ab2_rad_s: float
     spin_cost: float
     effort_cost: float
+    time_cost: float
     iterations: int
     return_status: str
     solve_time_s: float
@@ -163,8 +164,8 @@ class TossProblem:
         theta1 = self.theta0 + self.turn(q[N]) - self.turn(q[0])  # AB1 body angle at release
         v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], theta1)
         effort = h / 2 * ca.sum2(U[:, :-1] ** 2 + U[:, 1:] ** 2)
-        self.spin_cost, self.effort_cost = W_SPIN * spin1**2, W_EFFORT * effort + W_TIME * T
-        opti.minimize(self.spin_cost + self.effort_cost)
+        self.spin_cost, self.effort_cost, self.time_cost = W_SPIN * spin1**2, W_EFFORT * effort, W_TIME * T
+        opti.minimize(self.spin_cost + self.effort_cost + self.time_cost)
         self.launch = (v1, spin1, v2, spin2)
         self.accel = accel
 
@@ -242,6 +243,7 @@ class TossProblem:
             v_ab1=np.atleast_1d(v1), spin_ab1_rad_s=float(spin1),
             v_ab2=np.atleast_1d(v2), spin_ab2_rad_s=float(spin2),
             spin_cost=float(sol.value(self.spin_cost)), effort_cost=float(sol.value(self.effort_cost)),
+            time_cost=float(sol.value(self.time_cost)),
             iterations=int(stats["iter_count"]), return_status=str(stats["return_status"]),
             solve_time_s=elapsed,
         )

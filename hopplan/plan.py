@@ -230,6 +230,7 @@ class Plan:
                 "release_rate_deg_s": math.degrees(sol.release_rate_rad_s),
                 "spin_cost": sol.spin_cost,
                 "effort_cost": sol.effort_cost,
+                "time_cost": sol.time_cost,
             },
             "solver": {
                 "method": "direct collocation (trapezoidal), CasADi Opti + IPOPT",

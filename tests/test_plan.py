@@ -122,9 +122,23 @@ def test_warm_started_neighbour_plan_verifies(ames):
     assert warm.target == target
 
 
+def test_correction_loop_meets_a_tight_tolerance(nps):
+    """With a tolerance far below the servo's lag, the aim is corrected from the measured miss."""
+    tight = nps.model_copy(update={"defaults": nps.defaults.model_copy(update={
+        "plan": nps.defaults.plan.model_copy(update={"speed_tolerance_frac": 0.001,
+                                                     "direction_tolerance_deg": 0.02})})})
+    target = P.Target.from_degrees(67, 0.05)
+    loose = P.plan(nps, target, start_rad=rad(90))
+    result = P.plan(tight, target, start_rad=rad(90))
+    speed_err, dir_err = result.errors
+    assert abs(speed_err) <= 0.001 and abs(dir_err) <= 0.02
+    assert abs(loose.errors[0]) > 0.001  # the first aim alone misses the tight tolerance
+    assert result.verifications >= 2 and np.hypot(*result.correction) > 0
+
+
 def test_cli_writes_the_plan_files(tmp_path):
     out = tmp_path / "plan"
-    result = run("plan", NPS, "--direction", 67, "--speed", 0.03, "--start-angle", 90, "--out", out)
+    result = run("plan", NPS, "--direction", 67, "--speed", 0.03, "--start-angle", 90, "--out", out, "--animate")
     assert result.exit_code == 0, result.output
     assert "verified" in result.stdout
     j = json.loads((out / "plan.json").read_text())
@@ -135,7 +149,7 @@ def test_cli_writes_the_plan_files(tmp_path):
     assert j["start_angle_deg"] == pytest.approx(90.0)
     assert abs(j["errors"]["speed_frac"]) <= 0.03 and abs(j["errors"]["direction_deg"]) <= 1.5
     assert j["limits"]["command_jerk_deg_s3"]["used_frac"] <= 1 + 1e-5
-    for name in ("commands.csv", "trajectory.csv", "summary.json", "ghost.png", "joint.png", "plan.json"):
+    for name in ("commands.csv", "trajectory.csv", "summary.json", "ghost.png", "joint.png", "hop.gif", "plan.json"):
         assert (out / name).stat().st_size > 0
     assert not list(out.glob(".*part*"))
 
