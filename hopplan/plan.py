@@ -18,13 +18,14 @@ import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from ruckig import Trajectory
 
 from hopplan import release_map as rmap
 from hopplan.collocation import W_SPIN, CollocationError, Guess, Solution, toss_problem
 from hopplan.commands import JointCommand, make_command
 from hopplan.errors import InputError, UnreachableError, VerificationError
 from hopplan.problem import Problem
-from hopplan.servo import ServoModel, make_servo, torque_limits
+from hopplan.servo import ServoModel, make_servo
 from hopplan.simulate import Launch, Release, launch
 from hopplan.symbolic import cached_toss_maps
 from hopplan.toss_limits import (
@@ -35,6 +36,7 @@ from hopplan.toss_limits import (
     RUN_UP,
     TORQUE_SPEED,
     rate_within,
+    torque_use,
 )
 
 TORQUE_SAMPLES = 200  # points along a toss where the torque-speed curve is checked
@@ -65,22 +67,17 @@ class FastestToss:
         return d
 
 
-def toss_torque_margin(problem: Problem, command_toss, direction: float) -> float:
+def toss_torque_margin(problem: Problem, toss: Trajectory) -> float:
     """Largest |torque| / torque-speed limit over a toss segment (1 = on the curve).
 
     The torque is what following the segment exactly takes at zero momentum
     (`TossMaps.inverse`), sampled at TORQUE_SAMPLES points.
     """
     maps = cached_toss_maps(problem)
-    t = np.linspace(0.0, command_toss.duration, TORQUE_SAMPLES)
-    pva = np.array([[x[0] for x in command_toss.at_time(ti)] for ti in t])
+    t = np.linspace(0.0, toss.duration, TORQUE_SAMPLES)
+    pva = np.array([[x[0] for x in toss.at_time(ti)] for ti in t])
     tau = np.asarray(maps.inverse.map(len(t))(pva[:, 0], pva[:, 1], pva[:, 2])).ravel()
-    worst = 0.0
-    for rate, torque in zip(pva[:, 1], tau, strict=True):
-        lo, hi = torque_limits(problem.servo, rate)
-        bound = hi if torque >= 0 else -lo
-        worst = max(worst, abs(torque) / bound if bound > 0 else math.inf)
-    return worst
+    return torque_use(problem.servo, pva[:, 1], tau)
 
 
 def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> FastestToss:
@@ -115,7 +112,7 @@ def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> Fast
 
     def margin(r: float) -> tuple[float, object]:
         cmd = make_command(problem, start_rad, release_rad, sign * r)
-        return toss_torque_margin(problem, cmd.toss, sign), cmd
+        return toss_torque_margin(problem, cmd.toss), cmd
 
     worst, cmd = margin(rate)
     if worst > 1.0:
@@ -483,13 +480,11 @@ def _binding(problem: Problem, sol: Solution) -> str:
     c, s, q4 = problem.command, problem.servo, problem.joints.q4
     rate = abs(sol.release_rate_rad_s)
     beyond = q4.upper - sol.release_rad if sol.sign > 0 else sol.release_rad - q4.lower
-    torque = max(abs(tau) / max(hi if tau >= 0 else -lo, 1e-12)
-                 for tau, (lo, hi) in zip(sol.tau, (torque_limits(s, w) for w in sol.q4dot), strict=True))
     used = {
         COMMAND_VELOCITY: np.max(np.abs(sol.q4dot)) / c.max_velocity_rad_s,
         NO_LOAD_SPEED: np.max(np.abs(sol.q4dot)) / s.no_load_speed_rad_s,
         RUN_UP: np.max(np.abs(sol.q4ddot)) / c.max_acceleration_rad_s2,
         BRAKE: rate / max(rate_within(max(beyond, 0.0), c.max_acceleration_rad_s2, c.max_jerk_rad_s3), 1e-12),
-        TORQUE_SPEED: torque,
+        TORQUE_SPEED: torque_use(s, sol.q4dot, sol.tau),
     }
     return max(used, key=used.get)

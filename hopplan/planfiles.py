@@ -17,20 +17,10 @@ from hopplan.commands import write_commands_csv
 from hopplan.hopfiles import write_hop
 from hopplan.output import write_json
 from hopplan.plan import Plan
-from hopplan.servo import torque_limits
 from hopplan.simulate import Hop, simulate
+from hopplan.toss_limits import torque_use
 
 JOINT_PLOT_AFTER_BRAKE_S = 0.5  # the joint figure shows the toss, the brake and this much more
-
-
-def _torque_frac(spec, rate: np.ndarray, tau: np.ndarray) -> float:
-    """Largest |torque| as a fraction of the torque-speed limit at its rate."""
-    worst = 0.0
-    for w, t in zip(rate, tau, strict=True):
-        lo, hi = torque_limits(spec, float(w))
-        bound = hi if t >= 0 else -lo
-        worst = max(worst, abs(t) / bound if bound > 0 else (0.0 if t == 0 else math.inf))
-    return worst
 
 
 def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
@@ -72,8 +62,8 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
         "servo_torque_speed": {
             "stall_torque_n_m": s.stall_torque_n_m,
             "planned_peak_n_m": peak(sol.tau), "simulated_peak_n_m": peak(cols["tau4"]),
-            "planned_used_frac": _torque_frac(s, sol.q4dot, sol.tau),
-            "simulated_used_frac": _torque_frac(s, cols["q4dot"], cols["tau4"]),
+            "planned_used_frac": torque_use(s, sol.q4dot, sol.tau),
+            "simulated_used_frac": torque_use(s, cols["q4dot"], cols["tau4"]),
         },
     }
 

@@ -10,6 +10,9 @@ import math
 
 import numpy as np
 
+from hopplan.problem import Servo
+from hopplan.servo import torque_limits
+
 COMMAND_VELOCITY = "command max_velocity_rad_s"
 NO_LOAD_SPEED = "servo no_load_speed_rad_s"
 RUN_UP = "run-up distance |release - start| under command max_acceleration_rad_s2 / max_jerk_rad_s3"
@@ -39,3 +42,13 @@ def rate_within(distance_rad, accel: float, jerk: float):
     saturated = 0.5 * (-corner + np.sqrt(corner**2 + 8.0 * accel * d))
     rate = np.where(d <= distance_to_reach(corner, accel, jerk), jerk_only, saturated)
     return float(rate) if rate.ndim == 0 else rate
+
+
+def torque_use(spec: Servo, rates_rad_s, torques_n_m) -> float:
+    """Largest |torque| as a fraction of the torque-speed curve at its rate (1 = on the curve)."""
+    worst = 0.0
+    for rate, tau in zip(np.ravel(rates_rad_s), np.ravel(torques_n_m), strict=True):
+        lo, hi = torque_limits(spec, float(rate))
+        bound = hi if tau >= 0 else -lo
+        worst = max(worst, abs(tau) / bound if bound > 0 else (0.0 if tau == 0 else math.inf))
+    return worst
