@@ -179,9 +179,13 @@ def test_unreachable_closest_launch_is_reachable(nps):
     assert near.to_json()["status"] == "ok"
 
 
-def test_bad_speed_is_exit_2(tmp_path):
-    result = run("plan", NPS, "--direction", 30, "--speed", -0.1, "--out", tmp_path / "plan")
-    assert result.exit_code == 2 and "--speed" in result.stderr
+@pytest.mark.parametrize(("args", "says"), [
+    (("--speed", -0.1), "--speed -0.1 m/s: the launch speed must be above 0"),
+    (("--speed", 0.02, "--start-angle", 100), "--start-angle 100 deg is outside the q4 joint limits"),
+])
+def test_bad_option_is_exit_2(tmp_path, args, says):
+    result = run("plan", NPS, "--direction", 30, *args, "--out", tmp_path / "plan")
+    assert result.exit_code == 2 and says in result.stderr
     assert not (tmp_path / "plan").exists()
 
 
