@@ -36,7 +36,8 @@ CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
 Mode = Literal["servo", "max"]
 MODES: tuple[str, ...] = ("servo", "max")
 
-# Row columns. `release_rate_deg_s` is the joint rate the simulated q4 has at release,
+# Row columns. `ab1_release_heading_deg` is AB1's body heading when it leaves (the stack turns
+# during the toss, from `stack_heading_deg`); `release_rate_deg_s` is the joint rate the simulated q4 has at release,
 # `command_rate_deg_s` the rate its command asked for there (both signed: + where the toss
 # increases q4); `binding_limit` is the servo limit that sets a `max` mode toss (empty in
 # `servo` mode); `status` is `ok` or the reason the pair could not be flown.
@@ -44,7 +45,7 @@ COLUMNS = (
     "start_angle_deg", "release_angle_deg", "stack_heading_deg", "release_rate_deg_s", "toss_time_s",
     "ab1_vx", "ab1_vy", "ab1_speed", "ab1_direction_deg", "ab1_spin_deg_s",
     "ab2_vx", "ab2_vy", "ab2_speed", "ab2_direction_deg", "ab2_spin_deg_s",
-    "relative_speed", "command_rate_deg_s", "binding_limit", "status",
+    "relative_speed", "ab1_release_heading_deg", "command_rate_deg_s", "binding_limit", "status",
 )
 UNITS = "angles in deg, rates in deg/s, velocities and speeds in m/s in the table frame, times in s."
 
@@ -96,6 +97,7 @@ class SweepRow:
             row[f"{name}_direction_deg"] = math.degrees(vehicle.direction_rad)
             row[f"{name}_spin_deg_s"] = math.degrees(vehicle.spin_rad_s)
         row["relative_speed"] = math.dist(r.ab1.velocity_m_s, r.ab2.velocity_m_s)
+        row["ab1_release_heading_deg"] = math.degrees(r.ab1_pose[2])
         if self.command_rate_rad_s is not None:
             row["command_rate_deg_s"] = math.degrees(self.command_rate_rad_s)
         return row

@@ -6,6 +6,7 @@ import csv
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -88,6 +89,23 @@ def test_rows_conserve_linear_momentum(nps, serial_rows):
         assert c["ab1_speed"] > 0.005
 
 
+def test_rows_match_the_zero_momentum_launch_map(nps, serial_rows):
+    """Independent of the simulator: at zero momentum the launch is a map of q4, its rate and
+    AB1's heading at release (hopplan.symbolic, CasADi), which each flown row must agree with."""
+    from hopplan.symbolic import cached_toss_maps
+
+    maps = cached_toss_maps(nps)
+    for row in (r for r in serial_rows if r.ok):
+        c = row.columns()
+        out = maps.launch(row.release.angle_rad, row.release.rate_rad_s, rad(c["ab1_release_heading_deg"]))
+        v1, w1, v2, w2 = (np.asarray(x).ravel() for x in out)
+        assert [c["ab1_vx"], c["ab1_vy"]] == pytest.approx(v1, rel=1e-6, abs=1e-9)
+        assert [c["ab2_vx"], c["ab2_vy"]] == pytest.approx(v2, rel=1e-6, abs=1e-9)
+        assert c["ab1_spin_deg_s"] == pytest.approx(math.degrees(w1[0]), rel=1e-6)
+        assert c["ab2_spin_deg_s"] == pytest.approx(math.degrees(w2[0]), rel=1e-6)
+        assert c["release_angle_deg"] == pytest.approx(math.degrees(row.release.angle_rad), abs=1e-6)
+
+
 def test_max_mode_is_the_fastest_toss_and_scales_the_servo_launch(nps):
     """A pair fixes the release configuration, so the launch velocity is its map times the joint
     rate: the fastest toss leaves in the same direction, faster in the ratio of the rates."""
@@ -119,8 +137,6 @@ def test_pairs_that_cannot_be_flown_are_rows_with_their_reason(serial_rows, poin
 
 
 def test_a_simulation_that_fails_is_a_row_and_the_sweep_goes_on(nps, monkeypatch):
-    import numpy as np
-
     from hopplan.simulate import SimulationError
 
     def flaky(problem, command, **kw):
