@@ -28,9 +28,10 @@ def _by_start(rows: Sequence[SweepRow]) -> dict[float, list[SweepRow]]:
 
 
 def _no_rows_note(ax, rows: Sequence[SweepRow]) -> None:
+    """Say so on the figure where no pair could be flown (the table has the reasons)."""
     if not any(row.ok for row in rows):
-        ax.text(0.5, 0.5, "no pair of this sweep could be flown", ha="center", va="center",
-                transform=ax.transAxes)
+        ax.text(0.5, 0.5, "no pair of this sweep could be flown (see the table's status)", ha="center",
+                va="center", transform=ax.transAxes)
 
 
 def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
@@ -57,7 +58,8 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.set_ylabel("launch speed [m/s]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="best")
     plots.save(fig, path)
 
 

@@ -271,6 +271,18 @@ def test_cli_sweep_writes_tables_and_figures(tmp_path):
     assert [r["status"] == "ok" for r in rows] == [True, True, False]
 
 
+def test_cli_sweep_where_no_pair_flies_still_writes_its_table(tmp_path):
+    result = CliRunner().invoke(build_app(), ["sweep", str(NPS), "--start-angle", "90",
+                                              "--release-angles", "100,90", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "2 of 2 rows could not be flown" in result.output
+    with (tmp_path / "sweep.csv").open() as f:
+        assert [r["status"] for r in csv.DictReader(f)] == [
+            f"release angle 100 deg is outside the q4 joint limits [-120, 90] deg of {NPS}",
+            "start and release angle are the same: there is no toss"]
+    assert (tmp_path / "launch_direction.png").stat().st_size > 500
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--start-angle", "90", "--start-angles", "90,80"], "give --start-angle or --start-angles, not both"),
     (["--release-range", "60:30"], "--release-range: '60:30' is not FROM:TO:STEP"),
