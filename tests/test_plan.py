@@ -122,6 +122,18 @@ def test_warm_started_neighbour_plan_verifies(ames):
     assert warm.target == target
 
 
+@pytest.mark.parametrize("start", [90, None])
+def test_planned_launch_is_the_simulated_one_with_an_ideal_servo(nps, start):
+    """The collocation's launch equals the simulator's when the joint follows the command exactly."""
+    result = P.plan(nps, P.Target.from_degrees(67, 0.03), start_rad=None if start is None else rad(start),
+                    servo=make_servo(nps, "ideal"))
+    assert result.verifications == 1
+    np.testing.assert_allclose(result.release.ab1.velocity_m_s, result.solution.v_ab1, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(result.release.ab2.velocity_m_s, result.solution.v_ab2, rtol=0, atol=1e-7)
+    assert result.release.ab1.spin_rad_s == pytest.approx(result.solution.spin_ab1_rad_s, abs=1e-6)
+    assert abs(result.errors[0]) < 1e-5 and abs(result.errors[1]) < 1e-4
+
+
 def test_correction_loop_meets_a_tight_tolerance(nps):
     """With a tolerance far below the servo's lag, the aim is corrected from the measured miss."""
     tight = nps.model_copy(update={"defaults": nps.defaults.model_copy(update={
