@@ -272,7 +272,7 @@ def _seeds(problem: Problem, target: Target, start_rad: float | None) -> list[tu
     reachable launch velocity and the limit that binds there.
     """
     rm = rmap.release_map(problem)
-    cands = rmap.candidates(rm, start_rad)
+    cands = rmap.cached_candidates(problem, start_rad)
     tv = target.velocity
     # Signed direction miss of every pair; the target direction is met exactly between two
     # neighbouring release angles where it changes sign (the map is continuous in q4).

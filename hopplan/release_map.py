@@ -132,6 +132,16 @@ def candidates(rm: ReleaseMap, start_rad: float | None) -> Candidates:
     return Candidates(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, names[which])
 
 
+@functools.lru_cache(maxsize=32)
+def _cached_candidates(problem_json: str, start_rad: float | None) -> Candidates:
+    return candidates(_cached(problem_json), start_rad)
+
+
+def cached_candidates(problem: Problem, start_rad: float | None) -> Candidates:
+    """`candidates(release_map(problem), start_rad)`, built once per problem and start."""
+    return _cached_candidates(problem.model_dump_json(), start_rad)
+
+
 def closest(cands: Candidates, target: np.ndarray) -> tuple[int, np.ndarray]:
     """Index of the pair whose reachable segment comes closest to `target`, and that point."""
     along = np.clip(cands.unit @ target, 0.0, cands.max_speed)
