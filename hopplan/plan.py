@@ -87,7 +87,9 @@ def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> Fast
     speed, the rate the command's acceleration and jerk limits reach over the run-up,
     and the rate that can still brake to rest inside the q4 joint limits. Where the
     torque to follow that toss leaves the torque-speed curve, the rate is lowered
-    (bisection) until it fits.
+    (bisection) until Ruckig's time-optimal toss fits; that is a toss the servo can fly,
+    not always the fastest one (a gentler profile at the command's own limits could go
+    faster), so under TORQUE_SPEED the rate is a lower bound.
     """
     problem.check_q4(start_rad, "start angle")
     problem.check_q4(release_rad, "release angle")

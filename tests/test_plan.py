@@ -16,7 +16,15 @@ from hopplan.errors import UnreachableError, VerificationError
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo, torque_limits
 from hopplan.simulate import launch, simulate
-from hopplan.toss_limits import BRAKE, COMMAND_VELOCITY, DIRECTION, RUN_UP, distance_to_reach, rate_within
+from hopplan.toss_limits import (
+    BRAKE,
+    COMMAND_VELOCITY,
+    DIRECTION,
+    RUN_UP,
+    TORQUE_SPEED,
+    distance_to_reach,
+    rate_within,
+)
 
 from .conftest import AMES, NPS
 
@@ -241,6 +249,15 @@ def test_fastest_toss_brake_bound(ames):
     cmd = make_command(ames, rad(0), rad(85), ft.release_rate_rad_s)
     assert cmd.rest_rad == pytest.approx(ames.joints.q4.upper, abs=1e-6)
     assert 0 < ft.peak_torque_frac < 1
+
+
+def test_fastest_toss_torque_bound(nps):
+    """A servo too weak for the command's acceleration: the rate comes down until the torque fits."""
+    weak = nps.model_copy(update={"servo": nps.servo.model_copy(update={"stall_torque_n_m": 0.3})})
+    ft = P.fastest_toss(weak, rad(90), rad(0))
+    assert ft.binding == TORQUE_SPEED
+    assert 0.99 < ft.peak_torque_frac <= 1.0
+    assert abs(ft.release_rate_rad_s) < P.fastest_toss(nps, rad(90), rad(0)).release_rate_rad_s * -1
 
 
 def test_rate_within_inverts_distance_to_reach():
