@@ -1,6 +1,7 @@
 """Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
 
-python bench/bench_diagnose.py  -> prints the wall time of prepare + all fits + pair search.
+python bench/bench_diagnose.py  -> prints the wall and CPU time of prepare + all fits + pair search
+(CPU time too, because other work on a shared machine stretches the wall time).
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ def main() -> None:
             path = Path(tmp) / "run.csv"
             write_recording(path, cols, meta)
             rec = read_recording(path)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             d = diagnose(rec, problem)
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         n_fits = 1 + len(d.singles) + len(d.pairs)
-        print(f"{name:<16} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s "
+        print(f"{name:<16} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
               f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'})")
 
 

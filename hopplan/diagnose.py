@@ -25,6 +25,7 @@ servo meets; servo_slowdown replaces that with its own joint motion.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -76,6 +77,19 @@ class Prepared:
     release_angle_rad: float
     rate_prior_rad_s: float
     notes: tuple[str, ...] = ()
+    geometries: dict = field(default_factory=dict, repr=False)  # masses -> fastsim.Geometry
+
+    @functools.cached_property
+    def replay(self) -> Replay:
+        """The joint on the toss clock (t = 0: toss start on the joint clock)."""
+        return self.joint.shifted(self.toss_start_s)
+
+    @functools.cached_property
+    def command_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The command (or, without one, the replayed joint) on a 2.5 ms toss-clock grid: t, q, qd."""
+        src = self.command if self.command is not None else self.joint
+        t = np.arange(0.0, self.t[-1] - self.toss_start_s + 0.01, 0.0025)
+        return (t, *src.values(t + self.toss_start_s))
 
     @property
     def channels(self) -> tuple[str, ...]:
@@ -260,22 +274,26 @@ def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
     problem = scenario.problem(prep.problem)
     origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
     slowdown = _slowdown(prep, scenario) if scenario.slowdown is not None else None
-    profile = prep.joint.shifted(prep.toss_start_s)  # q4 at toss time tau: the joint column at tau + t0
+    profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
     out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
-                          scenario.physics, rate_offset_rad_s=rate_offset_rad_s)
+                          scenario.physics, rate_offset_rad_s=rate_offset_rad_s,
+                          geometry=_geometry(prep, problem, scenario.masses_kg))
     if prep.has_joint_channel:
         out[JOINT] = _joint_prediction(prep, slowdown, t)
     return out
 
 
+def _geometry(prep: Prepared, problem: Problem, masses: tuple) -> fastsim.Geometry:
+    """One Geometry (and so one shape cache) per set of masses."""
+    if masses not in prep.geometries:
+        prep.geometries[masses] = fastsim.Geometry.from_problem(problem)
+    return prep.geometries[masses]
+
+
 def _slowdown(prep: Prepared, scenario: Scenario) -> SlowdownProfile:
-    cmd = prep.command if prep.command is not None else prep.joint
-    start = float(cmd.values(np.array([prep.toss_start_s]))[0][0])
-    rest = float(cmd.values(np.array([prep.t[-1]]))[0][0])
-    return SlowdownProfile.make(scenario.slowdown, start, prep.release_angle_rad, rest,
-                                prep.release_time_s - prep.toss_start_s)
+    return SlowdownProfile(scenario.slowdown, prep.release_angle_rad, *prep.command_grid)
 
 
 def _joint_prediction(prep: Prepared, slowdown: SlowdownProfile | None, t: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ to `LIBRARY`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,9 +28,9 @@ from hopplan.simulate import Physics
 class Slowdown:
     """servo_slowdown: a saturated position loop aiming at the release angle.
 
-    Before release the joint rate is w = max_rate * tanh(gain * (release - q) / max_rate): it
-    runs at up to max_rate and slows exponentially, at `gain`, as it nears the release
-    angle. After release the loop holds the joint where it was released.
+    The joint follows its command until the loop's rate w = max_rate * tanh(gain * (release - q)
+    / max_rate) falls below the command's; from then on it slows exponentially, at `gain`,
+    toward the release angle (before and after release).
     """
 
     gain_per_s: float
@@ -200,40 +201,44 @@ def _approach(e0: float, tau: np.ndarray, gain: float, rate: float) -> np.ndarra
 
 @dataclass(frozen=True, eq=False)
 class SlowdownProfile:
-    """The joint motion of a Slowdown servo (a Profile for simulate; vectorised `values`)."""
+    """The joint motion of a Slowdown servo (a Profile for simulate; vectorised `values`).
+
+    The joint tracks its command (t, q, qd samples on the toss clock) until the loop's rate
+    toward the release angle, max_rate tanh(gain e / max_rate), falls below the command's
+    rate; from then on the loop has it (closed form), so the rate stays continuous.
+    """
 
     slow: Slowdown
-    start_rad: float
     release_rad: float
-    rest_rad: float
-    release_time_s: float
-    q_release: float
+    command_t: np.ndarray
+    command_q: np.ndarray
+    command_qd: np.ndarray
 
-    @classmethod
-    def make(cls, slow: Slowdown, start_rad: float, release_rad: float, rest_rad: float,
-             release_time_s: float) -> SlowdownProfile:
-        """From rest at start_rad (toss clock, t = 0: toss start); release at release_time_s."""
-        e = _approach(release_rad - start_rad, np.array([release_time_s]), slow.gain_per_s, slow.max_rate_rad_s)
-        return cls(slow, start_rad, release_rad, rest_rad, release_time_s, float(release_rad - e[0]))
+    @functools.cached_property
+    def engage(self) -> tuple[float, float]:
+        """(time [s], error [rad]) at which the loop takes over from the command."""
+        g, w = self.slow.gain_per_s, self.slow.max_rate_rad_s
+        e = self.release_rad - self.command_q
+        cap = w * np.tanh(g * e / w)
+        k = np.flatnonzero((np.abs(cap) <= np.abs(self.command_qd)) & (self.command_t > 0))
+        k0 = int(k[0]) if k.size else len(e) - 1
+        return float(self.command_t[k0]), float(e[k0])
 
     def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Angle [rad] and rate [rad/s] at times t [s]."""
+        """Angle [rad] and rate [rad/s] at times t [s] (t = 0: toss start)."""
         t = np.asarray(t, dtype=float)
         g, w = self.slow.gain_per_s, self.slow.max_rate_rad_s
-        before = t < self.release_time_s
-        target = np.where(before, self.release_rad, self.q_release)
-        e0 = np.where(before, self.release_rad - self.start_rad, 0.0)
-        tau = np.where(before, np.maximum(t, 0.0), t - self.release_time_s)
-        e = np.empty_like(t)
-        for m, e_start in ((before, e0[before][:1]), (~before, e0[~before][:1])):
-            if np.any(m):
-                e[m] = _approach(float(e_start[0]), tau[m], g, w)
-        rate = np.where(t < 0.0, 0.0, w * np.tanh(g * e / w))
-        return target - e, rate
+        t_e, e_e = self.engage
+        q = np.interp(t, self.command_t, self.command_q)
+        qd = np.interp(t, self.command_t, self.command_qd)
+        late = t >= t_e
+        if np.any(late):
+            e = _approach(e_e, t[late] - t_e, g, w)
+            q[late], qd[late] = self.release_rad - e, w * np.tanh(g * e / w)
+        return q, qd
 
     def at(self, t: float) -> tuple[float, float, float]:
         q, qd = self.values(np.array([t]))
-        g, w = self.slow.gain_per_s, self.slow.max_rate_rad_s
-        target = self.release_rad if t < self.release_time_s else self.q_release
-        qdd = -g * (1.0 - math.tanh(g * (target - q[0]) / w) ** 2) * qd[0] if t >= 0 else 0.0
+        h = 1e-4
+        qdd = (self.values(np.array([t + h]))[1][0] - self.values(np.array([t - h]))[1][0]) / (2 * h)
         return float(q[0]), float(qd[0]), float(qdd)

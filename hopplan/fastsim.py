@@ -20,8 +20,9 @@ tests/test_diagnose.py checks this against it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -62,6 +63,7 @@ class Geometry:
     mass: dict[str, float]
     inertia: dict[str, float]
     anchors: dict[str, tuple[np.ndarray | None, np.ndarray | None]]
+    cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # shapes already computed
 
     @classmethod
     def from_problem(cls, problem: Problem) -> Geometry:
@@ -96,8 +98,29 @@ class Shape:
     mass: float
 
 
+CACHE_SIZE = 64
+
+
+def _memo(cache: OrderedDict, key: tuple, make: Callable[[], object]) -> object:
+    """A small LRU cache: a fit evaluates the same joint path at the same times hundreds of times."""
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = make()
+    cache[key] = value
+    if len(cache) > CACHE_SIZE:
+        cache.popitem(last=False)
+    return value
+
+
 def shape(geom: Geometry, links: Sequence[str], q4: np.ndarray, q5: float, q6: float) -> Shape:
-    """The subsystem `links` at joint angles q4 (array), q5, q6 (rigid)."""
+    """The subsystem `links` at joint angles q4 (array), q5, q6 (rigid); cached."""
+    q4 = np.ascontiguousarray(q4, dtype=float)
+    key = (tuple(links), q5, q6, q4.shape, q4.tobytes())
+    return _memo(geom.cache, key, lambda: _shape(geom, links, q4, q5, q6))
+
+
+def _shape(geom: Geometry, links: Sequence[str], q4: np.ndarray, q5: float, q6: float) -> Shape:
     pos, _, joints = geom.links(q4, q5, q6)
     m = {n: geom.mass[n] for n in links}
     mass = sum(m.values())
@@ -139,6 +162,14 @@ class Separation:
     q4: float
 
 
+def _values(profile: VectorProfile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    t = np.ascontiguousarray(t, dtype=float)
+    cache = getattr(profile, "cache", None)
+    if cache is None:
+        return profile.values(t)
+    return _memo(cache, (t.shape, t.tobytes()), lambda: profile.values(t))
+
+
 def predict(
     problem: Problem,
     stack: Stack,
@@ -169,7 +200,7 @@ def predict(
     out = {c: np.empty_like(t) for c in POSE_COLUMNS}
 
     # Rest: the stack as it was held before the toss.
-    q0 = float(profile.values(np.array([0.0]))[0][0])
+    q0 = float(_values(profile, np.array([0.0]))[0][0])
     s0 = shape(geom, M.LINKS, np.array([q0]), q5, q6)
     th0 = stack.theta_rad
     c0 = np.array([stack.x_m, stack.y_m]) + _rot(np.array(th0), s0.com[0])
@@ -181,12 +212,12 @@ def predict(
 
     # Toss: theta from the zero angular momentum, along the q4 path.
     grid = np.linspace(0.0, t_sep, max(int(t_sep / COAST_STEP_S), 8) + 1)
-    qg, qdg = profile.values(grid)
+    qg, qdg = _values(profile, grid)
     sg = shape(geom, M.LINKS, qg, q5, q6)
     dth = cumulative_simpson(-sg.coupling / sg.inertia * qdg, x=grid, initial=0.0)
 
     def toss_state(tt: np.ndarray) -> tuple:
-        q, qd = profile.values(tt)
+        q, qd = _values(profile, tt)
         sh = shape(geom, M.LINKS, q, q5, q6)
         th = th0 + np.interp(tt, grid, dth)
         c, cd = translate(c0, np.zeros(2), tt, accel, drag)
@@ -219,10 +250,10 @@ def predict(
     # AB1: L1 + L2 with q4 replayed, its angular momentum about its CoM constant.
     c1, v1, l1 = sep.ab1
     tg = np.linspace(t_sep, float(tc[-1]), max(int((tc[-1] - t_sep) / COAST_STEP_S), 8) + 1)
-    qg, qdg = profile.values(tg)
+    qg, qdg = _values(profile, tg)
     sh1 = shape(geom, M.VEHICLES["AB1"], qg, q5, q6)
     th1 = sep.theta1 + cumulative_simpson((l1 - sh1.coupling * qdg) / sh1.inertia, x=tg, initial=0.0)
-    qc, _ = profile.values(tc)
+    qc, _ = _values(profile, tc)
     shc = shape(geom, M.VEHICLES["AB1"], qc, q5, q6)
     thc = np.interp(tc, tg, th1)
     cc, _ = translate(c1, v1, tc - t_sep, accel, drag)

@@ -128,6 +128,7 @@ def read_recording(path: str | Path) -> Recording:
     if step.size:
         raise InputError(f"{label}: row {header_line + 2 + step[0]}: time t = {t[step[0] + 1]:g} does "
                          f"not increase (previous {t[step[0]]:g})")
+    _check_cells(label, columns, header_line)
     for name in ANGLE_COLUMNS:
         if name in columns:
             columns[name] = unwrap(columns[name])
@@ -135,6 +136,37 @@ def read_recording(path: str | Path) -> Recording:
     for key in ("start_angle_deg", "release_angle_deg", "release_time"):
         rec._float_meta(key)
     return rec
+
+
+MAX_GAP_S = 0.5  # a longer run of empty cells in a required column is a fault, not a dropped sample
+MAX_EMPTY_FRACTION = 0.2
+DEGREE_LIMIT = {"q4": 2.0 * math.pi, "q4_cmd": 2.0 * math.pi, "ab1_theta": 4.0 * math.pi,
+                "ab2_theta": 4.0 * math.pi}  # [rad]: beyond this the column is in degrees
+
+
+def _check_cells(label: str, columns: dict[str, np.ndarray], header_line: int) -> None:
+    """Empty runs that are more than dropped samples, and angles that are clearly in degrees."""
+    t = columns["t"]
+    for name in (*REQUIRED_COLUMNS[1:], *OPTIONAL_COLUMNS):
+        if name not in columns:
+            continue
+        empty = ~np.isfinite(columns[name])
+        if name in OPTIONAL_COLUMNS and empty.all():
+            continue
+        if empty.mean() > MAX_EMPTY_FRACTION:
+            raise InputError(f"{label}: column {name}: {empty.sum()} of {empty.size} cells are empty")
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], empty.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            span = t[min(b, t.size - 1)] - t[max(a - 1, 0)]
+            if span > MAX_GAP_S:
+                raise InputError(f"{label}: column {name}: rows {header_line + 1 + a} to {header_line + b} "
+                                 f"are empty ({span:.2f} s without a sample; at most {MAX_GAP_S:g} s is a "
+                                 f"dropped sample)")
+    for name, limit in DEGREE_LIMIT.items():
+        if name in columns and np.nanmax(np.abs(columns[name]), initial=0.0) > limit:
+            k = int(np.nanargmax(np.abs(columns[name])))
+            raise InputError(f"{label}: row {header_line + 1 + k}, column {name}: {columns[name][k]:g} looks like "
+                             f"degrees; angles in a recording are radians")
 
 
 def unwrap(angle: np.ndarray) -> np.ndarray:

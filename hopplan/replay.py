@@ -12,7 +12,8 @@ Outside the samples the joint holds its first or last value.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
@@ -54,6 +55,7 @@ class Replay:
     t_first: float
     t_last: float
     shift_s: float = 0.0
+    cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # fastsim memoises values here
 
     @classmethod
     def from_samples(cls, t: np.ndarray, q: np.ndarray, *, shift_s: float = 0.0,

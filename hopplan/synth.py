@@ -48,8 +48,9 @@ def synthesize(
     t_rel = command.release_time_s
     profile = None
     if scenario.slowdown is not None:
-        profile = SlowdownProfile.make(scenario.slowdown, command.start_rad, command.release_rad,
-                                       command.rest_rad, t_rel)
+        grid = np.arange(0.0, duration_s + 1.0, 0.001)
+        cq, cqd, _ = np.array([command.at(x) for x in grid]).T
+        profile = SlowdownProfile(scenario.slowdown, command.release_rad, grid, cq, cqd)
     dt = 1.0 / RATE_HZ
     t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
     # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.

@@ -85,6 +85,45 @@ def _write(path: Path, header: str, rows: list[str]) -> Path:
     return path
 
 
+def _columns_file(tmp_path: Path, edit) -> Path:
+    cols, meta = synthesize(load_problem(PROBLEM), [], 5, duration_s=3.0)
+    edit(cols)
+    path = tmp_path / "edited.csv"
+    write_recording(path, cols, meta)
+    return path
+
+
+def _gap(cols: dict) -> None:
+    cols["ab2_y"][100:180] = np.nan  # 0.8 s without AB2
+
+
+def _degrees(cols: dict) -> None:
+    cols["q4"] = np.degrees(cols["q4"])
+
+
+def _short_gap(cols: dict) -> None:
+    cols["ab1_x"][150:153] = np.nan  # three dropped samples: handled
+
+
+@pytest.mark.parametrize(("edit", "words"), [(_gap, ["column ab2_y", "rows 108 to 187", "empty"]),
+                                             (_degrees, ["column q4", "degrees"])])
+def test_unusable_cells_exit_2(tmp_path: Path, edit, words: list[str]) -> None:
+    rec = _columns_file(tmp_path, edit)
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    for w in words:
+        assert w in r.output
+
+
+def test_short_gap_is_handled(tmp_path: Path) -> None:
+    rec = _columns_file(tmp_path, _short_gap)
+    js = tmp_path / "d.json"
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--out", str(tmp_path / "o"),
+                                    "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    assert json.loads(js.read_text())["effects"] == []
+
+
 @pytest.mark.parametrize(("header", "rows", "words"), [
     ("t,ab1_x,ab1_y,ab2_x,ab2_y,ab2_theta,q4", ["0,0,0,0.27,0.49,1.57,1.57"] * 3, ["missing column", "ab1_theta"]),
     ("t,ab1_x,ab1_y,ab1_theta,ab2_x,ab2_y,ab2_theta",
