@@ -267,8 +267,10 @@ def _guess(problem: Problem, start_rad: float, release_rad: float, rate_rad_s: f
     return Guess(q, qd, tau, toss.duration)
 
 
-def _seeds(problem: Problem, target: Target, start_rad: float | None) -> list[tuple[float, Guess]]:
-    """Up to CANDIDATES_TRIED (sign, guess) starting points from the release map, best first.
+def _seeds(problem: Problem, target: Target,
+           start_rad: float | None) -> tuple[list[tuple[float, Guess]], UnreachableError | None]:
+    """Up to CANDIDATES_TRIED (sign, guess) starting points from the release map, best first,
+    and, for a target just past the map's reach, the error to raise if no solve meets it.
 
     Raises UnreachableError when the map shows the target out of reach, with the closest
     reachable launch velocity and the limit that binds there.
@@ -289,10 +291,12 @@ def _seeds(problem: Problem, target: Target, start_rad: float | None) -> list[tu
     j = np.where(np.abs(miss[j]) <= np.abs(miss[j + 1]), j, j + 1)
     ok = np.zeros(len(miss), bool)
     ok[j] = rate[j] <= cands.max_rate[j]
+    beyond = None
     if not ok.any():
         k, point = rmap.closest(cands, tv)
+        beyond = _unreachable(problem, target, start_rad, rm, cands, k, point)
         if np.hypot(*(point - tv)) > SCREEN_MARGIN * target.speed_m_s:
-            raise _unreachable(problem, target, start_rad, rm, cands, k, point)
+            raise beyond
         ok[k] = True  # at the edge of the map's reach: let the exact problem decide
         rate = np.minimum(rate, cands.max_rate)
     angle = np.abs(miss)
@@ -316,7 +320,7 @@ def _seeds(problem: Problem, target: Target, start_rad: float | None) -> list[tu
         seeds.append((sign, _guess(problem, q_s, q_r, sign * min(rate[j], 0.999 * cands.max_rate[j]))))
         if len(seeds) == CANDIDATES_TRIED:
             break
-    return seeds
+    return seeds, beyond
 
 
 def _unreachable(problem: Problem, target: Target, start_rad: float | None, rm: rmap.ReleaseMap,
@@ -376,10 +380,10 @@ def plan(
 
     if warm is not None and warm.start_chosen == (start_rad is None):
         aim = tv + warm.correction
-        seeds = [(warm.solution.sign, warm.solution.guess())]
+        seeds, beyond = [(warm.solution.sign, warm.solution.guess())], None
     else:
         aim = tv.copy()
-        seeds = _seeds(problem, target, start_rad)
+        seeds, beyond = _seeds(problem, target, start_rad)
 
     def solve(aim: np.ndarray, sign: float, guess: Guess) -> tuple[Solution, JointCommand]:
         """Solve and make the command. Ruckig may only find a toss longer than planned
@@ -412,7 +416,7 @@ def plan(
     if found is None:
         if warm is not None:  # the neighbour's seed did not carry over: start afresh
             return plan(problem, target, start_rad=start_rad, servo=servo)
-        raise _no_plan(problem, target, start_rad, seeds)
+        raise beyond or _no_plan(problem, target, start_rad, seeds)
     sol, cmd = found
 
     best = None
