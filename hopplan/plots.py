@@ -110,25 +110,28 @@ def ghost_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, tit
 
 
 def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
-    """System linear and angular momentum over time with each vehicle's share (Fig. 9)."""
+    """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
+    from hopplan.simulate import link_momenta
+
     plt = _plt()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     t = cols["t"]
-    a1.plot(t, cols["px"], "k-", label="system p_x")
-    a1.plot(t, cols["py"], "k--", label="system p_y")
+    px, py, lz = link_momenta(problem, cols)
     for vehicle, links in M.VEHICLES.items():
-        m = sum(getattr(problem.links, n).mass_kg for n in links)
-        v, c = vehicle.lower(), COLORS[M.BODY_LINK[vehicle]]
-        a1.plot(t, m * cols[f"{v}_vx"], "-", color=c, label=f"{vehicle} p_x")
-        a1.plot(t, m * cols[f"{v}_vy"], ":", color=c, label=f"{vehicle} p_y")
+        idx = [M.LINKS.index(n) for n in links]
+        c = COLORS[M.BODY_LINK[vehicle]]
+        a1.plot(t, px[idx].sum(axis=0), "-", color=c, label=f"{vehicle} p_x")
+        a1.plot(t, py[idx].sum(axis=0), ":", color=c, label=f"{vehicle} p_y")
+        a2.plot(t, lz[idx].sum(axis=0), "-", color=c, label=f"{vehicle}")
+    a1.plot(t, px.sum(axis=0), "k-", label="system p_x")
+    a1.plot(t, py.sum(axis=0), "k--", label="system p_y")
+    a2.plot(t, lz.sum(axis=0), "k-", label="system")
     a1.set_ylabel("linear momentum [N s]")
-    a1.legend(fontsize=8, ncol=3)
-    a1.grid(alpha=0.3)
-    a2.plot(t, cols["lz"], "k-", label="system L_z about the table origin")
-    a2.set_ylabel("angular momentum [N m s]")
+    a2.set_ylabel("angular momentum about\nthe table origin [N m s]")
     a2.set_xlabel("time [s]")
-    a2.legend(fontsize=8)
-    a2.grid(alpha=0.3)
+    for ax in (a1, a2):
+        ax.legend(fontsize=8, ncol=3)
+        ax.grid(alpha=0.3)
     a1.set_title(title)
     save(fig, path)
 

@@ -617,13 +617,16 @@ def _columns(problem: Problem, t: np.ndarray, sep: _Separated, coast: tuple[list
     total = sum(mass.values())
     cols["com_x"] = sum(mass[n] * link[n][:, 0] for n in M.LINKS) / total
     cols["com_y"] = sum(mass[n] * link[n][:, 1] for n in M.LINKS) / total
-    px, py, lz = _link_momenta(problem, cols)
+    px, py, lz = link_momenta(problem, cols)
     cols["px"], cols["py"], cols["lz"] = px.sum(axis=0), py.sum(axis=0), lz.sum(axis=0)
     return cols
 
 
-def _link_momenta(problem: Problem, cols: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-    """Each link's linear momentum (x, y) and angular momentum about the table origin."""
+def link_momenta(problem: Problem, cols: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """Each link's linear momentum (x, y) [N s] and angular momentum about the table origin [N m s].
+
+    From the columns' link CoM positions, velocities and spins; each array is (4, N) in L1..L4 order.
+    """
     px, py, lz = [], [], []
     for n in M.LINKS:
         spec = getattr(problem.links, n)
@@ -637,7 +640,7 @@ def _link_momenta(problem: Problem, cols: dict[str, np.ndarray]) -> tuple[np.nda
 
 def _momentum_error(problem: Problem, cols: dict[str, np.ndarray]) -> float:
     """Largest change of system momentum over the run, relative to the peak link momentum."""
-    px, py, lz = _link_momenta(problem, cols)
+    px, py, lz = link_momenta(problem, cols)
     lin = max(np.max(np.hypot(px, py)), 1e-300)
     ang = max(np.max(np.abs(lz)), 1e-300)
     dp = np.hypot(cols["px"] - cols["px"][0], cols["py"] - cols["py"][0])
