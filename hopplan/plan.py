@@ -233,7 +233,7 @@ class Plan:
             },
             "solver": {
                 "method": "direct collocation (trapezoidal), CasADi Opti + IPOPT",
-                "nodes": len(sol.t),
+                "mesh_intervals": len(sol.t) - 1,
                 "iterations": self.iterations,
                 "last_return_status": sol.return_status,
                 "verifications": self.verifications,
