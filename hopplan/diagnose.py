@@ -34,12 +34,13 @@ from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import least_squares
 
 from hopplan import fastsim
+from hopplan.commands import make_command
 from hopplan.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
-from hopplan.errors import InputError
+from hopplan.errors import HopplanError, InputError
 from hopplan.problem import Problem
 from hopplan.recording import Recording
 from hopplan.replay import Replay, tracking_basis
-from hopplan.simulate import Stack
+from hopplan.simulate import Stack, simulate
 
 CHANNELS = fastsim.POSE_COLUMNS
 JOINT = "q4"
@@ -184,10 +185,10 @@ def prepare(recording: Recording, problem: Problem) -> Prepared:
         q = rec.columns["q4"]
         joint = Replay.from_pieces([_smooth(t, q)], [])
         source = "q4"
-    else:
-        joint, source = command, "q4_cmd"
-    stack = _stack(problem, {c: observed[c][rest] for c in CHANNELS}, float(joint.values(np.array([t0]))[0][0]),
-                   sigma)
+    stack = _stack(problem, {c: observed[c][rest] for c in CHANNELS},
+                   float((joint if has_q4 else command).values(np.array([t0]))[0][0]), sigma)
+    if not has_q4:
+        joint, source = _servo_joint(problem, rec, command, stack, t0, t_rel, notes), "q4_cmd"
     # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
     rate_prior = (sigma.get(JOINT, res) * 6.0 if has_q4 else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
     return Prepared(rec, problem, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,
@@ -198,6 +199,31 @@ def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ok = np.isfinite(q)
     sp = make_smoothing_spline(t[ok], q[ok])
     return t, sp(t)
+
+
+def _servo_joint(problem: Problem, rec: Recording, command: Replay, stack: Stack, t0: float, t_rel: float,
+                 notes: list[str]) -> Replay:
+    """Without a measured joint: q4 from the command through the problem's servo model (simulate).
+
+    The command is remade with Ruckig from the header's angles and the recorded command's rate
+    at release; if that does not reproduce the recorded command, the command itself is replayed.
+    """
+    t = rec.t
+    rate = abs(float(command.values(np.array([t_rel]))[1][0]))
+    try:
+        cmd = make_command(problem, rec.start_angle_rad, rec.release_angle_rad, rate)
+    except HopplanError as exc:
+        notes.append(f"q4 replayed from q4_cmd as if tracked exactly: the command cannot be remade ({exc})")
+        return command
+    after = t > t0
+    remade = np.array([cmd.at(x)[0] for x in t[after] - t0])
+    if np.nanmax(np.abs(remade - rec.columns["q4_cmd"][after])) > math.radians(0.5):
+        notes.append("q4 replayed from q4_cmd as if tracked exactly: the remade command differs from it")
+        return command
+    times = np.concatenate([[0.0], t[after] - t0])
+    hop = simulate(problem, cmd, stack=stack, release_time_s=t_rel - t0, times=times)
+    notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model")
+    return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 
 def _track(t: np.ndarray, q4: np.ndarray, command: Replay) -> tuple[Replay, np.ndarray]:
@@ -462,7 +488,12 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
     for c in prep.channels:
         z = (prep.observed[c] - pred[c]) / prep.sigma[c]
         z = np.where(np.isfinite(z), z, 0.0)
-        smooth = np.convolve(z, np.ones(w) / w, mode="same") * math.sqrt(w)
+        smooth = np.zeros_like(z)
+        for ph in by_phase:  # smoothed within each phase, so that no window straddles two
+            m = phases == ph
+            if np.any(m):
+                k = min(w, int(m.sum()))
+                smooth[m] = np.convolve(z[m], np.ones(k) / k, mode="same") * math.sqrt(k)
         out = np.abs(smooth) > BAND_Z
         if c == JOINT:
             out &= phases != "rest"  # a quantised joint at rest sits in one bin: a bias, not a mismatch

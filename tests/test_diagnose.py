@@ -13,9 +13,11 @@ from typer.testing import CliRunner
 from hopplan import fastsim
 from hopplan.cli import build_app
 from hopplan.commands import make_command
+from hopplan.diagnose import diagnose
 from hopplan.diagnose_study import run_one
+from hopplan.effects import parse
 from hopplan.problem import load_problem
-from hopplan.recording import write_recording
+from hopplan.recording import read_recording, write_recording
 from hopplan.servo import make_servo
 from hopplan.simulate import Physics, Stack, simulate
 from hopplan.synth import synthesize
@@ -60,6 +62,20 @@ def test_blind_recovery(name: str, seed: int) -> None:
     assert row["params"], row
     for p in row["params"]:
         assert p["inside"], p
+
+
+def test_without_measured_joint_the_servo_model_predicts_it(tmp_path: Path) -> None:
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [parse("release_impulse=jx:0.01,jy:0.005", p)], 31, duration_s=6.0)
+    del cols["q4"]
+    rec = tmp_path / "no_q4.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert d.named == ("release_impulse",)
+    assert d.prepared.joint_source == "q4_cmd"
+    for name, true in (("jx", 0.01), ("jy", 0.005)):
+        lo, hi = d.chosen.ci95["release_impulse"][name]
+        assert lo <= true <= hi
 
 
 def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
