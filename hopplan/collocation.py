@@ -93,6 +93,7 @@ class Solution:
     iterations: int
     return_status: str
     solve_time_s: float
+    toss_time_fixed: bool  # solved at a given toss time (the command's), not a free one
 
     @property
     def start_rad(self) -> float:
@@ -246,6 +247,7 @@ class TossProblem:
             time_cost=float(sol.value(self.time_cost)),
             iterations=int(stats["iter_count"]), return_status=str(stats["return_status"]),
             solve_time_s=elapsed,
+            toss_time_fixed=fixed,
         )
 
 

@@ -381,17 +381,21 @@ def plan(
     if warm is not None and warm.start_chosen == (start_rad is None):
         aim = tv + warm.correction
         seeds, beyond = [(warm.solution.sign, warm.solution.guess())], None
+        # A neighbour that had to take Ruckig's duration: start from that duration.
+        toss_time = warm.command.release_time_s if warm.solution.toss_time_fixed else None
     else:
         aim = tv.copy()
         seeds, beyond = _seeds(problem, target, start_rad)
+        toss_time = None
 
-    def solve(aim: np.ndarray, sign: float, guess: Guess) -> tuple[Solution, JointCommand]:
-        """Solve and make the command. Ruckig may only find a toss longer than planned
-        (its profiles cannot take every duration); then the toss is planned again at
-        the command's duration, so plan and command are one motion in time."""
+    def solve(aim: np.ndarray, sign: float, guess: Guess,
+              toss_time_s: float | None) -> tuple[Solution, JointCommand]:
+        """Solve (at `toss_time_s` where given) and make the command. Ruckig may only find
+        a toss longer than planned (its profiles cannot take every duration); then the toss
+        is planned again at the command's duration, so plan and command are one motion."""
         nonlocal iterations
         t0 = time.perf_counter()
-        sol = tp.solve(aim, sign, guess, start_rad)
+        sol = tp.solve(aim, sign, guess, start_rad, toss_time_s=toss_time_s)
         iterations += sol.iterations
         t1 = time.perf_counter()
         cmd = _command(problem, sol, start_rad)
@@ -409,7 +413,7 @@ def plan(
     found = None
     for sign, guess in seeds:
         try:
-            found = solve(aim, sign, guess)
+            found = solve(aim, sign, guess, toss_time)
         except CollocationError:
             continue
         break
@@ -437,7 +441,7 @@ def plan(
             break
         aim = aim + (tv - v_sim)  # move the aim by the miss and plan again from this toss
         try:
-            sol, cmd = solve(aim, sol.sign, sol.guess())
+            sol, cmd = solve(aim, sol.sign, sol.guess(), cmd.release_time_s if sol.toss_time_fixed else None)
         except CollocationError as exc:
             why = f"; the corrected aim cannot be planned ({exc})"
             raise _missed(target, best, k, problem, servo.name, why) from None
