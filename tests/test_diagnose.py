@@ -78,6 +78,33 @@ def test_without_measured_joint_the_servo_model_predicts_it(tmp_path: Path) -> N
         assert lo <= true <= hi
 
 
+def test_a_stiff_but_not_rigid_grasp_is_not_named(tmp_path: Path) -> None:
+    """A real engine's small imperfection (q6 a stiff spring, the servo lagging) is no effect."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [parse("coupling_compliance=k:3000,c:5", p)], 41, duration_s=8.0)
+    path = tmp_path / "stiff.csv"
+    write_recording(path, cols, meta)
+    assert diagnose(read_recording(path), p).named == ()
+
+
+def test_json_names_the_effect_in_the_issue_shape(tmp_path: Path) -> None:
+    rec, js = tmp_path / "tilt.csv", tmp_path / "d.json"
+    r = runner.invoke(build_app(), ["synth", str(PROBLEM), "--effect", "table_tilt=ax:0.0015,ay:-0.001",
+                                    "--seed", "51", "--duration", "6", "--out", str(rec)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(js.read_text())
+    assert d["mismatch"]["phase"] in ("toss", "coast") and d["mismatch"]["channels"]
+    (eff,) = d["effects"]
+    assert eff["name"] == "table_tilt" and eff["delta_bic"] < 0
+    for name, true in (("ax", 0.0015), ("ay", -0.001)):
+        lo, hi = eff["ci95"][name]
+        assert lo <= true <= hi and eff["params"][name] == pytest.approx(true, rel=0.05)
+    assert all(d["rms_after"][c] < d["rms_before"][c] for c in ("ab1_x", "ab2_x"))
+    assert "table_tilt" in d["verdict"] and "table_tilt.ax" in r.output
+
+
 def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
     p = load_problem(PROBLEM)
     cols, meta = synthesize(p, [], 21, duration_s=6.0)
