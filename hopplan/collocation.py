@@ -45,9 +45,9 @@ W_EFFORT = 1.0  # [1 / (N^2 m^2 s)]
 W_TIME = 0.05  # [1 / s]
 
 MIN_TOSS_TIME_S = 0.02
-TURN_PAD_RAD = math.radians(10.0)
-LIMIT_MARGIN_RAD = 1e-6  # kept from the joint limits, above IPOPT's constraint tolerance
 MAX_TOSS_TIME_S = 30.0
+LIMIT_MARGIN_RAD = 1e-6  # kept from the joint limits, above IPOPT's constraint tolerance
+TURN_PAD_RAD = math.radians(10.0)  # the body-turn spline reaches this far past the joint limits
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
@@ -157,7 +157,7 @@ class TossProblem:
         opti.subject_to(X[:, 1:] - X[:, :-1] == h / 2 * (F[:, :-1] + F[:, 1:]))  # trapezoidal
         accel = F[1, :]
 
-        # Objective (see W_SPIN, W_EFFORT).
+        # Objective (see W_SPIN, W_EFFORT, W_TIME), with the launch from the release state.
         # Theta on a grid a little wider than the joint limits: iterates may step past a limit.
         grid, turn = turn_table(problem, TURN_PAD_RAD)
         self.turn = ca.interpolant("turn", "bspline", [grid], turn)
