@@ -64,9 +64,9 @@ class JointCommand:
         return p[0], v[0], a[0]
 
     def sample(self, rate_hz: float, duration_s: float | None = None) -> dict[str, np.ndarray]:
-        """The command at `rate_hz` from 0 to the end of the brake (or `duration_s`)."""
+        """The command at `rate_hz` from 0 until the brake has ended (or to `duration_s`)."""
         end = self.end_time_s if duration_s is None else duration_s
-        t = np.arange(0.0, end + 0.5 / rate_hz, 1.0 / rate_hz)
+        t = np.arange(math.ceil(end * rate_hz - 1e-9) + 1) / rate_hz  # the last row at or past `end`
         q, qd, qdd = np.array([self.at(ti) for ti in t]).T
         gripper = (t >= self.release_time_s - 1e-12).astype(int)
         return {"t": t, "q4_cmd": q, "q4dot_cmd": qd, "q4ddot_cmd": qdd, "gripper_open": gripper}

@@ -25,10 +25,14 @@ def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> 
 
 
 def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
-              animate: bool = False, name: str = "simulate") -> list[Path]:
-    """Write the trajectory (recording format), the summary and the figures; return the paths."""
-    title = (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
-             f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
+              animate: bool = False, name: str = "simulate", title: str | None = None,
+              joint_series: dict[str, dict] | None = None) -> list[Path]:
+    """Write the trajectory (recording format), the summary and the figures; return the paths.
+
+    `joint_series` adds labelled q4 series (e.g. the planned toss) to the joint figure.
+    """
+    title = title or (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
+                      f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
     paths = [out / "trajectory.csv", out / "summary.json", out / "ghost.png", out / "momentum.png",
              out / "joint.png"]
     write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
@@ -37,7 +41,8 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     plots.momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
     c = hop.columns
     plots.joint_plot(
-        {"commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
+        {**(joint_series or {}),
+         "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
          "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
         paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s,
         until_s=min(float(c["t"][-1]), 1.5 * command.end_time_s + 0.5))

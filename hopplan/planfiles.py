@@ -12,15 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan import plots
 from hopplan.commands import write_commands_csv
 from hopplan.hopfiles import write_hop
 from hopplan.output import write_json
 from hopplan.plan import Plan
 from hopplan.simulate import Hop, simulate
 from hopplan.toss_limits import torque_use
-
-JOINT_PLOT_AFTER_BRAKE_S = 0.5  # the joint figure shows the toss, the brake and this much more
 
 
 def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
@@ -82,20 +79,12 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / "commands.csv"]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)
-    paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan")
-
-    commands = cmd.sample(prob.command.rate_hz)
-    c = hop.columns
-    shown = c["t"] <= cmd.end_time_s + JOINT_PLOT_AFTER_BRAKE_S
     target = p.target
     title = (f"{prob.name}: plan for {target.speed_m_s:.3g} m/s toward "
              f"{math.degrees(target.direction_rad):.1f} deg, {p.servo.name} servo")
-    plots.joint_plot(
-        {"planned (collocation)": {"t": sol.t, "q4": sol.q4, "q4dot": sol.q4dot, "tau4": sol.tau},
-         "commanded (Ruckig)": {"t": commands["t"], "q4": commands["q4_cmd"], "q4dot": commands["q4dot_cmd"]},
-         "simulated": {"t": c["t"][shown], "q4": c["q4"][shown], "q4dot": c["q4dot"][shown],
-                       "tau4": c["tau4"][shown]}},
-        out / "joint.png", title=f"Proximal joint q4: {title}", release_time_s=cmd.release_time_s)
+    planned = {"planned (collocation)": {"t": sol.t, "q4": sol.q4, "q4dot": sol.q4dot, "tau4": sol.tau}}
+    paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan", title=title, joint_series=planned)
+    commands = cmd.sample(prob.command.rate_hz)
 
     doc = p.to_json()
     doc["limits"] = limits_report(p, hop, commands)
