@@ -146,11 +146,12 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
     """
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for label, s in series.items():
-        axes[0].plot(s["t"], np.degrees(s["q4"]), label=label)
-        axes[1].plot(s["t"], np.degrees(s["q4dot"]), label=label)
+    for k, (label, s) in enumerate(series.items()):
+        color = f"C{k}"  # one colour per series in all three panels
+        axes[0].plot(s["t"], np.degrees(s["q4"]), color=color, label=label)
+        axes[1].plot(s["t"], np.degrees(s["q4dot"]), color=color, label=label)
         if "tau4" in s:
-            axes[2].plot(s["t"], s["tau4"], label=label)
+            axes[2].plot(s["t"], s["tau4"], color=color, label=label)
     for ax, ylabel in zip(axes, ("q4 [deg]", "q4 rate [deg/s]", "q4 torque [N m]")):
         if release_time_s is not None:
             ax.axvline(release_time_s, color="k", ls=":", lw=1, label="release")
