@@ -53,9 +53,10 @@ PAIR_SHORTLIST = 3  # the forward search tries the best single with the next bes
 MODEL_REL_ERROR = 0.04  # relative error the replayed-joint model adds (calibrated: results/diagnose)
 CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
 BAND_WINDOW_S = 0.5  # residual smoothing window of the mismatch location
-BAND_Z = 5.0
-TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR over the last TRACKING_LAGS command samples
-TRACKING_STEP_S = 0.05
+BAND_Z = 6.0  # a smoothed residual beyond this many of its standard errors leaves the noise band
+JOINT_BAND = 3.0  # q4 leaves its band where it departs from the tracker by 3 encoder steps
+TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_LAGS steps back ...
+TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
 
 
 @dataclass(frozen=True, eq=False)
@@ -477,6 +478,14 @@ def phase_of(prep: Prepared, t: np.ndarray) -> np.ndarray:
     return np.where(t < prep.toss_start_s, "rest", np.where(t <= prep.release_time_s, "toss", "coast"))
 
 
+def _band_sigma(prep: Prepared, c: str) -> float:
+    """The noise band's unit: the channel's noise; for q4 at least one encoder step (a real servo
+    tracks its command well but not perfectly, within about a step of the fitted tracker)."""
+    if c != JOINT:
+        return prep.sigma[c]
+    return max(prep.sigma[c], math.radians(prep.problem.servo.encoder_resolution_deg))
+
+
 def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
     """Per channel and phase, where the smoothed residual leaves the noise band; its shape."""
     t = prep.t
@@ -486,7 +495,7 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
     last: dict[str, float] = {}
     by_phase: dict[str, list[str]] = {"rest": [], "toss": [], "coast": []}
     for c in prep.channels:
-        z = (prep.observed[c] - pred[c]) / prep.sigma[c]
+        z = (prep.observed[c] - pred[c]) / _band_sigma(prep, c)
         z = np.where(np.isfinite(z), z, 0.0)
         smooth = np.zeros_like(z)
         for ph in by_phase:  # smoothed within each phase, so that no window straddles two
@@ -494,9 +503,10 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
             if np.any(m):
                 k = min(w, int(m.sum()))
                 smooth[m] = np.convolve(z[m], np.ones(k) / k, mode="same") * math.sqrt(k)
-        out = np.abs(smooth) > BAND_Z
-        if c == JOINT:
-            out &= phases != "rest"  # a quantised joint at rest sits in one bin: a bias, not a mismatch
+        if c == JOINT:  # smooth by nature: leaves its band when 3x the tracker's own misfit, not at rest
+            out = (np.abs(smooth) > JOINT_BAND * math.sqrt(w)) & (phases != "rest")
+        else:
+            out = np.abs(smooth) > BAND_Z
         if not np.any(out):
             continue
         first[c], last[c] = float(t[np.argmax(out)]), float(t[len(out) - 1 - np.argmax(out[::-1])])
@@ -511,27 +521,39 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
                     _shapes(prep, pred))
 
 
+def vehicle_coms(prep: Prepared, poses: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Each vehicle's CoM (N, 2) from body poses, the replayed q4 and the rest's q5, q6."""
+    geom = _geometry(prep, prep.problem, ())
+    q4 = prep.joint.values(prep.t)[0]
+    q5, q6 = prep.stack.q5_rad, prep.stack.q6_rad
+    s1 = fastsim.shape(geom, ("L1", "L2"), q4, q5, q6)
+    s2 = fastsim.shape(geom, ("L3", "L4"), q4, q5, q6)
+    p1 = np.column_stack([poses["ab1_x"], poses["ab1_y"]])
+    p4 = np.column_stack([poses["ab2_x"], poses["ab2_y"]])
+    c1 = p1 - fastsim._rot(poses["ab1_theta"], s1.rel["L1"])
+    c2 = p4 - fastsim._rot(poses["ab2_theta"] - (q4 + q5 + q6), s2.rel["L4"])
+    return c1, c2
+
+
 def _shapes(prep: Prepared, pred: dict[str, np.ndarray]) -> tuple[str, ...]:
     """What the residual's form says (system CoM drift, velocity step, joint lag)."""
     t, out = prep.t, []
     g = fastsim.Geometry.from_problem(prep.problem)
-    m1, m4 = g.mass["L1"], g.mass["L4"]
+    m1, m2 = g.mass["L1"] + g.mass["L2"], g.mass["L3"] + g.mass["L4"]
+    (o1, o2), (e1, e2) = vehicle_coms(prep, prep.observed), vehicle_coms(prep, pred)
+    r1, r2 = o1 - e1, o2 - e2
     coast = t > prep.release_time_s
     tau = t[coast] - prep.release_time_s
-    for axis in ("x", "y"):
-        r1 = prep.observed[f"ab1_{axis}"] - pred[f"ab1_{axis}"]
-        r2 = prep.observed[f"ab2_{axis}"] - pred[f"ab2_{axis}"]
-        com = (m1 * r1 + m4 * r2) / (m1 + m4)
-        rel = r1 - r2
-        for what, r in (("system CoM", com), ("AB1 - AB2 separation", rel)):
-            ok = np.isfinite(r[coast])
+    noise = math.hypot(prep.sigma["ab1_x"], prep.sigma["ab2_x"])
+    for what, r in (("system CoM", (m1 * r1 + m2 * r2) / (m1 + m2)), ("AB1 - AB2 separation", r1 - r2)):
+        for k, axis in enumerate("xy"):
+            ok = np.isfinite(r[coast, k])
             if ok.sum() < 10:
                 continue
-            c2, c1, _ = np.polyfit(tau[ok], r[coast][ok], 2)
+            c2, c1, _ = np.polyfit(tau[ok], r[coast, k][ok], 2)
             end = tau[ok][-1]
-            sig = prep.sigma[f"ab1_{axis}"] * 3 / math.sqrt(ok.sum()) * 10
             quad, lin = abs(c2) * end**2, abs(c1) * end
-            if max(quad, lin) < sig:
+            if max(quad, lin) < 10 * noise / math.sqrt(ok.sum()) * 3:
                 continue
             kind = "grows quadratically (a force)" if quad > lin else "grows linearly (a velocity step at release)"
             out.append(f"{what} {axis}: the coast gap {kind}, {max(quad, lin) * 1000:.2f} mm by the end")
@@ -539,7 +561,7 @@ def _shapes(prep: Prepared, pred: dict[str, np.ndarray]) -> tuple[str, ...]:
         before = (t > prep.toss_start_s) & (t <= prep.release_time_s)
         r = (prep.observed[JOINT] - pred[JOINT])[before]
         r = r[np.isfinite(r)]
-        if r.size and np.max(np.abs(r)) > 5 * prep.sigma[JOINT]:
+        if r.size and np.max(np.abs(r)) > 5 * _band_sigma(prep, JOINT):
             out.append(f"q4 departs from its command before release by up to "
                        f"{math.degrees(np.max(np.abs(r))):.2f} deg (the joint lags or slows)")
     return tuple(out)
@@ -553,12 +575,16 @@ def rms(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, float]:
     return {c: float(np.sqrt(np.nanmean((prep.observed[c] - pred[c]) ** 2))) for c in prep.channels}
 
 
+NOT_FITTED = {"coupling_compliance": "needs a flexible q6 in the fast predictor (fastsim is rigid); "
+                                     "synth simulates it"}
+
+
 def candidates(prep: Prepared) -> list[Effect]:
     """The library's effects that this recording can show (bounds set for its problem)."""
     out = []
     for e in LIBRARY:
-        if e.name == "coupling_compliance":
-            continue  # needs a flexible q6 in the fast predictor (not built yet)
+        if e.name in NOT_FITTED:
+            continue
         if e.name == "servo_slowdown" and prep.joint_source == "q4" and not prep.has_joint_channel:
             continue
         out.append(e.bounded(prep.problem))
@@ -591,7 +617,8 @@ class Diagnosis:
             eff.append({"name": label.split("(")[0], "label": label, "params": self.chosen.values[label],
                         "units": self.chosen.units[label],
                         "ci95": {p: _interval(v) for p, v in self.chosen.ci95[label].items()},
-                        "delta_bic": self.delta_bic(self.chosen)})
+                        "delta_bic": self.delta_bic(self.chosen),
+                        "delta_bic_alone": next(self.delta_bic(f) for f in self.singles if f.label == label)})
             if "(" in label:
                 eff[-1]["params"] = {"vehicle": label.split("(")[1].rstrip(")"), **eff[-1]["params"]}
         p = self.prepared
@@ -616,6 +643,7 @@ class Diagnosis:
                           "stack": dataclasses.asdict(p.stack), "noise": p.sigma,
                           "rate_prior_deg_s": math.degrees(p.rate_prior_rad_s)},
             "notes": list(p.notes),
+            "not_fitted": {e.label: NOT_FITTED[e.name] for e in LIBRARY if e.name in NOT_FITTED},
         }
 
 

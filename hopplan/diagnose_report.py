@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan import plots
-from hopplan.diagnose import Diagnosis
+from hopplan.diagnose import NOT_FITTED, Diagnosis
 
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
 
@@ -52,6 +52,7 @@ def report(d: Diagnosis) -> str:
         lines.append(f"  {c:<10} {d.rms_before[c] * k:10.4g} -> {d.rms_after[c] * k:10.4g} {u}")
     lines += [f"warning: {w}" for w in d.chosen.warnings]
     lines += [f"note: {n}" for n in p.notes]
+    lines += [f"not fitted: {name} ({why})" for name, why in NOT_FITTED.items()]
     lines.append(f"verdict: {d.verdict}")
     return "\n".join(lines)
 
@@ -79,7 +80,8 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
     for ax, c in zip(axes, chans, strict=True):
         ax.plot(t, (p.observed[c] - nominal[c]) / p.sigma[c], lw=0.6, color="tab:red", label="before (nominal)")
-        ax.plot(t, (p.observed[c] - refit[c]) / p.sigma[c], lw=0.6, color="tab:blue", label="after (refit)")
+        ax.plot(t, (p.observed[c] - refit[c]) / p.sigma[c], lw=0.6, color="tab:blue",
+                label=f"after (refit: {d.chosen.label})")
         if d.mismatch.phase is not None:
             ax.axvspan(d.mismatch.t_start, d.mismatch.t_end, color="orange", alpha=0.15, label="located mismatch")
         ax.axhline(3, color="0.6", lw=0.5, ls="--")

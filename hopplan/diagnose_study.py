@@ -4,6 +4,8 @@
 writes confusion.csv (true effect vs named effect), params.csv (recovered parameters,
 their 95 % intervals, errors), and summary.md. The random draws (`draw`) are the same
 ones the tests use: each effect sized to be clearly present, random signs and seeds.
+Two classes must name nothing: nominal runs, and nominal runs with a stiff but not rigid
+grasp (the kind of imperfection any other engine has).
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
     """Random parameters of effect `name` (or [] for 'nominal'), clearly above the noise."""
     if name == "nominal":
         return []
+    if name == "engine_imperfection":  # what any other engine has: a stiff, not rigid, grasp
+        e = next(x for x in LIBRARY if x.name == "coupling_compliance")
+        return [(e, {"k": float(rng.uniform(1000.0, 5000.0)), "c": float(rng.uniform(1.0, 10.0))})]
     if name == "mass_error":
         vehicle = str(rng.choice(["AB1", "AB2"]))
         e = next(x for x in LIBRARY if x.vehicle == vehicle).bounded(problem)
@@ -47,7 +52,12 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
     return [(e, {k: float(v) for k, v in values.items()})]
 
 
-STUDIED = ("nominal", *(n for n in NAMES if n != "coupling_compliance"))
+STUDIED = ("nominal", "engine_imperfection", *NAMES)
+NOTHING = ("nominal", "engine_imperfection")  # recordings that must name no effect
+
+
+def expected(name: str) -> str:
+    return "nothing" if name in NOTHING else name
 
 
 def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None) -> dict:
@@ -65,7 +75,7 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
     d = diagnose(read_recording(path), problem)
     if folder is None:
         path.unlink()
-    truth = effects[0] if effects else None
+    truth = effects[0] if effects and name not in NOTHING else None
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
            "params": []}
     if truth is not None and truth[0].label in d.chosen.values:
@@ -75,6 +85,15 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
             row["params"].append({"param": f"{truth[0].label}.{p}", "true": v, "estimate": est, "lo": lo,
                                   "hi": hi, "inside": bool(lo <= v <= hi)})
     return row
+
+
+def _table(rows: list[dict]) -> list[str]:
+    named = sorted({r["named"] for r in rows} | {"nothing"})
+    out = ["| concealed | " + " | ".join(named) + " |", "|---|" + "---|" * len(named)]
+    for name in STUDIED:
+        counts = [sum(r["true"] == name and r["named"] == n for r in rows) for n in named]
+        out.append(f"| {name} | " + " | ".join(str(c) if c else "." for c in counts) + " |")
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -104,8 +123,8 @@ def main(argv: list[str] | None = None) -> None:
                 w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
                             f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
                             p["inside"]])
-    right = sum(r["named"].split("+")[0] == (r["true"] if r["true"] != "nominal" else "nothing") for r in rows)
-    exact = sum(r["named"] == (r["true"] if r["true"] != "nominal" else "nothing") for r in rows)
+    right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
+    exact = sum(r["named"] == expected(r["true"]) for r in rows)
     params = [p for r in rows for p in r["params"]]
     inside = sum(p["inside"] for p in params)
     med = {}
@@ -117,7 +136,13 @@ def main(argv: list[str] | None = None) -> None:
              f"nps_fss_s3, seeds from {a.seed})", "",
              f"- first named effect right: {right}/{len(rows)}; "
              f"exactly right (nothing more named): {exact}/{len(rows)}",
-             f"- true parameter inside its 95 % interval: {inside}/{len(params)}", "",
+             f"- true parameter inside its 95 % interval: {inside}/{len(params)}",
+             "- engine_imperfection: nominal runs with a stiff, not rigid, grasp (q6 spring k 1000-5000 N m/rad);"
+             " they must name nothing",
+             "- coupling_compliance (k 20-200 N m/rad) is simulated but not yet a diagnosis candidate: those rows"
+             " show what the other candidates make of it", "",
+             "Confusion (rows: concealed effect; columns: named):", "",
+             *_table(rows), "",
              "| parameter | median relative error | max relative error |", "|---|---|---|"]
     lines += [f"| {k} | {np.median(v):.2%} | {np.max(v):.2%} |" for k, v in sorted(med.items())]
     lines += ["", "Confusion matrix: confusion.csv; every recovered parameter: params.csv.",
