@@ -102,12 +102,18 @@ class Prepared:
         return self.joint_source == "q4" and self.command is not None
 
 
-def _segment_noise(x: np.ndarray, t: np.ndarray) -> float:
+def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
+    """The rest segment: (mean, noise about a quadratic, drift of that quadratic over the segment).
+
+    A still stack drifts within the noise; one that an external force already moves shows its
+    drift, which the diagnosis reports (the mean is the stack's pose: the model starts at rest)."""
     ok = np.isfinite(x)
-    if ok.sum() < 5:
-        return math.nan
-    coef = np.polyfit(t[ok] - t[ok].mean(), x[ok], 1)
-    return float(np.std(x[ok] - np.polyval(coef, t[ok] - t[ok].mean()), ddof=2))
+    if ok.sum() < 8:
+        return math.nan, math.nan, 0.0
+    tm = t[ok].mean()
+    coef = np.polyfit(t[ok] - tm, x[ok], 2)
+    fit = np.polyval(coef, t[ok] - tm)
+    return float(np.mean(x[ok])), float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
 
 
 def _diff_noise(x: np.ndarray) -> float:
@@ -155,18 +161,24 @@ def prepare(recording: Recording, problem: Problem) -> Prepared:
         observed[JOINT] = rec.columns["q4"]
 
     rest = t < t0 - 0.05
+    long_rest = np.sum(rest) >= MIN_REST_S * 100
+    if not long_rest:
+        notes.append(f"rest segment before the toss is short ({np.sum(rest)} samples): the noise level "
+                     f"comes from second differences and the stack from the first samples")
+        rest = np.arange(t.size) < max(8, np.sum(rest))
     sigma: dict[str, float] = {}
+    at_start: dict[str, float] = {}
     for c, x in observed.items():
         unit = "rad" if c.endswith("theta") or c == JOINT else "m"
-        s = _segment_noise(x[rest], t[rest]) if np.sum(rest) >= MIN_REST_S * 100 else math.nan
-        if not math.isfinite(s):
+        at_start[c], s, drift = _rest_fit(x[rest], t[rest])
+        if not long_rest or not math.isfinite(s):
             s = _diff_noise(x)
         floor = res / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
         sigma[c] = max(s, floor)
-    if np.sum(rest) < MIN_REST_S * 100:
-        notes.append(f"rest segment before the toss is short ({np.sum(rest)} samples): the noise level "
-                     f"comes from second differences and the stack from the first samples")
-        rest = np.arange(t.size) < max(3, np.sum(rest))
+        if c != JOINT and long_rest and drift > 10.0 * sigma[c] / math.sqrt(np.sum(rest)):
+            notes.append(f"{c} drifts by {drift * (1e3 if unit == 'm' else math.degrees(1.0)):.3g} "
+                         f"{'mm' if unit == 'm' else 'deg'} during the rest segment: something moves the "
+                         f"stack before the toss (the model starts it at rest at the toss start)")
 
     release_angle = rec.release_angle_rad
     if rec.release_time_s is not None:
@@ -186,7 +198,7 @@ def prepare(recording: Recording, problem: Problem) -> Prepared:
         q = rec.columns["q4"]
         joint = Replay.from_pieces([_smooth(t, q)], [])
         source = "q4"
-    stack = _stack(problem, {c: observed[c][rest] for c in CHANNELS},
+    stack = _stack(problem, {c: at_start[c] for c in CHANNELS},
                    float((joint if has_q4 else command).values(np.array([t0]))[0][0]), sigma)
     if not has_q4:
         joint, source = _servo_joint(problem, rec, command, stack, t0, t_rel, notes), "q4_cmd"
@@ -249,9 +261,8 @@ def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: floa
     return float(tt[k[0]])
 
 
-def _stack(problem: Problem, rest: dict[str, np.ndarray], q4: float, sigma: dict[str, float]) -> Stack:
-    """Stack at rest: AB1's pose from the rest mean; q5, q6 from where AB2 sits relative to AB1."""
-    m = {c: float(np.nanmean(x)) for c, x in rest.items()}
+def _stack(problem: Problem, m: dict[str, float], q4: float, sigma: dict[str, float]) -> Stack:
+    """Stack at the toss start: AB1's pose from the rest fit; q5, q6 from where AB2 sits relative to AB1."""
     geom = fastsim.Geometry.from_problem(problem)
     th1 = m["ab1_theta"]
 
