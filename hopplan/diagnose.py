@@ -11,9 +11,9 @@ Pipeline (issue 5):
    fit clearly: BIC lower by SIGNIFICANT_DBIC and by SIGNIFICANT_FRACTION of the
    nominal misfit, so that a real engine's small imperfections are not named.
 4. report: parameters with 95 % intervals (from the Jacobian, widened by the fit's
-   reduced chi-square when above 1, and combined with MODEL_REL_ERROR of the value: the
-   replayed joint's own error, which the synthetic study measures), RMS per channel before and after, warnings
-   where parameters cannot be told apart.
+   reduced chi-square when above 1, and combined with MODEL_REL_ERROR of the value or of the
+   parameter's typical size: the replayed joint's own error, which the study measures), RMS
+   per channel before and after, warnings where parameters cannot be told apart.
 
 Every model fits one nuisance: the joint rate at separation (the encoder's rate is
 the replay's least certain number), with a Gaussian prior of the encoder's size. The
@@ -50,7 +50,8 @@ SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model
 MIN_REST_S = 0.2
 NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
 PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
-MODEL_REL_ERROR = 0.04  # relative error the replayed-joint model adds (calibrated: results/diagnose)
+MODEL_REL_ERROR = 0.04  # error the replayed-joint model adds, relative to the value or at least the
+#                        parameter's typical size (calibrated on the study, results/diagnose)
 CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
 BAND_WINDOW_S = 0.5  # residual smoothing window of the mismatch location
 BAND_Z = 6.0  # a smoothed residual beyond this many of its standard errors leaves the noise band
@@ -434,7 +435,7 @@ def fit(prep: Prepared, cand: Candidate) -> Fit:
     names = [f"{e.label}.{p.name}" for e, p in cand.params] + ["rate_offset"]
     for i, (e, p) in enumerate(cand.params):
         stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
-        half = math.hypot(stat, MODEL_REL_ERROR * abs(x[i]))
+        half = math.hypot(stat, MODEL_REL_ERROR * max(abs(x[i]), p.scale))
         values.setdefault(e.label, {})[p.name] = float(x[i])
         ci.setdefault(e.label, {})[p.name] = (float(x[i] - half), float(x[i] + half))
         units.setdefault(e.label, {})[p.name] = p.unit
