@@ -92,8 +92,10 @@ def test_json_names_the_effect_in_the_issue_shape(tmp_path: Path) -> None:
     r = runner.invoke(build_app(), ["synth", str(PROBLEM), "--effect", "table_tilt=ax:0.0015,ay:-0.001",
                                     "--seed", "51", "--duration", "6", "--out", str(rec)])
     assert r.exit_code == 0, r.output
-    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js)])
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js),
+                                    "--animate"])
     assert r.exit_code == 0, r.output
+    assert (tmp_path / "o" / "compare.gif").read_bytes()[:3] == b"GIF"
     d = json.loads(js.read_text())
     assert d["mismatch"]["phase"] in ("toss", "coast") and d["mismatch"]["channels"]
     (eff,) = d["effects"]

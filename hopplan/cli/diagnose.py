@@ -14,7 +14,8 @@ from hopplan.cli.common import AnimateOpt, OutOpt, out_dir, user_errors
 def command(
     recording: Annotated[Path, typer.Argument(help="Recording (hopplan-recording v1 CSV).")],
     problem: Annotated[Path | None, typer.Option(
-        "--problem", help="Problem file (default: problems/<the recording's problem>.toml).")] = None,
+        "--problem", help="Problem file (default: problems/<the recording's problem>.toml, here or in the "
+                          "hopplan checkout).")] = None,
     out: OutOpt = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write the diagnosis as JSON here.")] = None,
     animate: AnimateOpt = False,
@@ -29,9 +30,12 @@ def command(
 
     rec = read_recording(recording)
     if problem is None:
-        problem = Path("problems") / f"{rec.meta['problem']}.toml"
-        if not problem.exists():
-            raise InputError(f"{recording}: problem {rec.meta['problem']!r}: no {problem}; give --problem")
+        name = f"{rec.meta['problem']}.toml"
+        found = [p for p in (Path("problems") / name, Path(__file__).resolve().parents[2] / "problems" / name)
+                 if p.exists()]
+        if not found:
+            raise InputError(f"{recording}: problem {rec.meta['problem']!r}: no problems/{name}; give --problem")
+        problem = found[0]
     prob = load_problem(problem)
     d = diagnose(rec, prob)
     folder = out_dir(out, "diagnose")
