@@ -393,7 +393,7 @@ def _starts(prep: Prepared, cand: Candidate) -> list[np.ndarray]:
         k = sum(len(x.params) for x in cand.effects[:i])
         extra: list[tuple[float, ...]] = []
         if e.name == "release_delay":
-            extra = [(0.08,), (0.2,)]
+            extra = [(0.1,)]
         elif e.name == "servo_slowdown":
             extra = [(1.0, 1.0), (10.0, 0.3)]
         elif e.name == "time_offset":
@@ -419,7 +419,7 @@ def fit(prep: Prepared, cand: Candidate) -> Fit:
     best = None
     for s in _starts(prep, cand):
         z0 = np.clip(np.append(s, 0.0) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0, max_nfev=60 * (len(z0) + 1))
+        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0, max_nfev=40 * (len(z0) + 1))
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x * scale

@@ -114,7 +114,7 @@ def _memo(cache: OrderedDict, key: tuple, make: Callable[[], object]) -> object:
 
 
 def shape(geom: Geometry, links: Sequence[str], q4: np.ndarray, q5: float, q6: float) -> Shape:
-    """The subsystem `links` at joint angles q4 (array), q5, q6 (rigid); cached."""
+    """The subsystem `links` at joint angles q4 (array), q5, q6 (rigid); cached per geometry."""
     q4 = np.ascontiguousarray(q4, dtype=float)
     key = (tuple(links), q5, q6, q4.shape, q4.tobytes())
     return _memo(geom.cache, key, lambda: _shape(geom, links, q4, q5, q6))
@@ -160,6 +160,13 @@ class Separation:
     theta1: float  # L1 angle
     theta4: float  # L4 angle
     q4: float
+
+
+def _grid(a: float, b: float) -> np.ndarray:
+    """Integration grid from a to b: fixed COAST_STEP_S steps on the clock (so that moving an end
+    moves no other point and a fit's finite differences stay smooth), then the end itself."""
+    inner = np.arange(np.ceil(a / COAST_STEP_S + 1e-9), np.floor(b / COAST_STEP_S - 1e-9) + 1) * COAST_STEP_S
+    return np.concatenate([[a], inner[(inner > a) & (inner < b)], [b]]) if b > a else np.array([a, a + 1e-9])
 
 
 def _values(profile: VectorProfile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,7 +218,7 @@ def predict(
     out["ab2_theta"][rest] = th0 + q0 + q5 + q6
 
     # Toss: theta from the zero angular momentum, along the q4 path.
-    grid = np.linspace(0.0, t_sep, max(int(t_sep / COAST_STEP_S), 8) + 1)
+    grid = _grid(0.0, t_sep)
     qg, qdg = _values(profile, grid)
     sg = shape(geom, M.LINKS, qg, q5, q6)
     dth = cumulative_simpson(-sg.coupling / sg.inertia * qdg, x=grid, initial=0.0)
@@ -249,7 +256,7 @@ def predict(
     out["ab2_x"][coast], out["ab2_y"][coast], out["ab2_theta"][coast] = x4[:, 0], x4[:, 1], th4
     # AB1: L1 + L2 with q4 replayed, its angular momentum about its CoM constant.
     c1, v1, l1 = sep.ab1
-    tg = np.linspace(t_sep, float(tc[-1]), max(int((tc[-1] - t_sep) / COAST_STEP_S), 8) + 1)
+    tg = _grid(t_sep, float(tc[-1]))
     qg, qdg = _values(profile, tg)
     sh1 = shape(geom, M.VEHICLES["AB1"], qg, q5, q6)
     th1 = sep.theta1 + cumulative_simpson((l1 - sh1.coupling * qdg) / sh1.inertia, x=tg, initial=0.0)
