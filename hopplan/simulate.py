@@ -33,8 +33,8 @@ from hopplan.errors import HopplanError
 from hopplan.problem import Problem
 from hopplan.servo import ServoModel, make_servo
 
-RTOL = 1e-10
-ATOL = 1e-12
+RTOL = 1e-9
+ATOL = 1e-11
 _PLANAR_ROWS = (0, 1, 5)  # x, y momentum and z angular momentum rows of the centroidal map
 
 
