@@ -33,7 +33,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import least_squares
 
-from hopplan import fastsim
+from hopplan import fastsim, flexsim
 from hopplan.commands import make_command
 from hopplan.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
 from hopplan.errors import HopplanError, InputError
@@ -81,6 +81,7 @@ class Prepared:
     rate_prior_rad_s: float
     notes: tuple[str, ...] = ()
     geometries: dict = field(default_factory=dict, repr=False)  # masses -> fastsim.Geometry
+    scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
 
     @functools.cached_property
     def replay(self) -> Replay:
@@ -316,9 +317,13 @@ def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
-                          scenario.physics, rate_offset_rad_s=rate_offset_rad_s,
-                          geometry=_geometry(prep, problem, scenario.masses_kg))
+    geometry = _geometry(prep, problem, scenario.masses_kg)
+    if scenario.physics.q6_spring is not None:
+        out = flexsim.predict(prep.stack, profile, t - origin, prep.release_time_s - origin, scenario.physics,
+                              geometry=geometry, rate_offset_rad_s=rate_offset_rad_s)
+    else:
+        out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
+                              scenario.physics, rate_offset_rad_s=rate_offset_rad_s, geometry=geometry)
     if prep.has_joint_channel:
         out[JOINT] = _joint_prediction(prep, slowdown, t)
     return out
@@ -339,14 +344,17 @@ def _joint_prediction(prep: Prepared, slowdown: SlowdownProfile | None, t: np.nd
     """q4 from its command: the fitted linear tracker (nominal), or the slowed servo's motion."""
     if slowdown is not None:
         return slowdown.values(t - prep.toss_start_s)[0]
-    return prep.tracking
+    return np.interp(t, prep.t, prep.tracking)
 
 
-def _residuals(prep: Prepared, cand: Candidate, x: np.ndarray, rate_offset: float) -> np.ndarray:
-    pred = predict(prep, cand.scenario(x), rate_offset)
+def _residuals(prep: Prepared, cand: Candidate, x: np.ndarray, rate_offset: float,
+               until_s: float | None = None) -> np.ndarray:
+    """Weighted residuals of every channel (up to `until_s` [s] where given), then the rate prior."""
+    t = prep.t if until_s is None else prep.t[prep.t <= until_s]
+    pred = predict(prep, cand.scenario(x), rate_offset, t)
     parts = []
     for c in prep.channels:
-        y = prep.observed[c]
+        y = prep.observed[c][: t.size]
         ok = np.isfinite(y)
         parts.append((y[ok] - pred[c][ok]) / prep.sigma[c])
     parts.append(np.array([rate_offset / prep.rate_prior_rad_s]))
@@ -398,11 +406,42 @@ def _starts(prep: Prepared, cand: Candidate) -> list[np.ndarray]:
             extra = [(1.0, 1.0), (10.0, 0.3)]
         elif e.name == "time_offset":
             extra = [(0.05,), (-0.05,)]
+        elif e.name == "coupling_compliance":  # one start: the best of a scan over the stiffness
+            if e.label not in prep.scans:
+                prep.scans[e.label] = _compliance_scan(prep, e)
+            starts[0][k:k + 2] = prep.scans[e.label]
         for ex in extra:
             s = starts[0].copy()
             s[k:k + len(ex)] = ex
             starts.append(s)
     return starts
+
+
+COMPLIANCE_SCAN = tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 16)
+                        for z in (0.3, 1.5))  # (k, c): c from a damping ratio, AB2's q6 inertia ~0.01
+COMPLIANCE_WINDOW_S = 1.0  # the scan sees the coast's first second only ...
+COMPLIANCE_WINDOWS_S = (1.0, 3.0, 8.0)  # ... and the fits that follow it these
+
+
+def _compliance_scan(prep: Prepared, effect: Effect) -> tuple[float, float]:
+    """Where to start the q6 spring's fit. Over a long coast the ringing's phase makes the misfit a
+    comb of narrow valleys in k, so scan and fit on a short window after release first."""
+    cand = Candidate((effect,))
+    until = prep.release_time_s + COMPLIANCE_WINDOW_S
+    cost = [float(np.sum(_residuals(prep, cand, np.array(kc), 0.0, until) ** 2)) for kc in COMPLIANCE_SCAN]
+    k0, c0 = COMPLIANCE_SCAN[int(np.argmin(cost))]
+    scale = np.array([p.scale for p in effect.params])
+    lo, hi = (np.array([getattr(p, b) for p in effect.params]) / scale for b in ("lo", "hi"))
+    z = np.array([k0, c0]) / scale
+    for window in COMPLIANCE_WINDOWS_S:  # lengthen the window step by step, following the valley
+        until = prep.release_time_s + window
+
+        def fun(zz: np.ndarray, until: float = until) -> np.ndarray:
+            return _residuals(prep, cand, zz[:2] * scale, zz[2] * prep.rate_prior_rad_s, until)
+
+        z = least_squares(fun, np.append(z, 0.0), bounds=(np.append(lo, -20), np.append(hi, 20)), diff_step=1e-4,
+                          max_nfev=20).x[:2]
+    return tuple(float(v) for v in z * scale)
 
 
 def fit(prep: Prepared, cand: Candidate) -> Fit:
@@ -419,7 +458,9 @@ def fit(prep: Prepared, cand: Candidate) -> Fit:
     best = None
     for s in _starts(prep, cand):
         z0 = np.clip(np.append(s, 0.0) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0, max_nfev=40 * (len(z0) + 1))
+        slow = any(e.name in ON_DEMAND for e in cand.effects)
+        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0,
+                            max_nfev=(10 if slow else 40) * (len(z0) + 1))
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x * scale
@@ -587,16 +628,13 @@ def rms(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, float]:
     return {c: float(np.sqrt(np.nanmean((prep.observed[c] - pred[c]) ** 2))) for c in prep.channels}
 
 
-NOT_FITTED = {"coupling_compliance": "needs a flexible q6 in the fast predictor (fastsim is rigid); "
-                                     "synth simulates it"}
+ON_DEMAND = ("coupling_compliance",)  # slow to fit (a ringing ODE): only where AB2's heading asks for it
 
 
 def candidates(prep: Prepared) -> list[Effect]:
     """The library's effects that this recording can show (bounds set for its problem)."""
     out = []
     for e in LIBRARY:
-        if e.name in NOT_FITTED:
-            continue
         if e.name == "servo_slowdown" and prep.joint_source == "q4" and not prep.has_joint_channel:
             continue
         out.append(e.bounded(prep.problem))
@@ -619,6 +657,7 @@ class Diagnosis:
     verdict: str
     nominal_columns: dict[str, np.ndarray] = field(repr=False)
     refit_columns: dict[str, np.ndarray] = field(repr=False)
+    not_fitted: dict[str, str] = field(default_factory=dict)  # candidate -> why it was not fitted
 
     def delta_bic(self, f: Fit) -> float:
         return f.bic - self.nominal.bic
@@ -655,7 +694,7 @@ class Diagnosis:
                           "stack": dataclasses.asdict(p.stack), "noise": p.sigma,
                           "rate_prior_deg_s": math.degrees(p.rate_prior_rad_s)},
             "notes": list(p.notes),
-            "not_fitted": {e.label: NOT_FITTED[e.name] for e in LIBRARY if e.name in NOT_FITTED},
+            "not_fitted": self.not_fitted,
         }
 
 
@@ -672,25 +711,44 @@ def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
     nominal = fit(prep, Candidate(()))
     pred0 = predict(prep, Scenario(), nominal.rate_offset_rad_s)
     mismatch = locate(prep, pred0)
-    effects = candidates(prep)
+    every = candidates(prep)
+    effects = [e for e in every if e.name not in ON_DEMAND]
     singles = tuple(fit(prep, Candidate((e,))) for e in effects)
+    # The q6 spring shows in AB2's heading: fit it only where that still leaves its band.
+    best = min((nominal, *singles), key=lambda f: f.bic)
+    left = locate(prep, _prediction(prep, best, effects))
+    heading = "ab2_theta" in left.by_phase["toss"] + left.by_phase["coast"]
+    not_fitted = {}
+    for e in every:
+        if e.name in ON_DEMAND and heading:
+            effects.append(e)
+            singles = (*singles, fit(prep, Candidate((e,))))
+        elif e.name in ON_DEMAND:
+            not_fitted[e.label] = (f"AB2's heading stays in its noise band with {best.label}: no sign of a "
+                                   f"compliant q6")
     chosen, named, pairs = nominal, (), ()
     best = min(singles, key=lambda f: f.bic)
     if significant(best, nominal):
         chosen = best
         first = next(e for e in effects if e.label == best.label)
         ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
-        shortlist = {f.label for f in ranked[:PAIR_SHORTLIST]}
+        shortlist = {f.label for f in ranked[:1 if first.name in ON_DEMAND else PAIR_SHORTLIST]}
         others = [e for e in effects if e.label in shortlist and e.name != first.name]
         pairs = tuple(fit(prep, Candidate((first, e))) for e in others)
         best_pair = min(pairs, key=lambda f: f.bic) if pairs else None
         if best_pair is not None and significant(best_pair, best):
             chosen = best_pair
         named = chosen.effects
-    cand = Candidate(tuple(e for lbl in chosen.effects for e in effects if e.label == lbl))
-    pred1 = predict(prep, cand.scenario(np.array(chosen.x[:-1])), chosen.rate_offset_rad_s)
+    pred1 = _prediction(prep, chosen, effects)
     return Diagnosis(prep, mismatch, nominal, singles, pairs, chosen, named, rms(prep, pred0),
-                     rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, named), pred0, pred1)
+                     rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, named), pred0, pred1,
+                     not_fitted)
+
+
+def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
+    """The model's columns with a fit's parameters."""
+    cand = Candidate(tuple(e for lbl in f.effects for e in effects if e.label == lbl))
+    return predict(prep, cand.scenario(np.array(f.x[:-1])), f.rate_offset_rad_s)
 
 
 def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, named: tuple[str, ...]) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan import plots
-from hopplan.diagnose import NOT_FITTED, Diagnosis
+from hopplan.diagnose import Diagnosis
 
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
 
@@ -52,7 +52,7 @@ def report(d: Diagnosis) -> str:
         lines.append(f"  {c:<10} {d.rms_before[c] * k:10.4g} -> {d.rms_after[c] * k:10.4g} {u}")
     lines += [f"warning: {w}" for w in d.chosen.warnings]
     lines += [f"note: {n}" for n in p.notes]
-    lines += [f"not fitted: {name} ({why})" for name, why in NOT_FITTED.items()]
+    lines += [f"not fitted: {name} ({why})" for name, why in d.not_fitted.items()]
     lines.append(f"verdict: {d.verdict}")
     return "\n".join(lines)
 

@@ -47,7 +47,7 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
         "release_delay": lambda: {"dt": rng.uniform(0.03, 0.15)},
         "servo_slowdown": lambda: {"gain": rng.uniform(2.0, 8.0), "max_rate": rng.uniform(0.6, 1.2)},
         "time_offset": lambda: {"dt": _signed(rng, 0.03, 0.1)},
-        "coupling_compliance": lambda: {"k": rng.uniform(20.0, 200.0), "c": rng.uniform(0.1, 1.0)},
+        "coupling_compliance": lambda: {"k": rng.uniform(4.0, 15.0), "c": rng.uniform(0.05, 0.3)},
     }[name]()
     return [(e, {k: float(v) for k, v in values.items()})]
 
@@ -139,8 +139,8 @@ def main(argv: list[str] | None = None) -> None:
              f"- true parameter inside its 95 % interval: {inside}/{len(params)}",
              "- engine_imperfection: nominal runs with a stiff, not rigid, grasp (q6 spring k 1000-5000 N m/rad);"
              " they must name nothing",
-             "- coupling_compliance (k 20-200 N m/rad) is simulated but not yet a diagnosis candidate: those rows"
-             " show what the other candidates make of it", "",
+             "- coupling_compliance (k 4-15 N m/rad: a grasp soft enough to ring visibly) is fitted only where "
+             "AB2's heading stays out of its band after the best other candidate", "",
              "Confusion (rows: concealed effect; columns: named):", "",
              *_table(rows), "",
              "| parameter | median relative error | max relative error |", "|---|---|---|"]

@@ -254,19 +254,25 @@ def predict(
     th1_sep = sep.theta4 - (sep.q4 + q5 + q6)
     x4 = cc + _rot(th4 - sep.theta4, _rot(np.array(th1_sep), sh2.rel["L4"][0])[None, :])
     out["ab2_x"][coast], out["ab2_y"][coast], out["ab2_theta"][coast] = x4[:, 0], x4[:, 1], th4
-    # AB1: L1 + L2 with q4 replayed, its angular momentum about its CoM constant.
+    x1, thc = coast_ab1(geom, profile, sep, tc, q5, q6, accel, drag)
+    out["ab1_x"][coast], out["ab1_y"][coast], out["ab1_theta"][coast] = x1[:, 0], x1[:, 1], thc
+    return out
+
+
+def coast_ab1(geom: Geometry, profile: VectorProfile, sep: Separation, tc: np.ndarray, q5: float, q6: float,
+              accel: np.ndarray, drag: float) -> tuple[np.ndarray, np.ndarray]:
+    """AB1 (L1 + L2) after separation, q4 replayed, its angular momentum about its CoM constant:
+    L1's position (N, 2) and angle (N,) at times tc."""
     c1, v1, l1 = sep.ab1
-    tg = _grid(t_sep, float(tc[-1]))
+    tg = _grid(sep.time_s, float(tc[-1]))
     qg, qdg = _values(profile, tg)
     sh1 = shape(geom, M.VEHICLES["AB1"], qg, q5, q6)
     th1 = sep.theta1 + cumulative_simpson((l1 - sh1.coupling * qdg) / sh1.inertia, x=tg, initial=0.0)
     qc, _ = _values(profile, tc)
     shc = shape(geom, M.VEHICLES["AB1"], qc, q5, q6)
     thc = np.interp(tc, tg, th1)
-    cc, _ = translate(c1, v1, tc - t_sep, accel, drag)
-    x1 = cc + _rot(thc, shc.rel["L1"])
-    out["ab1_x"][coast], out["ab1_y"][coast], out["ab1_theta"][coast] = x1[:, 0], x1[:, 1], thc
-    return out
+    cc, _ = translate(c1, v1, tc - sep.time_s, accel, drag)
+    return cc + _rot(thc, shc.rel["L1"]), thc
 
 
 def _separate(geom: Geometry, state: tuple, t_sep: float, q5: float, q6: float, rate_offset: float,
@@ -281,6 +287,14 @@ def _separate(geom: Geometry, state: tuple, t_sep: float, q5: float, q6: float, 
     w = {n: thd + (0.0 if n == "L1" else qd) for n in M.LINKS}
     _, _, joints = geom.links(np.array([q]), q5, q6)
     grasp = c[0] + _rot(np.array(th), joints["J23"][0] - sh.com[0])
+    ab1, ab2 = momenta(geom, x, v, w, grasp, impulse)
+    return Separation(t_sep, ab1, ab2, th, th + q + q5 + q6, q)
+
+
+def momenta(geom: Geometry, x: dict, v: dict, w: dict, grasp: np.ndarray,
+            impulse: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Each vehicle's (CoM, CoM velocity, angular momentum about its CoM) from its links' states,
+    with the release impulse on AB1 at the grasp and the opposite on AB2."""
     out = []
     for vehicle, sign in (("AB1", 1.0), ("AB2", -1.0)):
         names = M.VEHICLES[vehicle]
@@ -290,4 +304,4 @@ def _separate(geom: Geometry, state: tuple, t_sep: float, q5: float, q6: float, 
         lv = sum(geom.mass[n] * _cross(x[n] - cv, v[n] - vv) + geom.inertia[n] * w[n] for n in names)
         j = sign * impulse
         out.append((cv, vv + j / m, float(lv + _cross(grasp - cv, j))))
-    return Separation(t_sep, out[0], out[1], th, th + q + q5 + q6, q)
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from hopplan import fastsim
+from hopplan import fastsim, flexsim
 from hopplan.cli import build_app
 from hopplan.commands import make_command
 from hopplan.diagnose import diagnose
@@ -182,3 +182,28 @@ def test_bad_recording_exit_2(tmp_path: Path, header: str, rows: list[str], word
     for w in words:
         assert w in r.output
     assert not js.exists()
+
+
+def test_compliant_predictor_matches_the_simulator() -> None:
+    p = load_problem(PROBLEM)
+    d = p.defaults.simulate
+    cmd = make_command(p, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
+                       math.radians(d.release_rate_deg_s))
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    phys = Physics(accel_m_s2=(0.002, -0.001), release_impulse_n_s=(0.01, -0.02), q6_spring=(8.0, 0.1))
+    t = np.arange(0.0, 5.0, 0.01)
+    ref = simulate(p, cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
+                   release_time_s=cmd.release_time_s, times=t).columns
+    assert np.ptp(ref["q6"]) > 0.05  # it rings
+    profile = _CommandProfile(cmd)
+    profile.at = cmd.at
+    fast = flexsim.predict(stack, profile, t, cmd.release_time_s, phys, geometry=fastsim.Geometry.from_problem(p))
+    for c in fastsim.POSE_COLUMNS:
+        assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
+
+
+def test_blind_recovery_of_a_compliant_grasp() -> None:
+    row = run_one("coupling_compliance", 18, 5.0)
+    assert row["named"].split("+")[0] == "coupling_compliance", row
+    for p in row["params"]:
+        assert p["inside"], p
