@@ -1,5 +1,8 @@
 """Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
 
+coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE per evaluation,
+started by a scan): the last line shows what such a recording costs.
+
 python bench/bench_diagnose.py  -> prints the wall and CPU time of prepare + all fits + pair search
 (CPU time too, because other work on a shared machine stretches the wall time).
 """
@@ -21,7 +24,7 @@ def main() -> None:
     import numpy as np
 
     problem = load_problem(PROBLEM)
-    for name in ("nominal", "table_tilt", "servo_slowdown"):
+    for name in ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance"):
         effects = draw(name, np.random.default_rng(7), problem)
         cols, meta = synthesize(problem, effects, 7, duration_s=20.0)
         with tempfile.TemporaryDirectory() as tmp:
