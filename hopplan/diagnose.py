@@ -708,6 +708,23 @@ def significant(better: Fit, base: Fit) -> bool:
     return better.bic - base.bic < -margin and base.chi2 - better.chi2 > SIGNIFICANT_FRACTION * excess
 
 
+def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
+    """The fit tells `effect` apart from its absence: some parameter's 95 % interval excludes
+    the parameter's null value, by at least its resolution floor (times: a share of a sample).
+    Effects whose absence is no finite value (a spring's stiffness) pass on significance alone."""
+    checkable = [p for p in effect.params if p.null is not None]
+    if not checkable:
+        return True
+    ci, values = f.ci95.get(effect.label, {}), f.values.get(effect.label, {})
+    for p in checkable:
+        lo, hi = ci.get(p.name, (math.nan, math.nan))
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= p.null <= hi:
+            continue
+        if abs(values[p.name] - p.null) >= p.floor_samples * sample_s:
+            return True
+    return False
+
+
 def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
     """Fit every candidate, search for a pair, and name what improves the fit clearly."""
     prep = prepare(recording, problem)
@@ -730,16 +747,19 @@ def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
             not_fitted[e.label] = (f"AB2's heading stays in its noise band with {best.label}: no sign of a "
                                    f"compliant q6")
     chosen, named, pairs = nominal, (), ()
+    sample_s = float(np.median(np.diff(prep.t)))
     best = min(singles, key=lambda f: f.bic)
-    if significant(best, nominal):
+    first = next(e for e in effects if e.label == best.label)
+    if significant(best, nominal) and distinct(best, first, sample_s):
         chosen = best
-        first = next(e for e in effects if e.label == best.label)
         ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
         shortlist = {f.label for f in ranked[:1 if first.name in ON_DEMAND else PAIR_SHORTLIST]}
         others = [e for e in effects if e.label in shortlist and e.name != first.name]
         pairs = tuple(fit(prep, Candidate((first, e))) for e in others)
         best_pair = min(pairs, key=lambda f: f.bic) if pairs else None
-        if best_pair is not None and significant(best_pair, best):
+        # A second effect must improve clearly and be told apart from its absence, as the first.
+        if best_pair is not None and significant(best_pair, best) and all(
+                distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
             chosen = best_pair
         named = chosen.effects
     pred1 = _prediction(prep, chosen, effects)

@@ -60,6 +60,8 @@ class Param:
     lo: float
     hi: float
     scale: float  # typical size: the fit's step scale and starting offset
+    null: float | None = 0.0  # the value that means "no effect" (None: no finite such value)
+    floor_samples: float = 0.0  # below this many sample intervals a time is not resolved
 
     def check(self, effect: str, value: float) -> None:
         if not self.lo <= value <= self.hi:
@@ -87,7 +89,7 @@ class Effect:
         if self.vehicle is None:
             return self
         m = getattr(problem.links, BODY[self.vehicle]).mass_kg
-        p = dataclasses.replace(self.params[0], lo=0.5 * m, hi=2.0 * m, scale=0.05 * m)
+        p = dataclasses.replace(self.params[0], lo=0.5 * m, hi=2.0 * m, scale=0.05 * m, null=m)
         return dataclasses.replace(self, params=(p,), start=(1.02 * m,))
 
     def apply(self, scenario: Scenario, values: dict[str, float]) -> Scenario:
@@ -120,18 +122,18 @@ LIBRARY: tuple[Effect, ...] = (
            (Param("jx", "N s", -0.5, 0.5, 0.005), Param("jy", "N s", -0.5, 0.5, 0.005)),
            lambda s, p: _physics(s, release_impulse_n_s=(p["jx"], p["jy"])), (0.0, 0.0)),
     Effect("release_delay", "the vehicles separate dt after the recorded release time",
-           (Param("dt", "s", 0.0, 0.5, 0.02),),
+           (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25),),
            lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,)),
     _mass("AB1"),
     _mass("AB2"),
     Effect("coupling_compliance", "the passive joint q6 is a torsional spring-damper, not rigid",
-           (Param("k", "N m/rad", 2.0, 5000.0, 20.0), Param("c", "N m s/rad", 0.0, 20.0, 0.2)),
+           (Param("k", "N m/rad", 2.0, 5000.0, 20.0, null=None), Param("c", "N m s/rad", 0.0, 20.0, 0.2, null=None)),
            lambda s, p: _physics(s, q6_spring=(p["k"], p["c"])), (50.0, 0.5)),
     Effect("servo_slowdown", "the joint slows toward the release angle instead of tracking its command",
-           (Param("gain", "1/s", 0.2, 50.0, 1.0), Param("max_rate", "rad/s", 0.02, 5.0, 0.1)),
+           (Param("gain", "1/s", 0.2, 50.0, 1.0, null=None), Param("max_rate", "rad/s", 0.02, 5.0, 0.1, null=None)),
            lambda s, p: dataclasses.replace(s, slowdown=Slowdown(p["gain"], p["max_rate"])), (3.0, 0.6)),
     Effect("time_offset", "the joint columns are late against the motion-capture clock",
-           (Param("dt", "s", -0.3, 0.3, 0.01),),
+           (Param("dt", "s", -0.3, 0.3, 0.01, floor_samples=0.25),),
            lambda s, p: dataclasses.replace(s, joint_delay_s=p["dt"]), (0.0,)),
 )
 NAMES = tuple(dict.fromkeys(e.name for e in LIBRARY))
