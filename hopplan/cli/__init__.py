@@ -31,7 +31,8 @@ def build_app() -> typer.Typer:
         module = importlib.import_module(f"{__name__}.{info.name}")
         fn = getattr(module, "command", None)
         if fn is not None:
-            app.command(name=info.name.rstrip("_"), help=(fn.__doc__ or "").strip())(fn)
+            line = (fn.__doc__ or "").strip()
+            app.command(name=info.name.rstrip("_"), help=line, short_help=line)(fn)  # listed whole
     return app
 
 
