@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Regenerates results/diagnose/ (issue 5): synthetic recordings with concealed effects, diagnosed blind.
+#
+#   bash results/make_diagnose.sh     (a few minutes on 2 cores)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python -m hopplan.diagnose_study results/diagnose --per-effect 6 --duration 10 --seed 1000
