@@ -372,7 +372,7 @@ class Hop:
 
 
 def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
-               event: Callable[[float, np.ndarray], float] | None = None) -> Any:
+               event: Callable[[float, np.ndarray], float] | None = None, rtol: float = RTOL) -> Any:
     """Dense solution of a phase from t0 to t1 (or to a terminal event); None if t1 <= t0."""
     if t1 <= t0:
         return None
@@ -380,7 +380,7 @@ def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
     if event is not None:
         event.terminal = True
         events = [event]
-    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="LSODA", rtol=RTOL, atol=ATOL,
+    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="LSODA", rtol=rtol, atol=rtol * ATOL / RTOL,
                     dense_output=True, events=events)
     if not sol.success:
         raise SimulationError(f"integration failed: {sol.message}")
@@ -432,6 +432,7 @@ def _toss(
     physics: Physics,
     release_time_s: float | None,
     max_time_s: float,
+    rtol: float = RTOL,
 ) -> _Separated:
     """Toss from rest until release, then hand each vehicle its links' momentum."""
     q6_free = ("q6",) if physics.q6_spring is not None else ()
@@ -453,7 +454,7 @@ def _toss(
         def reach(t: float, y: np.ndarray) -> float:
             return sign * (toss.joints(t, y)[0][0] - target)
 
-        sol = _integrate(toss, y0, 0.0, max_time_s, reach)
+        sol = _integrate(toss, y0, 0.0, max_time_s, reach, rtol)
         if sol.status != 1:
             raise SimulationError(
                 f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
@@ -461,7 +462,7 @@ def _toss(
             )
         t_rel = float(sol.t_events[0][0])
     else:
-        sol = _integrate(toss, y0, 0.0, release_time_s)
+        sol = _integrate(toss, y0, 0.0, release_time_s, rtol=rtol)
         t_rel = release_time_s
     segments = [_Segment(toss, 0.0, t_rel, y0, sol)]
     y_rel = sol.sol(t_rel) if sol is not None else y0
@@ -469,7 +470,7 @@ def _toss(
     # The grippers may part a little later than the release instant.
     t_sep, y_sep = t_rel + physics.release_delay_s, y_rel
     if physics.release_delay_s > 0:
-        sol = _integrate(toss, y_rel, t_rel, t_sep)
+        sol = _integrate(toss, y_rel, t_rel, t_sep, rtol=rtol)
         y_sep = sol.sol(t_sep)
         segments.append(_Segment(toss, t_rel, t_sep, y_rel, sol))
 
@@ -507,12 +508,16 @@ def launch(
     physics: Physics = Physics(),
     release_time_s: float | None = None,
     max_time_s: float | None = None,
+    rtol: float = RTOL,
 ) -> Release:
-    """Only the toss and the release: what each vehicle leaves with (no coast, no columns)."""
+    """Only the toss and the release: what each vehicle leaves with (no coast, no columns).
+
+    `rtol` is the integrator's relative tolerance; the momentum hand-off is exact at any.
+    """
     servo = servo or make_servo(problem)
     stack = stack or Stack.from_problem(problem, command.start_rad)
     max_time_s = max_time_s or problem.defaults.simulate.duration_s
-    return _toss(problem, command, servo, profile, stack, physics, release_time_s, max_time_s).release
+    return _toss(problem, command, servo, profile, stack, physics, release_time_s, max_time_s, rtol).release
 
 
 def simulate(

@@ -32,6 +32,7 @@ from hopplan.servo import make_servo
 from hopplan.simulate import Release, launch
 
 CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
+ROW_RTOL = 1e-7  # integrator tolerance per row: launch velocities to about 1e-6 relative, twice as fast
 
 Mode = Literal["servo", "max"]
 MODES: tuple[str, ...] = ("servo", "max")
@@ -156,7 +157,7 @@ class RowMaker:
             if rate is None:
                 rate = math.radians(self.problem.defaults.simulate.release_rate_deg_s)
             command = make_command(self.problem, point.start_rad, point.release_rad, rate)
-            release = launch(self.problem, command, servo=make_servo(self.problem, self.servo))
+            release = launch(self.problem, command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
             return release, command.release_rate_rad_s, ""
         from hopplan.plan import fastest_toss  # CasADi: loaded only where max mode runs
 
@@ -164,7 +165,7 @@ class RowMaker:
         # its command exactly (the ideal servo), as the planner's torque check assumes.
         toss = fastest_toss(self.problem, point.start_rad, point.release_rad)
         command = make_command(self.problem, point.start_rad, point.release_rad, toss.release_rate_rad_s)
-        release = launch(self.problem, command, servo=make_servo(self.problem, "ideal"))
+        release = launch(self.problem, command, servo=make_servo(self.problem, "ideal"), rtol=ROW_RTOL)
         return release, toss.release_rate_rad_s, toss.binding
 
 

@@ -57,7 +57,7 @@ def test_servo_row_is_the_launch_of_the_problems_nominal_command(nps):
     row = sw.RowMaker(nps, "servo")(point)
     rate = rad(nps.defaults.simulate.release_rate_deg_s)
     command = make_command(nps, point.start_rad, point.release_rad, rate)
-    release = launch(nps, command, servo=make_servo(nps))
+    release = launch(nps, command, servo=make_servo(nps), rtol=sw.ROW_RTOL)
     c = row.columns()
     assert c["status"] == "ok"
     assert c["start_angle_deg"] == pytest.approx(90.0) and c["release_angle_deg"] == pytest.approx(45.0)
