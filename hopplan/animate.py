@@ -145,7 +145,7 @@ class _Moving:
         for patch in self.links:
             patch.remove()
         before = set(self.ax.patches)
-        plots._draw_links(self.ax, self.problem, self.panel.poses[i], 1.0, label=False)
+        plots.draw_links(self.ax, self.problem, self.panel.poses[i], 1.0, label=False)
         self.links = [p for p in self.ax.patches if p not in before]
         k = self.panel.samples[i]
         c = self.panel.cols
@@ -190,7 +190,7 @@ def _writer(path: Path):
 
 def _render(problem: Problem, panels: list[_Panel], path: Path, title: str, speed: str,
             release_time_s: float | None) -> Path:
-    plt = plots._plt()
+    plt = plots.pyplot()
     from matplotlib.animation import FFMpegWriter
 
     path = Path(path)

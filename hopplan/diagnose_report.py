@@ -59,7 +59,7 @@ def report(d: Diagnosis) -> str:
 
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
     """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
-    plt = plots._plt()
+    plt = plots.pyplot()
     p = d.prepared
     t = p.t
     chans = p.channels

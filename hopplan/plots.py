@@ -21,7 +21,8 @@ COLORS = {"L1": "tab:red", "L2": "tab:green", "L3": "tab:purple", "L4": "tab:blu
 LABELS = {"L1": "AB1 body", "L2": "AB1 arm", "L3": "AB2 arm", "L4": "AB2 body"}
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (imported here, so start-up stays fast)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -34,7 +35,7 @@ def save(fig, path: Path) -> None:
     """Write a figure atomically and close it."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-    _plt().close(fig)
+    pyplot().close(fig)
 
 
 @functools.cache
@@ -61,7 +62,8 @@ def link_poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict
     return poses
 
 
-def _draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) -> None:
+def draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) -> None:
+    """Draw each link as its rectangle (and each body's bracket to its joint) at the given poses."""
     from matplotlib.patches import Rectangle
     from matplotlib.transforms import Affine2D
 
@@ -84,11 +86,11 @@ def _draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) ->
 def ghost_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str,
                release_time_s: float | None = None, ghosts: int = 6) -> None:
     """Both vehicles drawn at intervals, body CoM paths dashed, the system CoM marked (Fig. 8)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
     t = cols["t"]
     for i, k in enumerate(np.linspace(0, len(t) - 1, ghosts).round().astype(int)):
-        _draw_links(ax, problem, link_poses_at(problem, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1)),
+        draw_links(ax, problem, link_poses_at(problem, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1)),
                     label=i == 0)
     ax.plot(cols["ab1_x"], cols["ab1_y"], "--", color=COLORS["L1"], lw=1, label="AB1 body CoM path")
     ax.plot(cols["ab2_x"], cols["ab2_y"], "--", color=COLORS["L4"], lw=1, label="AB2 body CoM path")
@@ -113,7 +115,7 @@ def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, 
     """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
     from hopplan.simulate import link_momenta
 
-    plt = _plt()
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     t = cols["t"]
     px, py, lz = link_momenta(problem, cols)
@@ -144,7 +146,7 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
     `series` maps a label ("commanded", "simulated", ...) to columns t, q4, q4dot and
     optionally tau4 (radians inside, plotted in degrees).
     """
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     for k, (label, s) in enumerate(series.items()):
         color = f"C{k}"  # one colour per series in all three panels

@@ -36,7 +36,7 @@ def _no_rows_note(ax, rows: Sequence[SweepRow]) -> None:
 
 def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch speed and the relative speed [m/s] vs release angle [deg] (Fig. 11)."""
-    fig, ax = plots._plt().subplots(figsize=(7, 5))
+    fig, ax = plots.pyplot().subplots(figsize=(7, 5))
     for k, (start, group) in enumerate(sorted(_by_start(rows).items())):
         group = sorted(group, key=lambda r: r.point.release_rad)
         ra = [math.degrees(r.point.release_rad) for r in group]
@@ -65,7 +65,7 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
 
 def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch velocity as an arrow from the origin, coloured by release angle (Fig. 13)."""
-    plt = plots._plt()
+    plt = plots.pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
     done = [row for row in rows if row.ok]
     ras = [math.degrees(r.point.release_rad) for r in done]
@@ -102,7 +102,7 @@ def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_ra
                title: str) -> None:
     """Polar plot of launch direction [deg] and speed [m/s]: every flown pair as a dot, and per
     vehicle the reachable set as wedges (up to the fastest pair of each direction sector)."""
-    plt = plots._plt()
+    plt = plots.pyplot()
     fig = plt.figure(figsize=(7, 7.5))
     ax = fig.add_subplot(projection="polar")
     done = [r for r in rows if r.ok]
