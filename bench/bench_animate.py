@@ -10,7 +10,6 @@ Run: python bench/bench_animate.py
 
 from __future__ import annotations
 
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hopplan.animate import animate_compare, animate_hop
-from hopplan.commands import make_command
+from hopplan.commands import default_command
 from hopplan.importers import import_sources
 from hopplan.problem import load_problem
 from hopplan.simulate import simulate
@@ -47,9 +46,7 @@ def motive_export(path: Path, cols: dict[str, np.ndarray]) -> None:
 
 def main() -> None:
     problem = load_problem(ROOT / "problems/nps_fss_s3.toml")
-    d = problem.defaults.simulate
-    cmd = make_command(problem, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
-                       math.radians(d.release_rate_deg_s))
+    cmd = default_command(problem)
     hop = simulate(problem, cmd)
     cols, release = hop.columns, hop.release.time_s
     with tempfile.TemporaryDirectory() as tmp:

@@ -10,7 +10,7 @@ import time
 from functools import partial
 from pathlib import Path
 
-from hopplan.commands import make_command
+from hopplan.commands import default_command
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
@@ -34,9 +34,7 @@ def main() -> None:
     print(f"{'problem':<12} {'servo':<14} {'simulate 20 s @ 100 Hz':>24} {'launch only':>12}")
     for name in ("nps_fss_s3", "ames_irg_s3"):
         problem = load_problem(ROOT / "problems" / f"{name}.toml")
-        d = problem.defaults.simulate
-        command = make_command(problem, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
-                               math.radians(d.release_rate_deg_s))
+        command = default_command(problem)
         for servo_name in ("ideal", "rate_loop", "position_loop"):
             servo = make_servo(problem, servo_name)
             full = cpu_seconds(partial(simulate, problem, command, servo=servo, duration_s=20.0, output_rate_hz=100.0))

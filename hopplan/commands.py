@@ -142,6 +142,22 @@ def make_command(
     return command
 
 
+def default_command(
+    problem: Problem,
+    start_rad: float | None = None,
+    release_rad: float | None = None,
+    release_rate_rad_s: float | None = None,
+) -> JointCommand:
+    """The problem's nominal command ([defaults.simulate]), with any of its three values given instead."""
+    d = problem.defaults.simulate
+    return make_command(
+        problem,
+        math.radians(d.start_angle_deg) if start_rad is None else start_rad,
+        math.radians(d.release_angle_deg) if release_rad is None else release_rad,
+        math.radians(d.release_rate_deg_s) if release_rate_rad_s is None else release_rate_rad_s,
+    )
+
+
 def write_commands_csv(command: JointCommand, path: Path, rate_hz: float) -> None:
     """Write `commands.csv`: t, q4_cmd, q4dot_cmd, q4ddot_cmd, gripper_open (first 1 = release)."""
     s = command.sample(rate_hz)

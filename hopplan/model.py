@@ -11,7 +11,7 @@ the others are locked at their initial value with `pin.buildReducedModel`.
     AB2 coast:  chain(problem, ("L3", "L4"), free=())
 
 Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
-(vx, vy, w) in the root frame; `configuration` and `world_velocity` convert.
+(vx, vy, w) in the root frame; `configuration` and `local_velocity` convert.
 """
 
 from __future__ import annotations
@@ -143,14 +143,8 @@ def root_pose(q: np.ndarray) -> tuple[float, float, float]:
     return float(q[0]), float(q[1]), float(np.arctan2(q[3], q[2]))
 
 
-def world_velocity(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Root velocity (vx, vy, w) in the table frame from Pinocchio's root-frame velocity."""
-    c, s = q[2], q[3]
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
-
-
 def local_velocity(q: np.ndarray, vw: np.ndarray) -> np.ndarray:
-    """Inverse of `world_velocity`: a table-frame root velocity into the root frame."""
+    """A table-frame root velocity (vx, vy, w) into Pinocchio's root-frame velocity."""
     c, s = q[2], q[3]
     return np.array([c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2]])
 
@@ -169,14 +163,6 @@ def point(ch: Chain, data: pin.Data, link: str, local_xy: np.ndarray) -> np.ndar
     """Table-frame position of a point fixed in a link (after link_poses/frame kinematics)."""
     M = data.oMf[ch.frame_ids[link]]
     return (M.translation + M.rotation @ np.array([local_xy[0], local_xy[1], 0.0]))[:2]
-
-
-def momentum(ch: Chain, data: pin.Data, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """Linear momentum p [N s], angular momentum about the table origin [N m s], and CoM [m]."""
-    h = pin.computeCentroidalMomentum(ch.model, data, q, v)
-    c = data.com[0][:2].copy()
-    p = h.linear[:2].copy()
-    return p, float(h.angular[2] + c[0] * p[1] - c[1] * p[0]), c
 
 
 def frame_velocity(ch: Chain, data: pin.Data, link: str) -> np.ndarray:

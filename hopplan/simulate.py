@@ -256,13 +256,6 @@ class _Segment:
     y0: np.ndarray
     sol: Any = None  # solve_ivp result; None for a rigid chain
 
-    def y(self, t: float) -> np.ndarray:
-        if self.sol is not None:
-            return self.sol.sol(t)
-        c, vc = self._com(np.array([t]))
-        spin = self.phase.velocity(self.t0, self.y0)[1][2]
-        return np.array([c[0, 0], c[0, 1], vc[0, 0], vc[0, 1], self.y0[4], self.y0[5] + spin * (t - self.t0)])
-
     def _com(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Closed-form CoM position and velocity under the uniform field and linear drag."""
         a = np.asarray(self.phase.physics.accel_m_s2)

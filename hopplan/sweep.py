@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from hopplan.commands import make_command
+from hopplan.commands import default_command, make_command
 from hopplan.errors import HopplanError, InputError
 from hopplan.output import atomic_path
 from hopplan.problem import Problem
@@ -153,10 +153,7 @@ class RowMaker:
     def _fly(self, point: SweepPoint) -> tuple[Release, float, str]:
         """(release, commanded release rate [rad/s], binding limit) of one pair."""
         if self.mode == "servo":
-            rate = self.release_rate_rad_s
-            if rate is None:
-                rate = math.radians(self.problem.defaults.simulate.release_rate_deg_s)
-            command = make_command(self.problem, point.start_rad, point.release_rad, rate)
+            command = default_command(self.problem, point.start_rad, point.release_rad, self.release_rate_rad_s)
             release = launch(self.problem, command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
             return release, command.release_rate_rad_s, ""
         from hopplan.plan import fastest_toss  # CasADi: loaded only where max mode runs

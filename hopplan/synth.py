@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from hopplan.commands import make_command
+from hopplan.commands import default_command
 from hopplan.effects import Effect, SlowdownProfile, scenario_of
 from hopplan.problem import Problem
 from hopplan.simulate import simulate
@@ -41,8 +41,7 @@ def synthesize(
     """Recording columns (t, poses, q4, q4_cmd) and metadata of one synthetic run."""
     d = problem.defaults.simulate
     duration_s = duration_s or d.duration_s
-    command = make_command(problem, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
-                           math.radians(d.release_rate_deg_s))
+    command = default_command(problem)
     scenario = scenario_of(effects)
     flown = scenario.problem(problem)
     t_rel = command.release_time_s

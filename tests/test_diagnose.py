@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,7 @@ from typer.testing import CliRunner
 
 from hopplan import fastsim, flexsim
 from hopplan.cli import build_app
-from hopplan.commands import make_command
+from hopplan.commands import default_command
 from hopplan.diagnose import diagnose
 from hopplan.diagnose_study import run_one
 from hopplan.effects import parse
@@ -37,9 +36,7 @@ class _CommandProfile:
 
 def test_fast_predictor_matches_the_simulator() -> None:
     p = load_problem(PROBLEM)
-    d = p.defaults.simulate
-    cmd = make_command(p, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
-                       math.radians(d.release_rate_deg_s))
+    cmd = default_command(p)
     stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
     phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
                    release_delay_s=0.05)
@@ -186,9 +183,7 @@ def test_bad_recording_exit_2(tmp_path: Path, header: str, rows: list[str], word
 
 def test_compliant_predictor_matches_the_simulator() -> None:
     p = load_problem(PROBLEM)
-    d = p.defaults.simulate
-    cmd = make_command(p, math.radians(d.start_angle_deg), math.radians(d.release_angle_deg),
-                       math.radians(d.release_rate_deg_s))
+    cmd = default_command(p)
     stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
     phys = Physics(accel_m_s2=(0.002, -0.001), release_impulse_n_s=(0.01, -0.02), q6_spring=(8.0, 0.1))
     t = np.arange(0.0, 5.0, 0.01)

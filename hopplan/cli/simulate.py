@@ -25,20 +25,14 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
-    from hopplan.commands import make_command
+    from hopplan.commands import default_command
     from hopplan.hopfiles import write_hop
     from hopplan.problem import load_problem
     from hopplan.servo import make_servo
     from hopplan.simulate import simulate
 
     prob = load_problem(problem)
-    d = prob.defaults.simulate
-    cmd = make_command(
-        prob,
-        deg_opt(start_angle if start_angle is not None else d.start_angle_deg),
-        deg_opt(release_angle if release_angle is not None else d.release_angle_deg),
-        deg_opt(release_rate if release_rate is not None else d.release_rate_deg_s),
-    )
+    cmd = default_command(prob, deg_opt(start_angle), deg_opt(release_angle), deg_opt(release_rate))
     hop = simulate(prob, cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
     folder = out_dir(out, "simulate")
     written = write_hop(prob, hop, cmd, folder, animate=animate)
