@@ -1,7 +1,7 @@
 """Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
 
-coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE per evaluation,
-started by a scan): the last line shows what such a recording costs.
+coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
+CVODES, per evaluation, started by a scan): the last line shows what such a recording costs.
 
 python bench/bench_diagnose.py  -> prints the wall and CPU time of prepare + all fits + pair search
 (CPU time too, because other work on a shared machine stretches the wall time).

@@ -10,7 +10,7 @@ Pipeline (issue 5):
    forward search for a second effect. An effect is named only when it improves the
    fit clearly: BIC lower by SIGNIFICANT_DBIC and by SIGNIFICANT_FRACTION of the
    nominal misfit, so that a real engine's small imperfections are not named.
-   coupling_compliance (flexsim: a ringing ODE, ~0.1 s per evaluation) is fitted only where
+   coupling_compliance (flexsim: a ringing ODE, ~25 ms per evaluation, ~300 of them) is fitted only where
    AB2's heading is still out of its band after the best other candidate, started from a
    scan over the stiffness on a short window after release that then grows.
 4. report: parameters with 95 % intervals (from the Jacobian, widened by the fit's
@@ -322,7 +322,7 @@ def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
         profile = slowdown
     geometry = _geometry(prep, problem, scenario.masses_kg)
     if scenario.physics.q6_spring is not None:
-        out = flexsim.predict(prep.stack, profile, t - origin, prep.release_time_s - origin, scenario.physics,
+        out = flexsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin, scenario.physics,
                               geometry=geometry, rate_offset_rad_s=rate_offset_rad_s)
     else:
         out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
@@ -631,7 +631,7 @@ def rms(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, float]:
     return {c: float(np.sqrt(np.nanmean((prep.observed[c] - pred[c]) ** 2))) for c in prep.channels}
 
 
-ON_DEMAND = ("coupling_compliance",)  # slow to fit (a ringing ODE): only where AB2's heading asks for it
+ON_DEMAND = ("coupling_compliance",)  # slowest to fit (a scan of ringing ODEs): only where AB2's heading asks
 
 
 def candidates(prep: Prepared) -> list[Effect]:

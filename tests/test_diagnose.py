@@ -192,7 +192,7 @@ def test_compliant_predictor_matches_the_simulator() -> None:
     assert np.ptp(ref["q6"]) > 0.05  # it rings
     profile = _CommandProfile(cmd)
     profile.at = cmd.at
-    fast = flexsim.predict(stack, profile, t, cmd.release_time_s, phys, geometry=fastsim.Geometry.from_problem(p))
+    fast = flexsim.predict(p, stack, profile, t, cmd.release_time_s, phys, geometry=fastsim.Geometry.from_problem(p))
     for c in fastsim.POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
 
