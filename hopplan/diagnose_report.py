@@ -15,6 +15,7 @@ import numpy as np
 from hopplan import plots
 from hopplan.diagnose import Diagnosis
 
+FIGURES = ("trajectories.png", "residuals.png")
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
 
 
@@ -63,7 +64,7 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     p = d.prepared
     t = p.t
     chans = p.channels
-    paths = [out / "trajectories.png", out / "residuals.png"]
+    paths = [out / name for name in FIGURES]
     fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
     for ax, c in zip(axes, chans, strict=True):
         u, k = _unit(c)

@@ -12,6 +12,9 @@ from hopplan.problem import Problem
 from hopplan.recording import write_recording
 from hopplan.simulate import Hop
 
+HOP_FILES = ("trajectory.csv", "summary.json", "ghost.png", "momentum.png", "joint.png")
+HOP_ANIMATION = "hop.gif"  # with animate=True
+
 
 def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> dict[str, object]:
     """Recording metadata for a simulated hop (RECORDINGS.md keys)."""
@@ -33,8 +36,7 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     """
     title = title or (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
                       f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
-    paths = [out / "trajectory.csv", out / "summary.json", out / "ghost.png", out / "momentum.png",
-             out / "joint.png"]
+    paths = [out / name for name in HOP_FILES]
     write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
     write_json(paths[1], {"problem": problem.name, **hop.summary()})
     plots.ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
@@ -49,6 +51,6 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     if animate:
         from hopplan.animate import animate_hop
 
-        paths.append(animate_hop(problem, hop.columns, out / "hop.gif", title=title,
+        paths.append(animate_hop(problem, hop.columns, out / HOP_ANIMATION, title=title,
                                  release_time_s=hop.release.time_s))
     return paths

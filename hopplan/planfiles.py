@@ -13,11 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.commands import write_commands_csv
-from hopplan.hopfiles import write_hop
+from hopplan.hopfiles import HOP_FILES, write_hop
 from hopplan.output import write_json
 from hopplan.plan import Plan
 from hopplan.simulate import Hop, simulate
 from hopplan.toss_limits import torque_use
+
+PLAN_FILES = ("commands.csv", *HOP_FILES, "plan.json")  # and HOP_ANIMATION with animate=True
 
 
 def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
@@ -77,7 +79,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     prob, cmd, sol = p.problem, p.command, p.solution
     hop = simulate(prob, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
-    paths = [out / "commands.csv"]
+    paths = [out / PLAN_FILES[0]]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)
     target = p.target
     title = (f"{prob.name}: plan for {target.speed_m_s:.3g} m/s toward "

@@ -23,6 +23,8 @@ from hopplan.errors import InputError
 from hopplan.problem import Problem
 from hopplan.sweep import RowMaker, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
 
+REACH_FILES = ("reach.csv", "reach.md", "reach_grid.csv", "reach.png")  # what write_reach writes
+
 
 @dataclass(frozen=True)
 class Reach:
@@ -94,7 +96,7 @@ def write_reach(reach: Reach, maker: RowMaker, out: Path, *, step_deg: float, se
     what = f"{maker.mode} mode, grid step {step_deg:g} deg"
     title = (f"{problem.name}: reachable set, {what}: fastest launch per {sector_deg:g} deg sector of "
              "AB1's launch direction")
-    paths = [out / "reach.csv", out / "reach.md", out / "reach_grid.csv", out / "reach.png"]
+    paths = [out / name for name in REACH_FILES]
     write_csv(reach.envelope, paths[0])
     notes = [f"Problem file: {problem.label}.", maker.describe(), "", *summary_lines(reach)]
     write_markdown(reach.envelope, paths[1], title=title, notes=notes)

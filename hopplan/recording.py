@@ -79,7 +79,19 @@ def _parse(text: str, label: str) -> tuple[dict[str, str], list[str], list[list[
         raise InputError(f"{label}: no header row (a line of column names after the # metadata)")
     rows = list(csv.reader(io.StringIO("\n".join(lines[k:]))))
     header = [h.strip() for h in rows[0]]
+    named = [h for h in header if h]
+    if named and all(_is_number(h) for h in named):
+        raise InputError(f"{label}: no header row: line {k + 1} is numbers, not column names (the first line "
+                         f"after the # metadata names the columns: {','.join(REQUIRED_COLUMNS)}, ...)")
     return meta, header, rows[1:], k + 1
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
 
 
 def read_recording(path: str | Path) -> Recording:

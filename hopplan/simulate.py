@@ -29,7 +29,7 @@ from scipy.integrate import solve_ivp
 
 from hopplan import model as M
 from hopplan.commands import JointCommand
-from hopplan.errors import HopplanError
+from hopplan.errors import HopplanError, InputError
 from hopplan.problem import Problem
 from hopplan.servo import ServoModel, make_servo
 
@@ -537,6 +537,8 @@ def simulate(
         t = np.asarray(times, dtype=float)
         duration_s = float(t[-1])
     else:
+        if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise InputError(f"duration {duration_s:g} s: not a positive number of seconds")
         duration_s = duration_s or d.duration_s
         rate = output_rate_hz or d.output_rate_hz
         t = np.arange(0.0, duration_s + 0.5 / rate, 1.0 / rate)

@@ -17,6 +17,7 @@ import numpy as np
 
 from hopplan.commands import default_command
 from hopplan.effects import Effect, SlowdownProfile, scenario_of
+from hopplan.errors import InputError
 from hopplan.problem import Problem
 from hopplan.simulate import simulate
 
@@ -26,6 +27,22 @@ RATE_HZ = 100.0
 REST_S = 1.0
 POSITIONS = ("ab1_x", "ab1_y", "ab2_x", "ab2_y")
 HEADINGS = ("ab1_theta", "ab2_theta")
+
+
+def min_duration_s(release_time_s: float) -> float:
+    """The shortest run after the rest [s, whole ms] with a sample past the release command at `release_time_s`."""
+    return math.ceil((release_time_s + 1.0 / RATE_HZ) * 1e3 - 1e-6) / 1e3
+
+
+def check_duration(duration_s: float, release_time_s: float, rest_s: float = REST_S) -> None:
+    """An InputError unless a run of `duration_s` [s] after the rest reaches past the release command."""
+    if not math.isfinite(duration_s):
+        raise InputError(f"duration {duration_s:g}: not a finite number of seconds")
+    need = min_duration_s(release_time_s)
+    if duration_s < need:
+        raise InputError(f"duration {duration_s:g} s: the recording would end before the release (the release "
+                         f"command comes {release_time_s:.3f} s after the {rest_s:g} s rest, release_time "
+                         f"{rest_s + release_time_s:.3f} s); give a duration of at least {need:.3f} s")
 
 
 def synthesize(
@@ -38,10 +55,16 @@ def synthesize(
     position_noise_m: float = MOCAP_POSITION_NOISE_M,
     angle_noise_rad: float = MOCAP_ANGLE_NOISE_RAD,
 ) -> tuple[dict[str, np.ndarray], dict[str, object]]:
-    """Recording columns (t, poses, q4, q4_cmd) and metadata of one synthetic run."""
+    """Recording columns (t, poses, q4, q4_cmd) and metadata of one synthetic run.
+
+    `duration_s` (default: the problem's [defaults.simulate]) is the run after the rest
+    segment; it must reach a sample past the release command (InputError otherwise).
+    """
     d = problem.defaults.simulate
-    duration_s = duration_s or d.duration_s
     command = default_command(problem)
+    if duration_s is None:
+        duration_s = d.duration_s
+    check_duration(duration_s, command.release_time_s, rest_s)
     scenario = scenario_of(effects)
     flown = scenario.problem(problem)
     t_rel = command.release_time_s

@@ -89,5 +89,5 @@ def test_bad_problem_and_unwritable_target_exit_2(tmp_path) -> None:
     target = blocker / "x.urdf"  # a folder that is a file
     result = runner.invoke(build_app(), ["export", str(PROBLEMS[0]), "--urdf", str(target)])
     assert result.exit_code == 2
-    assert f"{target}: cannot write the URDF" in result.output
+    assert f"--urdf {target}: {blocker} is a file, not a folder" in result.output
     assert not target.exists()

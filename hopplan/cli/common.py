@@ -5,13 +5,14 @@ from __future__ import annotations
 import functools
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from hopplan.errors import HopplanError
+from hopplan.output import check_output
 
 ProblemArg = Annotated[Path, typer.Argument(help="Problem file (TOML), e.g. problems/nps_fss_s3.toml.")]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: out/<command>).")]
@@ -37,10 +38,17 @@ def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def out_dir(out: Path | None, command: str) -> Path:
+def out_folder(out: Path | None, command: str, inside: Iterable[str] = ()) -> Path:
+    """The --out folder (default out/<command>), checked before any work: an InputError if it cannot be
+    written, or if one of the files it will receive (`inside`) is a folder. Not created here (out_dir)."""
     path = out if out is not None else Path("out") / command
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    return check_output(path, "--out", folder=True, inside=inside)
+
+
+def out_dir(folder: Path) -> Path:
+    """Create the output folder once the work is done and its files are about to be written."""
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
 
 
 def deg_opt(value: float | None) -> float | None:

@@ -7,7 +7,9 @@ from typing import Annotated
 
 import typer
 
-from hopplan.cli.common import AnimateOpt, OutOpt, out_dir, user_errors
+from hopplan.cli.common import AnimateOpt, OutOpt, out_dir, out_folder, user_errors
+
+ANIMATION = "compare.gif"  # in the --out folder, with --animate
 
 
 @user_errors
@@ -22,12 +24,17 @@ def command(
 ) -> None:
     """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
     from hopplan.diagnose import diagnose
-    from hopplan.diagnose_report import figures, report
+    from hopplan.diagnose_report import FIGURES, figures, report
     from hopplan.errors import InputError
-    from hopplan.output import write_json
+    from hopplan.output import check_output, write_json
     from hopplan.problem import load_problem
     from hopplan.recording import read_recording
 
+    folder = out_folder(out, "diagnose", (*FIGURES, ANIMATION) if animate else FIGURES)
+    if json_path is not None:
+        check_output(json_path, "--json")
+        if json_path.resolve() == folder.resolve():
+            raise InputError(f"--json {json_path}: is the --out folder; give a file path")
     rec = read_recording(recording)
     if problem is None:
         name = f"{rec.meta['problem']}.toml"
@@ -38,8 +45,7 @@ def command(
         problem = found[0]
     prob = load_problem(problem)
     d = diagnose(rec, prob)
-    folder = out_dir(out, "diagnose")
-    written = figures(d, d.nominal_columns, d.refit_columns, folder)
+    written = figures(d, d.nominal_columns, d.refit_columns, out_dir(folder))
     if json_path is not None:
         write_json(json_path, d.to_json())
         written.append(json_path)
@@ -48,7 +54,7 @@ def command(
 
         model = {"t": d.prepared.t, **{k: v for k, v in d.refit_columns.items() if k != "q4"},
                  "q4": d.prepared.joint.values(d.prepared.t)[0]}
-        written.append(animate_compare(prob, rec.columns, model, folder / "compare.gif",
+        written.append(animate_compare(prob, rec.columns, model, folder / ANIMATION,
                                        title=f"{recording.name}: recording vs refit ({d.chosen.label})",
                                        release_time_s=d.prepared.release_time_s))
     print(report(d))

@@ -18,9 +18,11 @@ def command(
         "pin.buildModelFromUrdf(FILE, pin.JointModelPlanar())."))],
 ) -> None:
     """Export the problem's chain in a standard format: a URDF of the four links and three joints."""
+    from hopplan.output import check_output
     from hopplan.problem import load_problem
     from hopplan.urdf import write_urdf
 
+    check_output(urdf, "--urdf")
     prob = load_problem(problem)
     path = write_urdf(prob, urdf)
     print(f"wrote {path} ({prob.name}: links L1..L4, revolute joints q4, q5, q6; load with "

@@ -33,8 +33,10 @@ def command(
 ) -> None:
     """Convert testbed data (Astrobee ROS1 bags, Motive or Vicon CSV exports) into a hopplan recording."""
     from hopplan.importers import import_sources
+    from hopplan.output import check_output
     from hopplan.problem import load_problem
 
+    check_output(out, "--out")
     prob = load_problem(problem)
     imported = import_sources(sources, prob, ab1=ab1, ab2=ab2, pose_topic=pose_topic,
                               start_angle_rad=deg_opt(start_angle), release_angle_rad=deg_opt(release_angle),

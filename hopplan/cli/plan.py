@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, user_errors
+from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
 
 
 @user_errors
@@ -21,13 +21,15 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Plan a hop toward a launch velocity, verify it in the simulator, and write plan.json and commands.csv."""
+    from hopplan.hopfiles import HOP_ANIMATION
     from hopplan.plan import Target, plan
-    from hopplan.planfiles import write_plan
+    from hopplan.planfiles import PLAN_FILES, write_plan
     from hopplan.problem import load_problem
 
+    folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)
     prob = load_problem(problem)
     result = plan(prob, Target.from_degrees(direction, speed), start_rad=deg_opt(start_angle))
-    written = write_plan(result, out_dir(out, "plan"), animate=animate)
+    written = write_plan(result, out_dir(folder), animate=animate)
     _print(result.to_json(), written)
 
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from hopplan.cli._sweeping import ModeOpt, SchedulerOpt, WorkersOpt, progress_bar, report_failures
-from hopplan.cli.common import OutOpt, ProblemArg, out_dir, user_errors
+from hopplan.cli.common import OutOpt, ProblemArg, out_dir, out_folder, user_errors
 
 DEFAULT_STEP_DEG = 10.0  # 22 angles across a 210 deg joint range: 462 pairs
 DEFAULT_SECTOR_DEG = 5.0
@@ -31,16 +31,17 @@ def command(
 ) -> None:
     """The reachable set: launch directions and speeds over every start and release angle in the q4 limits."""
     from hopplan.problem import load_problem
-    from hopplan.reach import reach_points, reachable_set, summary_lines, write_reach
+    from hopplan.reach import REACH_FILES, reach_points, reachable_set, summary_lines, write_reach
     from hopplan.sweep import RowMaker
 
+    folder = out_folder(out, "reach", REACH_FILES)
     prob = load_problem(problem)
     maker = RowMaker(prob, mode)  # type: ignore[arg-type]
     total = len(reach_points(prob, math.radians(step)))
     with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
         reach = reachable_set(maker, math.radians(step), math.radians(sector), workers=workers,
                               scheduler=scheduler, on_row=advance)
-    paths = write_reach(reach, maker, out_dir(out, "reach"), step_deg=step, sector_deg=sector)
+    paths = write_reach(reach, maker, out_dir(folder), step_deg=step, sector_deg=sector)
     for line in summary_lines(reach):
         print(line)
     report_failures(reach.rows, print)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, user_errors
+from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
 
 
 @user_errors
@@ -26,16 +26,16 @@ def command(
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
     from hopplan.commands import default_command
-    from hopplan.hopfiles import write_hop
+    from hopplan.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
     from hopplan.problem import load_problem
     from hopplan.servo import make_servo
     from hopplan.simulate import simulate
 
+    folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
     prob = load_problem(problem)
     cmd = default_command(prob, deg_opt(start_angle), deg_opt(release_angle), deg_opt(release_rate))
     hop = simulate(prob, cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
-    folder = out_dir(out, "simulate")
-    written = write_hop(prob, hop, cmd, folder, animate=animate)
+    written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
     _print(hop.summary(), written)
 
 

@@ -17,9 +17,10 @@ from hopplan.cli._sweeping import (
     progress_bar,
     report_failures,
 )
-from hopplan.cli.common import OutOpt, ProblemArg, deg_opt, out_dir, user_errors
+from hopplan.cli.common import OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
 
 SHOWN_ROWS = 20  # print the rows themselves up to this many
+SWEEP_FILES = ("sweep.csv", "sweep.md", "launch_speed.png", "launch_direction.png")
 
 StartOpt = Annotated[float | None, typer.Option(
     "--start-angle", help="q4 at rest before the toss [deg] (default: the problem's).")]
@@ -54,6 +55,7 @@ def command(
     from hopplan.sweep import RowMaker, grid, run_sweep, write_csv, write_markdown
     from hopplan.sweep_plots import direction_plot, speed_plot
 
+    folder = out_folder(out, "sweep", SWEEP_FILES)
     prob = load_problem(problem)
     d = prob.defaults.simulate
     starts = one_of(("--start-angle", None if start_angle is None else repr(start_angle)),
@@ -65,11 +67,10 @@ def command(
     with progress_bar(len(points), f"sweep {prob.name} ({mode} mode)") as advance:
         rows = run_sweep(maker, points, workers=workers, scheduler=scheduler, on_row=advance)
 
-    folder = out_dir(out, "sweep")
+    out_dir(folder)
     sa = ", ".join(f"{math.degrees(s):g}" for s in starts)
     what = f"{prob.name}: SA {sa} deg, {mode} mode"
-    paths = [folder / "sweep.csv", folder / "sweep.md", folder / "launch_speed.png",
-             folder / "launch_direction.png"]
+    paths = [folder / name for name in SWEEP_FILES]
     write_csv(rows, paths[0])
     write_markdown(rows, paths[1], title=f"Launch per release angle, {what}",
                    notes=[f"Problem file: {prob.label}.", maker.describe()])

@@ -23,10 +23,12 @@ def command(
 ) -> None:
     """Write a synthetic recording: the simulator with concealed effects, mocap noise, a quantised encoder."""
     from hopplan.effects import parse
+    from hopplan.output import check_output
     from hopplan.problem import load_problem
     from hopplan.recording import write_recording
     from hopplan.synth import synthesize
 
+    check_output(out, "--out")
     prob = load_problem(problem)
     effects = [parse(spec, prob) for spec in effect or []]
     columns, meta = synthesize(prob, effects, seed, duration_s=duration)
