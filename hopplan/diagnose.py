@@ -18,8 +18,10 @@ Pipeline (issue 5):
    parameter's typical size: the replayed joint's own error, which the study measures), RMS
    per channel before and after, warnings where parameters cannot be told apart.
 
-Every model fits one nuisance: the joint rate at separation (the encoder's rate is
-the replay's least certain number), with a Gaussian prior of the encoder's size. The
+Every model fits nuisances with Gaussian priors (`Nuisance`): the joint rate at separation
+(the encoder's rate is the replay's least certain number), of the encoder's size, and with a
+compliant q6 the ringing's state after separation (its phase hangs on the joint's release
+transient, which the smoothed replay rounds off), which the candidate's k counts. The
 measured joint against its command is a channel of its own: nominally it tracks the
 command up to a fitted lag (q4 = cmd - b qd_cmd - a qdd_cmd), which any well-tracking
 servo meets; servo_slowdown replaces that with its own joint motion.
@@ -301,6 +303,11 @@ class Candidate:
     def params(self) -> list[tuple[Effect, object]]:
         return [(e, p) for e in self.effects for p in e.params]
 
+    @property
+    def rings(self) -> bool:
+        """q6 is a spring here: the ringing's state is a nuisance of the fit."""
+        return any(e.name == "coupling_compliance" for e in self.effects)
+
     def scenario(self, x: np.ndarray) -> Scenario:
         values, k = [], 0
         for e in self.effects:
@@ -310,7 +317,34 @@ class Candidate:
         return scenario_of(values)
 
 
-def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
+@dataclass(frozen=True)
+class Nuisance:
+    """What a fit estimates besides its effects: the replay's least certain numbers at separation."""
+
+    rate_rad_s: float = 0.0  # added to the joint rate where the momenta are taken
+    q6_rad: float = 0.0  # with a compliant q6: added to AB2's ringing state, momentum unchanged
+    q6_rate_rad_s: float = 0.0
+
+    @property
+    def ringing(self) -> tuple[float, float]:
+        return self.q6_rad, self.q6_rate_rad_s
+
+
+NUISANCE_NAMES = ("rate_offset", "ringing_q6", "ringing_q6_rate")
+RINGING_PRIOR = 10.0  # the ringing offsets' priors: this many times the joint's noise and rate prior
+
+
+def _priors(prep: Prepared, cand: Candidate) -> np.ndarray:
+    """Prior standard deviations of the candidate's nuisances (Nuisance's order; the ringing's
+    only where q6 is a spring)."""
+    rate = prep.rate_prior_rad_s
+    if not cand.rings:
+        return np.array([rate])
+    q4_noise = prep.sigma.get(JOINT, math.radians(prep.problem.servo.encoder_resolution_deg) / math.sqrt(12.0))
+    return np.array([rate, RINGING_PRIOR * q4_noise, RINGING_PRIOR * rate])
+
+
+def predict(prep: Prepared, scenario: Scenario, nuisance: Nuisance = Nuisance(),
             t: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Pose channels (and q4 where measured) at recording times t under a scenario."""
     t = prep.t if t is None else t
@@ -323,10 +357,11 @@ def predict(prep: Prepared, scenario: Scenario, rate_offset_rad_s: float = 0.0,
     geometry = _geometry(prep, problem, scenario.masses_kg)
     if scenario.physics.q6_spring is not None:
         out = flexsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin, scenario.physics,
-                              geometry=geometry, rate_offset_rad_s=rate_offset_rad_s)
+                              geometry=geometry, rate_offset_rad_s=nuisance.rate_rad_s,
+                              ringing_offset=nuisance.ringing)
     else:
         out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
-                              scenario.physics, rate_offset_rad_s=rate_offset_rad_s, geometry=geometry)
+                              scenario.physics, rate_offset_rad_s=nuisance.rate_rad_s, geometry=geometry)
     if prep.has_joint_channel:
         out[JOINT] = _joint_prediction(prep, slowdown, t)
     return out
@@ -350,17 +385,18 @@ def _joint_prediction(prep: Prepared, slowdown: SlowdownProfile | None, t: np.nd
     return np.interp(t, prep.t, prep.tracking)
 
 
-def _residuals(prep: Prepared, cand: Candidate, x: np.ndarray, rate_offset: float,
-               until_s: float | None = None) -> np.ndarray:
-    """Weighted residuals of every channel (up to `until_s` [s] where given), then the rate prior."""
+def _residuals(prep: Prepared, cand: Candidate, x: np.ndarray, until_s: float | None = None) -> np.ndarray:
+    """Weighted residuals of every channel (up to `until_s` [s] where given), then the nuisances'
+    priors; x: the candidate's parameters, then its nuisances."""
     t = prep.t if until_s is None else prep.t[prep.t <= until_s]
-    pred = predict(prep, cand.scenario(x), rate_offset, t)
+    k = len(cand.params)
+    pred = predict(prep, cand.scenario(x[:k]), Nuisance(*x[k:]), t)
     parts = []
     for c in prep.channels:
         y = prep.observed[c][: t.size]
         ok = np.isfinite(y)
         parts.append((y[ok] - pred[c][ok]) / prep.sigma[c])
-    parts.append(np.array([rate_offset / prep.rate_prior_rad_s]))
+    parts.append(x[k:] / _priors(prep, cand))
     return np.concatenate(parts)
 
 
@@ -376,7 +412,7 @@ class Fit:
     chi2: float
     n: int
     k: int
-    rate_offset_rad_s: float
+    nuisance: Nuisance
     warnings: tuple[str, ...]
     x: tuple[float, ...] = field(repr=False)
 
@@ -388,7 +424,11 @@ class Fit:
         return {"label": self.label, "params": self.values, "ci95": {e: {p: _interval(v) for p, v in d.items()}
                                                                        for e, d in self.ci95.items()},
                 "units": self.units, "chi2": self.chi2, "n": self.n, "k": self.k, "bic": self.bic,
-                "rate_offset_deg_s": math.degrees(self.rate_offset_rad_s), "warnings": list(self.warnings)}
+                "rate_offset_deg_s": math.degrees(self.nuisance.rate_rad_s),
+                **({"ringing_offset": {"q6_deg": math.degrees(self.nuisance.q6_rad),
+                                       "q6_rate_deg_s": math.degrees(self.nuisance.q6_rate_rad_s)}}
+                   if any(self.nuisance.ringing) else {}),
+                "warnings": list(self.warnings)}
 
 
 def _interval(v: tuple[float, float]) -> list[float] | None:
@@ -420,63 +460,77 @@ def _starts(prep: Prepared, cand: Candidate) -> list[np.ndarray]:
     return starts
 
 
-COMPLIANCE_SCAN = tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 16)
-                        for z in (0.3, 1.5))  # (k, c): c from a damping ratio, AB2's q6 inertia ~0.01
-COMPLIANCE_WINDOW_S = 1.0  # the scan sees the coast's first second only ...
-COMPLIANCE_WINDOWS_S = (1.0, 3.0, 8.0)  # ... and the fits that follow it these
+COMPLIANCE_SCAN = tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 40)
+                        for z in (0.3, 1.0, 3.0))  # (k, c): c from a damping-ratio-like factor
+COMPLIANCE_WINDOWS_S = (1.0, 2.0, 4.0, 8.0, 16.0)  # from the toss start: the scan sees the first, the fits
+#                                                   that follow it each next one
 
 
 def _compliance_scan(prep: Prepared, effect: Effect) -> tuple[float, float]:
-    """Where to start the q6 spring's fit. Over a long coast the ringing's phase makes the misfit a
-    comb of narrow valleys in k, so scan and fit on a short window after release first."""
+    """Where to start the q6 spring's fit. Over a long run the ringing's phase makes the misfit a
+    comb of narrow valleys in k (one per period gained), so scan on the toss's first second, where
+    the valleys are wide, then follow the valley while the window doubles."""
     cand = Candidate((effect,))
-    until = prep.release_time_s + COMPLIANCE_WINDOW_S
-    cost = [float(np.sum(_residuals(prep, cand, np.array(kc), 0.0, until) ** 2)) for kc in COMPLIANCE_SCAN]
-    k0, c0 = COMPLIANCE_SCAN[int(np.argmin(cost))]
-    scale = np.array([p.scale for p in effect.params])
-    lo, hi = (np.array([getattr(p, b) for p in effect.params]) / scale for b in ("lo", "hi"))
-    z = np.array([k0, c0]) / scale
-    for window in COMPLIANCE_WINDOWS_S:  # lengthen the window step by step, following the valley
-        until = prep.release_time_s + window
+    scale, lo, hi = _layout(prep, cand)
+    nuisances = np.zeros(len(scale) - 2)
 
-        def fun(zz: np.ndarray, until: float = until) -> np.ndarray:
-            return _residuals(prep, cand, zz[:2] * scale, zz[2] * prep.rate_prior_rad_s, until)
+    def cost(kc: np.ndarray, until: float) -> np.ndarray:
+        return _residuals(prep, cand, np.append(kc, nuisances), until)
 
-        z = least_squares(fun, np.append(z, 0.0), bounds=(np.append(lo, -20), np.append(hi, 20)), diff_step=1e-4,
-                          max_nfev=20).x[:2]
-    return tuple(float(v) for v in z * scale)
+    until = prep.toss_start_s + COMPLIANCE_WINDOWS_S[0]
+    z = np.array(min(COMPLIANCE_SCAN, key=lambda kc: float(np.sum(cost(np.array(kc), until) ** 2)))) / scale[:2]
+    for window in COMPLIANCE_WINDOWS_S[1:]:
+        until = prep.toss_start_s + window
+        z = least_squares(lambda zz, until=until: cost(zz * scale[:2], until), z, bounds=(lo[:2], hi[:2]),
+                          diff_step=1e-4, max_nfev=20).x
+        if until >= prep.t[-1]:
+            break
+    return tuple(float(v) for v in z * scale[:2])
 
 
-def fit(prep: Prepared, cand: Candidate) -> Fit:
-    """Least squares over the candidate's parameters and the rate nuisance (scaled variables)."""
+def _layout(prep: Prepared, cand: Candidate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scale, lower and upper bounds (in scales) of a fit's variables: parameters, then nuisances."""
     specs = [p for _, p in cand.params]
-    scale = np.array([p.scale for p in specs] + [prep.rate_prior_rad_s])
-    lo = np.array([p.lo for p in specs] + [-20 * prep.rate_prior_rad_s]) / scale
-    hi = np.array([p.hi for p in specs] + [20 * prep.rate_prior_rad_s]) / scale
+    priors = _priors(prep, cand)
+    scale = np.array([p.scale for p in specs] + list(priors))
+    lo = np.array([p.lo for p in specs] + list(-20 * priors)) / scale
+    hi = np.array([p.hi for p in specs] + list(20 * priors)) / scale
+    return scale, lo, hi
+
+
+def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit:
+    """Least squares over the candidate's parameters and its nuisances (scaled variables), from
+    `start` (parameters) where given and from the effects' own starts; a slow candidate (a q6
+    spring) only from `start` where given."""
+    scale, lo, hi = _layout(prep, cand)
+    k = len(cand.params)
+    n_nuisance = len(scale) - k
 
     def fun(z: np.ndarray) -> np.ndarray:
-        x = z * scale
-        return _residuals(prep, cand, x[:-1], x[-1])
+        return _residuals(prep, cand, z * scale)
 
+    slow = any(e.name in ON_DEMAND for e in cand.effects)
+    starts = [] if start is None else [start]
+    if start is None or not slow:
+        starts += _starts(prep, cand)
     best = None
-    for s in _starts(prep, cand):
-        z0 = np.clip(np.append(s, 0.0) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        slow = any(e.name in ON_DEMAND for e in cand.effects)
+    for s in starts:
+        z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
         sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0,
                             max_nfev=(10 if slow else 40) * (len(z0) + 1))
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x * scale
     r = best.fun
-    chi2 = float(np.sum(r[:-1] ** 2))
-    n = r.size - 1
-    k = len(specs)
+    chi2 = float(np.sum(r[:-n_nuisance] ** 2))
+    n = r.size - n_nuisance
+    k_bic = k + n_nuisance - 1  # every model fits the rate; the ringing's state counts
     values: dict[str, dict[str, float]] = {}
     ci: dict[str, dict[str, tuple[float, float]]] = {}
     units: dict[str, dict[str, str]] = {}
     warnings: list[str] = []
-    cov = _covariance(best.jac, scale, chi2 / max(n - k - 1, 1))
-    names = [f"{e.label}.{p.name}" for e, p in cand.params] + ["rate_offset"]
+    cov = _covariance(best.jac, scale, chi2 / max(n - k_bic - 1, 1))
+    names = [f"{e.label}.{p.name}" for e, p in cand.params] + list(NUISANCE_NAMES[:n_nuisance])
     for i, (e, p) in enumerate(cand.params):
         stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
         half = math.hypot(stat, MODEL_REL_ERROR * max(abs(x[i]), p.scale))
@@ -495,8 +549,8 @@ def fit(prep: Prepared, cand: Candidate) -> Fit:
                 if abs(corr[i, j]) > CORRELATED:
                     warnings.append(f"{names[i]} and {names[j]} cannot be told apart "
                                     f"(correlation {corr[i, j]:+.3f})")
-    return Fit(cand.label, tuple(e.label for e in cand.effects), values, ci, units, chi2, n, k,
-               float(x[-1]), tuple(warnings), tuple(float(v) for v in x))
+    return Fit(cand.label, tuple(e.label for e in cand.effects), values, ci, units, chi2, n, k_bic,
+               Nuisance(*x[k:]), tuple(warnings), tuple(float(v) for v in x))
 
 
 def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
@@ -634,14 +688,17 @@ def rms(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, float]:
 ON_DEMAND = ("coupling_compliance",)  # slowest to fit (a scan of ringing ODEs): only where AB2's heading asks
 
 
-def candidates(prep: Prepared) -> list[Effect]:
-    """The library's effects that this recording can show (bounds set for its problem)."""
-    out = []
+def candidates(prep: Prepared) -> tuple[list[Effect], dict[str, str]]:
+    """The library's effects that this recording can show (bounds set for its problem), and why
+    the others cannot be fitted."""
+    out, left_out = [], {}
     for e in LIBRARY:
         if e.name == "servo_slowdown" and prep.joint_source == "q4" and not prep.has_joint_channel:
+            left_out[e.label] = ("q4_cmd is not recorded: the measured q4 is replayed as it is, so a slowing "
+                                 "joint is already in the prediction and cannot be told from its command")
             continue
         out.append(e.bounded(prep.problem))
-    return out
+    return out, left_out
 
 
 @dataclass(frozen=True, eq=False)
@@ -725,53 +782,66 @@ def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
     return False
 
 
+def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
+             pairs: dict[str, Fit]) -> Fit:
+    """The forward search: the best single where it improves clearly and is told apart from its
+    absence, then the best pair with it where that does the same again (nominal: nothing).
+    `pairs` collects the pair fits (label -> fit), so that a second search refits none."""
+    sample_s = float(np.median(np.diff(prep.t)))
+    best = min(singles, key=lambda f: f.bic)
+    first = next(e for e in effects if e.label == best.label)
+    if not (significant(best, nominal) and distinct(best, first, sample_s)):
+        return nominal
+    ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
+    shortlist = {f.label for f in ranked[:1 if first.name in ON_DEMAND else PAIR_SHORTLIST]}
+    tried = []
+    for e in effects:
+        if e.label in shortlist and e.name != first.name:
+            cand = Candidate((first, e))
+            if cand.label not in pairs:  # started where the two singles ended
+                ended = [np.array(f.x[:len(x.params)]) for x in cand.effects for f in singles if f.label == x.label]
+                pairs[cand.label] = fit(prep, cand, np.concatenate(ended))
+            tried.append(pairs[cand.label])
+    best_pair = min(tried, key=lambda f: f.bic) if tried else None
+    if best_pair is not None and significant(best_pair, best) and all(
+            distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
+        return best_pair
+    return best
+
+
 def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
     """Fit every candidate, search for a pair, and name what improves the fit clearly."""
     prep = prepare(recording, problem)
     nominal = fit(prep, Candidate(()))
-    pred0 = predict(prep, Scenario(), nominal.rate_offset_rad_s)
+    pred0 = predict(prep, Scenario(), nominal.nuisance)
     mismatch = locate(prep, pred0)
-    every = candidates(prep)
+    every, not_fitted = candidates(prep)
     effects = [e for e in every if e.name not in ON_DEMAND]
     singles = tuple(fit(prep, Candidate((e,))) for e in effects)
-    # The q6 spring shows in AB2's heading: fit it only where that still leaves its band.
-    best = min((nominal, *singles), key=lambda f: f.bic)
-    left = locate(prep, _prediction(prep, best, effects))
+    pairs: dict[str, Fit] = {}
+    chosen = _forward(prep, nominal, singles, effects, pairs)
+    # The q6 spring shows in AB2's heading: fit it only where the search so far leaves that out of its band.
+    left = locate(prep, _prediction(prep, chosen, effects))
     heading = "ab2_theta" in left.by_phase["toss"] + left.by_phase["coast"]
-    not_fitted = {}
     for e in every:
         if e.name in ON_DEMAND and heading:
             effects.append(e)
             singles = (*singles, fit(prep, Candidate((e,))))
         elif e.name in ON_DEMAND:
-            not_fitted[e.label] = (f"AB2's heading stays in its noise band with {best.label}: no sign of a "
+            not_fitted[e.label] = (f"AB2's heading stays in its noise band with {chosen.label}: no sign of a "
                                    f"compliant q6")
-    chosen, named, pairs = nominal, (), ()
-    sample_s = float(np.median(np.diff(prep.t)))
-    best = min(singles, key=lambda f: f.bic)
-    first = next(e for e in effects if e.label == best.label)
-    if significant(best, nominal) and distinct(best, first, sample_s):
-        chosen = best
-        ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
-        shortlist = {f.label for f in ranked[:1 if first.name in ON_DEMAND else PAIR_SHORTLIST]}
-        others = [e for e in effects if e.label in shortlist and e.name != first.name]
-        pairs = tuple(fit(prep, Candidate((first, e))) for e in others)
-        best_pair = min(pairs, key=lambda f: f.bic) if pairs else None
-        # A second effect must improve clearly and be told apart from its absence, as the first.
-        if best_pair is not None and significant(best_pair, best) and all(
-                distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
-            chosen = best_pair
-        named = chosen.effects
+    if heading:
+        chosen = _forward(prep, nominal, singles, effects, pairs)
     pred1 = _prediction(prep, chosen, effects)
-    return Diagnosis(prep, mismatch, nominal, singles, pairs, chosen, named, rms(prep, pred0),
-                     rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, named), pred0, pred1,
-                     not_fitted)
+    return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
+                     rms(prep, pred0), rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, chosen.effects),
+                     pred0, pred1, not_fitted)
 
 
 def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
     """The model's columns with a fit's parameters."""
     cand = Candidate(tuple(e for lbl in f.effects for e in effects if e.label == lbl))
-    return predict(prep, cand.scenario(np.array(f.x[:-1])), f.rate_offset_rad_s)
+    return predict(prep, cand.scenario(np.array(f.x[:len(cand.params)])), f.nuisance)
 
 
 def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, named: tuple[str, ...]) -> str:

@@ -17,6 +17,8 @@ Physics(q6_spring=...); tests/test_diagnose.py compares the two.
 from __future__ import annotations
 
 import functools
+from collections import OrderedDict
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -98,10 +100,32 @@ def _spring(p: ca.SX, y: ca.SX) -> ca.SX:
     return -p[0] * (y[0] - p[2]) - p[1] * y[1]
 
 
-def _solve(ode: dict, t0: float, tout: np.ndarray, y0: list[float], p: list[float], opts: dict) -> np.ndarray:
-    """The ODE's state (len(y0), len(tout)) at times tout (>= t0), from y0 at t0 (CVODES with opts)."""
-    solver = ca.integrator("q6", "cvodes", ode, t0, tout, opts)
-    return np.array(solver(x0=y0, p=p)["xf"]).reshape(len(y0), len(tout))
+def _toss_solver(dynamics: ca.Function, joint: ca.Function, tout: np.ndarray) -> ca.Function:
+    """CVODES on the toss: y = (q6, q6', theta1) at times tout from y0 at 0; p = (k, c, q6_rest)."""
+    t, y, p = ca.SX.sym("t"), ca.SX.sym("y", 3), ca.SX.sym("p", 3)
+    q4, q4d, q4dd = ca.vertsplit(joint(t))
+    q6dd, th1d = dynamics(q4, q4d, q4dd, y[0], y[1], _spring(p, y))
+    return ca.integrator("toss", "cvodes", {"t": t, "x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th1d)}, 0.0,
+                         tout, TOSS)
+
+
+def _coast_solver(dynamics: ca.Function, t0: float, tout: np.ndarray) -> ca.Function:
+    """CVODES on AB2's coast: y = (q6, q6', theta3) at times tout from y0 at t0; p = (k, c, q6_rest, l2)."""
+    y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4)
+    q6dd, th3d = dynamics(y[0], y[1], p[3], _spring(p, y))
+    return ca.integrator("coast", "cvodes", {"x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th3d)}, t0, tout, COAST)
+
+
+def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
+    """A solver's states (3, len(tout))."""
+    return np.array(solver(x0=y0, p=p)["xf"]).reshape(3, -1)
+
+
+SOLVERS: OrderedDict = OrderedDict()  # coast solvers (a fit asks for the same times again and again)
+
+
+def _cached(cache: OrderedDict | None, key: tuple, make: Callable[[], object]) -> object:
+    return make() if cache is None else _memo(cache, key, make)
 
 
 def _joint(profile: VectorProfile, t_end: float) -> ca.Function:
@@ -112,8 +136,7 @@ def _joint(profile: VectorProfile, t_end: float) -> ca.Function:
         q, qd = _values(profile, tj)
         return ca.interpolant("q4", "linear", [tj], np.column_stack([q, qd, np.gradient(qd, tj)]).ravel())
 
-    cache = getattr(profile, "cache", None)
-    return make() if cache is None else _memo(cache, ("flexsim.joint", t_end), make)
+    return _cached(getattr(profile, "cache", None), ("flexsim.joint", t_end), make)
 
 
 def predict(
@@ -126,14 +149,21 @@ def predict(
     *,
     geometry: Geometry,
     rate_offset_rad_s: float = 0.0,
+    ringing_offset: tuple[float, float] = (0.0, 0.0),
 ) -> dict[str, np.ndarray]:
-    """Body poses (POSE_COLUMNS) at times t [s] (toss clock) with q6 a spring-damper."""
+    """Body poses (POSE_COLUMNS) at times t [s] (toss clock) with q6 a spring-damper.
+
+    `rate_offset_rad_s` is added to q4's rate where the momenta are taken at separation (as in
+    fastsim); `ringing_offset` (q6 [rad], q6' [rad/s]) to AB2's q6 state after separation, its
+    momentum unchanged: the ringing's phase and amplitude hang on the last milliseconds of the
+    joint's release transient, which a replayed (smoothed) joint does not give exactly."""
     geom, t = geometry, np.asarray(t, dtype=float)
     k_q6, c_q6 = physics.q6_spring
     q5, q6_rest = stack.q5_rad, stack.q6_rad
     accel, drag = np.asarray(physics.accel_m_s2, dtype=float), physics.drag_per_s
     t_sep = release_time_s + physics.release_delay_s
-    toss_dyn, coast_dyn = _dynamics(problem.model_dump_json(), q5)
+    model_key = (problem.model_dump_json(), q5)
+    toss_dyn, coast_dyn = _dynamics(*model_key)
     out = {c: np.empty_like(t) for c in POSE_COLUMNS}
     full = M.LINKS
 
@@ -146,15 +176,15 @@ def predict(
     out["ab2_x"][rest], out["ab2_y"][rest] = c0 + _rot(np.array(th0), s0.rel["L4"][0])
     out["ab2_theta"][rest] = th0 + q0 + q5 + q6_rest
 
-    # Toss: y = (q6, q6', theta1) at the toss samples and at separation (the last column).
+    # Toss: y = (q6, q6', theta1) at the toss samples and, if the coast is asked for, at separation.
+    toss, coast = (t >= 0) & (t <= t_sep), t > t_sep
+    if not np.any(toss | coast):
+        return out
+    tout = np.append(t[toss & (t < t_sep)], t_sep) if np.any(coast) else t[toss]
     joint = _joint(profile, t_sep)
-    tt, y, p = ca.SX.sym("t"), ca.SX.sym("y", 3), ca.SX.sym("p", 3)
-    q4s, q4ds, q4dds = ca.vertsplit(joint(tt))
-    q6dd, th1d = toss_dyn(q4s, q4ds, q4dds, y[0], y[1], _spring(p, y))
-    toss = (t >= 0) & (t <= t_sep)
-    tout = np.append(t[toss & (t < t_sep)], t_sep)
-    ys = _solve({"t": tt, "x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th1d)}, 0.0, tout, [q6_rest, 0.0, th0],
-                [k_q6, c_q6, q6_rest], TOSS)
+    solver = _cached(getattr(profile, "cache", None), ("flexsim.toss", *model_key, t_sep, tout.tobytes()),
+                     lambda: _toss_solver(toss_dyn, joint, tout))
+    ys = _run(solver, [q6_rest, 0.0, th0], [k_q6, c_q6, q6_rest])
 
     def toss_poses(tt: np.ndarray, ys: np.ndarray) -> tuple:
         q6, q6d, th = ys
@@ -170,7 +200,6 @@ def predict(
         out["ab1_x"][toss], out["ab1_y"][toss], out["ab1_theta"][toss] = x1[:, 0], x1[:, 1], th
         out["ab2_x"][toss], out["ab2_y"][toss] = x4[:, 0], x4[:, 1]
         out["ab2_theta"][toss] = th + q4 + q5 + q6
-    coast = t > t_sep
     if not np.any(coast):
         return out
 
@@ -192,10 +221,9 @@ def predict(
 
     # AB2: y = (q6, q6', theta3) with L3 + L4 about their CoM; q4, q5 stay as they were at separation.
     c2, v2, l2 = ab2
-    y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4)
-    q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y))
-    q6c, _, th3 = _solve({"x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th3d)}, t_sep, tc, [q6, q6d, th + q4 + q5],
-                         [k_q6, c_q6, q6_rest, l2], COAST)
+    solver = _cached(SOLVERS, (*model_key, t_sep, tc.tobytes()), lambda: _coast_solver(coast_dyn, t_sep, tc))
+    q6c, _, th3 = _run(solver, [q6 + ringing_offset[0], q6d + ringing_offset[1], th + q4 + q5],
+                       [k_q6, c_q6, q6_rest, l2])
     rel2, *_ = _kinematics(geom, M.VEHICLES["AB2"], np.full(tc.shape, q4), q5, q6c)
     cc, _ = translate(c2, v2, tc - t_sep, accel, drag)
     x4 = cc + _rot(th3 - q4 - q5, rel2["L4"])
