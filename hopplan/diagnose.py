@@ -129,22 +129,29 @@ def _diff_noise(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
+ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
+
+
 def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
-    """When the joint leaves its starting value (jerk-limited onset extrapolated back)."""
+    """When the joint leaves its starting value. A jerk-limited start moves as (t - t0)^3, so the
+    cube root of the motion is a straight line through t0: fitted to the samples from the first
+    departure beyond `threshold` until ONSET_STEPS thresholds (an encoder's steps: each sample is
+    within half a step, the line's intercept within a few ms), else the sample before departing."""
     ok = np.isfinite(q)
     tq, qq = t[ok], q[ok]
     moved = np.flatnonzero(np.abs(qq - qq[0]) > threshold)
     if moved.size == 0:
         raise InputError("the joint never moves: no toss in this recording")
     k = moved[0]
-    if k + 1 < qq.size and k >= 1:
-        d1, d2 = abs(qq[k] - qq[0]), abs(qq[k + 1] - qq[0])
-        r = (d2 / d1) ** (1.0 / 3.0) if d1 > 0 else 0.0
-        if r > 1.0:
-            t0 = (tq[k + 1] - r * tq[k]) / (1.0 - r)
-            if tq[k - 1] - 0.1 <= t0 <= tq[k]:
-                return float(t0)
-    return float(tq[max(k - 1, 0)])
+    fallback = float(tq[max(k - 1, 0)])
+    q0 = float(np.median(qq[: max(k, 1)]))
+    d = np.abs(qq[k:] - q0)
+    n = int(np.argmax(d > ONSET_STEPS * threshold)) if np.any(d > ONSET_STEPS * threshold) else d.size
+    if n < 3:
+        return fallback
+    slope, intercept = np.polyfit(tq[k:k + n], np.cbrt(d[:n]), 1)
+    t0 = -intercept / slope if slope > 0 else math.nan
+    return float(t0) if tq[max(k - 1, 0)] - 0.2 <= t0 <= tq[k] else fallback
 
 
 def prepare(recording: Recording, problem: Problem) -> Prepared:

@@ -19,7 +19,7 @@ from hopplan.problem import load_problem
 from hopplan.recording import read_recording, write_recording
 from hopplan.servo import make_servo
 from hopplan.simulate import Physics, Stack, simulate
-from hopplan.synth import synthesize
+from hopplan.synth import REST_S, synthesize
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
 runner = CliRunner()
@@ -202,3 +202,31 @@ def test_blind_recovery_of_a_compliant_grasp() -> None:
     assert row["named"].split("+")[0] == "coupling_compliance", row
     for p in row["params"]:
         assert p["inside"], p
+
+
+def test_with_only_the_measured_joint_the_toss_start_is_found(tmp_path: Path) -> None:
+    """q4 alone (quantised, no command): the onset is found from the encoder, nothing is invented,
+    and the report says why servo_slowdown cannot be fitted."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [], 1, duration_s=12.0)
+    del cols["q4_cmd"]
+    rec = tmp_path / "only_q4.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert abs(d.prepared.toss_start_s - REST_S) < 0.02
+    assert d.named == () and d.mismatch.phase is None
+    assert "q4_cmd is not recorded" in d.not_fitted["servo_slowdown"]
+
+
+def test_a_stiffer_grasp_is_recovered(tmp_path: Path) -> None:
+    """k = 30 N m/rad rings faster than the study's grasps; the replayed joint misses the last
+    milliseconds of its release transient, which the ringing nuisance takes up."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [parse("coupling_compliance=k:30,c:0.3", p)], 11, duration_s=10.0)
+    rec = tmp_path / "k30.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert d.named == ("coupling_compliance",)
+    lo, hi = d.chosen.ci95["coupling_compliance"]["k"]
+    assert lo <= 30.0 <= hi
+    assert d.rms_after["ab2_theta"] < 0.5 * d.rms_before["ab2_theta"]
