@@ -603,27 +603,37 @@ def _band_sigma(prep: Prepared, c: str) -> float:
     return max(prep.sigma[c], math.radians(prep.problem.servo.encoder_resolution_deg))
 
 
-def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
-    """Per channel and phase, where the smoothed residual leaves the noise band; its shape."""
+def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    """Per channel: the residual in units of its band sigma (`_band_sigma`), its BAND_WINDOW_S mean
+    within each phase (no window straddles two), and the level that mean leaves the band at."""
     t = prep.t
     w = max(3, round(BAND_WINDOW_S / np.median(np.diff(t))))
+    phases = phase_of(prep, t)
+    out = {}
+    for c in prep.channels:
+        z = (prep.observed[c] - pred[c]) / _band_sigma(prep, c)
+        z0 = np.where(np.isfinite(z), z, 0.0)
+        mean = np.zeros_like(z0)
+        for ph in ("rest", "toss", "coast"):
+            m = phases == ph
+            if np.any(m):
+                k = min(w, int(m.sum()))
+                mean[m] = np.convolve(z0[m], np.ones(k) / k, mode="same")
+        # q4 is smooth by nature: it leaves its band 3 encoder steps off the tracker; a pose channel
+        # where its window mean is BAND_Z of that mean's standard errors off.
+        out[c] = (z, mean, JOINT_BAND if c == JOINT else BAND_Z / math.sqrt(w))
+    return out
+
+
+def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
+    """Per channel and phase, where the residual's window mean leaves the noise band; its shape."""
+    t = prep.t
     phases = phase_of(prep, t)
     first: dict[str, float] = {}
     last: dict[str, float] = {}
     by_phase: dict[str, list[str]] = {"rest": [], "toss": [], "coast": []}
-    for c in prep.channels:
-        z = (prep.observed[c] - pred[c]) / _band_sigma(prep, c)
-        z = np.where(np.isfinite(z), z, 0.0)
-        smooth = np.zeros_like(z)
-        for ph in by_phase:  # smoothed within each phase, so that no window straddles two
-            m = phases == ph
-            if np.any(m):
-                k = min(w, int(m.sum()))
-                smooth[m] = np.convolve(z[m], np.ones(k) / k, mode="same") * math.sqrt(k)
-        if c == JOINT:  # smooth by nature: leaves its band when 3x the tracker's own misfit, not at rest
-            out = (np.abs(smooth) > JOINT_BAND * math.sqrt(w)) & (phases != "rest")
-        else:
-            out = np.abs(smooth) > BAND_Z
+    for c, (_, mean, level) in band(prep, pred).items():
+        out = (np.abs(mean) > level) & ((phases != "rest") if c == JOINT else True)
         if not np.any(out):
             continue
         first[c], last[c] = float(t[np.argmax(out)]), float(t[len(out) - 1 - np.argmax(out[::-1])])

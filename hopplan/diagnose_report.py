@@ -1,7 +1,8 @@
 """What a diagnosis shows a person: a one-page terminal report and the figures.
 
 Figures: recording vs nominal vs refit for each pose channel (and q4), and the
-residuals before and after in noise units with the located window shaded.
+residuals before and after in noise units, with the window means that `diagnose.locate`
+tests, the band they leave it at, and the located window shaded.
 Degrees only here (labelled); the library works in SI and radians.
 """
 
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan import plots
-from hopplan.diagnose import Diagnosis
+from hopplan.diagnose import Diagnosis, band
 
 FIGURES = ("trajectories.png", "residuals.png")
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
@@ -61,6 +62,8 @@ def report(d: Diagnosis) -> str:
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
     """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
     plt = plots.pyplot()
+    from matplotlib import ticker
+
     p = d.prepared
     t = p.t
     chans = p.channels
@@ -79,17 +82,23 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     plots.save(fig, paths[0])
 
     fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
+    before, after = band(p, nominal), band(p, refit)
     for ax, c in zip(axes, chans, strict=True):
-        ax.plot(t, (p.observed[c] - nominal[c]) / p.sigma[c], lw=0.6, color="tab:red", label="before (nominal)")
-        ax.plot(t, (p.observed[c] - refit[c]) / p.sigma[c], lw=0.6, color="tab:blue",
-                label=f"after (refit: {d.chosen.label})")
+        (z0, m0, level), (z1, m1, _) = before[c], after[c]
+        ax.plot(t, z0, lw=0.4, color="tab:red", alpha=0.35)
+        ax.plot(t, z1, lw=0.4, color="tab:blue", alpha=0.35)
+        ax.plot(t, m0, lw=1.4, color="tab:red", label="before (nominal): residual, and its 0.5 s mean")
+        ax.plot(t, m1, lw=1.4, color="tab:blue", label=f"after (refit: {d.chosen.label})")
         if d.mismatch.phase is not None:
             ax.axvspan(d.mismatch.t_start, d.mismatch.t_end, color="orange", alpha=0.15, label="located mismatch")
-        ax.axhline(3, color="0.6", lw=0.5, ls="--")
-        ax.axhline(-3, color="0.6", lw=0.5, ls="--")
-        ax.set_ylabel(f"{c} [noise sigma]")
+        for sign in (1, -1):
+            ax.axhline(sign * level, color="k", lw=0.6, ls="--", label="noise band of the mean" if sign > 0 else None)
+        ax.set_ylabel(f"{c} [{'encoder steps' if c == 'q4' else 'noise sigma'}]")
+        ax.set_yscale("symlog", linthresh=3.0)  # linear inside +-3, logarithmic beyond: a big misfit stays in view
+        ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s]")
-    fig.suptitle(f"Residuals in noise units (dashed: +-3 sigma): {p.recording.label}", fontsize=10)
+    fig.suptitle(f"Residuals in noise units, linear to +-3 then logarithmic (thin: each sample; thick: 0.5 s "
+                 f"mean; dashed: where the mean leaves the noise band)\n{p.recording.label}", fontsize=9)
     plots.save(fig, paths[1])
     return paths
