@@ -29,7 +29,7 @@ def report(d: Diagnosis) -> str:
     p, m = d.prepared, d.mismatch
     lines = [f"diagnosis of {p.recording.label} ({p.problem.name})",
              f"  toss starts {p.toss_start_s:.3f} s, release {p.release_time_s:.3f} s ({p.release_source}); "
-             f"joint replayed from {p.joint_source}",
+             + ("joint replayed from the measured q4" if p.joint_source == "q4" else "joint from q4_cmd (see notes)"),
              "  noise (rest segment): " + ", ".join(
                  f"{c} {p.sigma[c] * _unit(c)[1]:.3g} {_unit(c)[0]}" for c in p.channels)]
     if m.phase is None:
