@@ -1,7 +1,8 @@
 """Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
 
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
-CVODES, per evaluation, started by a scan): the last line shows what such a recording costs.
+CVODES, per evaluation, started by a scan): its line shows what such a recording costs; the last
+line is a recording with two effects (the forward search's pairs).
 
 python bench/bench_diagnose.py  -> prints the wall and CPU time of prepare + all fits + pair search
 (CPU time too, because other work on a shared machine stretches the wall time).
@@ -24,8 +25,9 @@ def main() -> None:
     import numpy as np
 
     problem = load_problem(PROBLEM)
-    for name in ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance"):
-        effects = draw(name, np.random.default_rng(7), problem)
+    for name in ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag"):
+        rng = np.random.default_rng(7)
+        effects = [e for part in name.split("+") for e in draw(part, rng, problem)]
         cols, meta = synthesize(problem, effects, 7, duration_s=20.0)
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "run.csv"
@@ -35,7 +37,7 @@ def main() -> None:
             d = diagnose(rec, problem)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         n_fits = 1 + len(d.singles) + len(d.pairs)
-        print(f"{name:<16} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
+        print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
               f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'})")
 
 

@@ -10,9 +10,10 @@ Pipeline (issue 5):
    forward search for a second effect. An effect is named only when it improves the
    fit clearly: BIC lower by SIGNIFICANT_DBIC and by SIGNIFICANT_FRACTION of the
    nominal misfit, so that a real engine's small imperfections are not named.
-   coupling_compliance (flexsim: a ringing ODE, ~25 ms per evaluation, ~300 of them) is fitted only where
-   AB2's heading is still out of its band after the best other candidate, started from a
-   scan over the stiffness on a short window after release that then grows.
+   coupling_compliance (flexsim: a ringing ODE, ~15 ms per evaluation, a few hundred of them) is
+   fitted only where AB2's heading is still out of its band after the forward search of the
+   others, started from a scan over the stiffness on the toss's first second, a window that then
+   doubles.
 4. report: parameters with 95 % intervals (from the Jacobian, widened by the fit's
    reduced chi-square when above 1, and combined with MODEL_REL_ERROR of the value or of the
    parameter's typical size: the replayed joint's own error, which the study measures), RMS

@@ -47,7 +47,8 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
         "release_delay": lambda: {"dt": rng.uniform(0.03, 0.15)},
         "servo_slowdown": lambda: {"gain": rng.uniform(2.0, 8.0), "max_rate": rng.uniform(0.6, 1.2)},
         "time_offset": lambda: {"dt": _signed(rng, 0.03, 0.1)},
-        "coupling_compliance": lambda: {"k": rng.uniform(4.0, 15.0), "c": rng.uniform(0.05, 0.3)},
+        "coupling_compliance": lambda: {"k": float(np.exp(rng.uniform(np.log(4.0), np.log(40.0)))),
+                                        "c": rng.uniform(0.05, 0.4)},
     }[name]()
     return [(e, {k: float(v) for k, v in values.items()})]
 
@@ -139,8 +140,8 @@ def main(argv: list[str] | None = None) -> None:
              f"- true parameter inside its 95 % interval: {inside}/{len(params)}",
              "- engine_imperfection: nominal runs with a stiff, not rigid, grasp (q6 spring k 1000-5000 N m/rad);"
              " they must name nothing",
-             "- coupling_compliance (k 4-15 N m/rad: a grasp soft enough to ring visibly) is fitted only where "
-             "AB2's heading stays out of its band after the best other candidate", "",
+             "- coupling_compliance (k 4-40 N m/rad, log-uniform: a grasp soft enough to ring visibly) is fitted "
+             "only where AB2's heading stays out of its band after the forward search of the other candidates", "",
              "Confusion (rows: concealed effect; columns: named):", "",
              *_table(rows), "",
              "| parameter | median relative error | max relative error |", "|---|---|---|"]

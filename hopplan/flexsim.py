@@ -125,6 +125,7 @@ SOLVERS: OrderedDict = OrderedDict()  # coast solvers (a fit asks for the same t
 
 
 def _cached(cache: OrderedDict | None, key: tuple, make: Callable[[], object]) -> object:
+    """`make()` memoised in `cache` under `key` (made afresh where there is no cache)."""
     return make() if cache is None else _memo(cache, key, make)
 
 
