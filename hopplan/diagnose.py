@@ -487,13 +487,19 @@ def _compliance_scan(prep: Prepared, effect: Effect) -> tuple[float, float]:
 
     until = prep.toss_start_s + COMPLIANCE_WINDOWS_S[0]
     z = np.array(min(COMPLIANCE_SCAN, key=lambda kc: float(np.sum(cost(np.array(kc), until) ** 2)))) / scale[:2]
-    for window in COMPLIANCE_WINDOWS_S[1:]:
-        until = prep.toss_start_s + window
+    for window in COMPLIANCE_WINDOWS_S[1:]:  # up to the release: the coast needs the ringing nuisances
+        until = min(prep.toss_start_s + window, prep.release_time_s)
         z = least_squares(lambda zz, until=until: cost(zz * scale[:2], until), z, bounds=(lo[:2], hi[:2]),
                           diff_step=1e-4, max_nfev=20).x
-        if until >= prep.t[-1]:
+        if until >= prep.release_time_s:
             break
     return tuple(float(v) for v in z * scale[:2])
+
+
+# A ringing ODE's misfit is smooth only to about its integrator's tolerance: its fits take
+# finite differences ten times wider and stop where the cost changes by less than a millionth
+# (a small share of one unit of chi-square).
+SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 1e-6, "xtol": 1e-6}
 
 
 def _layout(prep: Prepared, cand: Candidate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -524,8 +530,8 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
     best = None
     for s in starts:
         z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        sol = least_squares(fun, z0, bounds=(lo, hi), diff_step=1e-4, x_scale=1.0,
-                            max_nfev=(10 if slow else 40) * (len(z0) + 1))
+        sol = least_squares(fun, z0, bounds=(lo, hi), x_scale=1.0, max_nfev=(10 if slow else 40) * (len(z0) + 1),
+                            **(SLOW_TOLERANCES if slow else {"diff_step": 1e-4}))
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x * scale
@@ -816,9 +822,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     for e in effects:
         if e.label in shortlist and e.name != first.name:
             cand = Candidate((first, e))
-            if cand.label not in pairs:  # started where the two singles ended
-                ended = [np.array(f.x[:len(x.params)]) for x in cand.effects for f in singles if f.label == x.label]
-                pairs[cand.label] = fit(prep, cand, np.concatenate(ended))
+            if cand.label not in pairs:  # the second added to the first where that ended
+                pairs[cand.label] = fit(prep, cand, np.concatenate([best.x[:len(first.params)], e.start]))
             tried.append(pairs[cand.label])
     best_pair = min(tried, key=lambda f: f.bic) if tried else None
     if best_pair is not None and significant(best_pair, best) and all(

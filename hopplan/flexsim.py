@@ -182,10 +182,13 @@ def predict(
     if not np.any(toss | coast):
         return out
     tout = np.append(t[toss & (t < t_sep)], t_sep) if np.any(coast) else t[toss]
+    cache = getattr(profile, "cache", None)
+    toss_key = (*model_key, t_sep, tout.tobytes())
     joint = _joint(profile, t_sep)
-    solver = _cached(getattr(profile, "cache", None), ("flexsim.toss", *model_key, t_sep, tout.tobytes()),
-                     lambda: _toss_solver(toss_dyn, joint, tout))
-    ys = _run(solver, [q6_rest, 0.0, th0], [k_q6, c_q6, q6_rest])
+    solver = _cached(cache, ("flexsim.toss", *toss_key), lambda: _toss_solver(toss_dyn, joint, tout))
+    # A fit's finite differences in what acts at separation or after reuse the toss.
+    ys = _cached(cache, ("flexsim.toss.y", *toss_key, q6_rest, th0, k_q6, c_q6),
+                 lambda: _run(solver, [q6_rest, 0.0, th0], [k_q6, c_q6, q6_rest]))
 
     def toss_poses(tt: np.ndarray, ys: np.ndarray) -> tuple:
         q6, q6d, th = ys
