@@ -167,7 +167,7 @@ def prepare(recording: Recording, problem: Problem) -> Prepared:
     if has_cmd:
         qc = rec.columns["q4_cmd"]
         ok = np.isfinite(qc)
-        command = Replay.from_samples(t[ok], qc[ok], lam=1e-12)
+        command = Replay.from_samples(t[ok], qc[ok])  # GCV: exact where the stamps are, smooth where they jitter
         t0 = _toss_start(t, qc, 1e-7)
     else:
         t0 = _toss_start(t, rec.columns["q4"], 1.5 * res)
@@ -217,6 +217,13 @@ def prepare(recording: Recording, problem: Problem) -> Prepared:
                    float((joint if has_q4 else command).values(np.array([t0]))[0][0]), sigma)
     if not has_q4:
         joint, source = _servo_joint(problem, rec, command, stack, t0, t_rel, notes), "q4_cmd"
+    else:  # the rest shows the encoder still; in motion its timing's jitter shows too
+        moving = rec.columns["q4"][t > t0] - joint.values(t[t > t0])[0]
+        in_motion = _diff_noise(moving)
+        if in_motion > 1.5 * sigma[JOINT]:
+            notes.append(f"q4 is noisier in motion ({math.degrees(in_motion):.3g} deg) than at rest "
+                         f"({math.degrees(sigma[JOINT]):.3g} deg): its samples' timing jitters; the larger is used")
+        sigma[JOINT] = max(sigma[JOINT], in_motion)
     # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
     rate_prior = (sigma.get(JOINT, res) * 6.0 if has_q4 else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
     return Prepared(rec, problem, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,

@@ -230,3 +230,16 @@ def test_a_stiffer_grasp_is_recovered(tmp_path: Path) -> None:
     lo, hi = d.chosen.ci95["coupling_compliance"]["k"]
     assert lo <= 30.0 <= hi
     assert d.rms_after["ab2_theta"] < 0.5 * d.rms_before["ab2_theta"]
+
+
+def test_jittering_time_stamps_invent_nothing(tmp_path: Path) -> None:
+    """Samples stamped up to 2 ms off their instant (a logger's clock): the command's replay must
+    not turn that into rate noise at release (a false spin), so nothing is named."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [], 5, duration_s=8.0)
+    cols["t"] = cols["t"] + np.random.default_rng(1).uniform(-0.002, 0.002, cols["t"].size)
+    rec = tmp_path / "jitter.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert d.named == ()
+    assert d.nominal.chi2 / d.nominal.n < 2.0
