@@ -5,7 +5,7 @@ writes confusion.csv (true effect vs named effect), params.csv (recovered parame
 their 95 % intervals, errors), and summary.md. The random draws (`draw`) are the same
 ones the tests use: each effect sized to be clearly present, random signs and seeds.
 Two classes must name nothing: nominal runs, and nominal runs with a stiff but not rigid
-grasp (the kind of imperfection any other engine has).
+grasp and q6 (the kind of imperfection any other engine has).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.effects import LIBRARY, NAMES, Effect
+from hopplan.effects import IMPERFECTIONS, LIBRARY, NAMES, Effect
 from hopplan.problem import Problem, load_problem
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
@@ -31,9 +31,9 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
     """Random parameters of effect `name` (or [] for 'nominal'), clearly above the noise."""
     if name == "nominal":
         return []
-    if name == "engine_imperfection":  # what any other engine has: a stiff, not rigid, grasp
-        e = next(x for x in LIBRARY if x.name == "coupling_compliance")
-        return [(e, {"k": float(rng.uniform(1000.0, 5000.0)), "c": float(rng.uniform(1.0, 10.0))})]
+    if name == "engine_imperfection":  # what any other engine has: a stiff, not rigid, grasp and q6
+        return [(e, {"k": float(rng.uniform(1000.0, 5000.0)), "c": float(rng.uniform(1.0, 10.0))})
+                for e in (IMPERFECTIONS[0], next(x for x in LIBRARY if x.name == "coupling_compliance"))]
     if name == "mass_error":
         vehicle = str(rng.choice(["AB1", "AB2"]))
         e = next(x for x in LIBRARY if x.vehicle == vehicle).bounded(problem)
@@ -138,8 +138,8 @@ def main(argv: list[str] | None = None) -> None:
              f"- first named effect right: {right}/{len(rows)}; "
              f"exactly right (nothing more named): {exact}/{len(rows)}",
              f"- true parameter inside its 95 % interval: {inside}/{len(params)}",
-             "- engine_imperfection: nominal runs with a stiff, not rigid, grasp (q6 spring k 1000-5000 N m/rad);"
-             " they must name nothing",
+             "- engine_imperfection: nominal runs with a stiff, not rigid, grasp and q6 (q5 and q6 springs, k "
+             "1000-5000 N m/rad each); they must name nothing",
              "- coupling_compliance (k 4-40 N m/rad, log-uniform: a grasp soft enough to ring visibly) is fitted "
              "only where AB2's heading stays out of its band after the forward search of the other candidates", "",
              "Confusion (rows: concealed effect; columns: named):", "",

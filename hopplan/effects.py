@@ -138,13 +138,21 @@ LIBRARY: tuple[Effect, ...] = (
 )
 NAMES = tuple(dict.fromkeys(e.name for e in LIBRARY))
 
+# What any real engine has and the diagnosis must not name: synth can conceal these too.
+IMPERFECTIONS: tuple[Effect, ...] = (
+    Effect("grasp_compliance", "the grasp q5 is a stiff torsional spring-damper in the toss, not rigid",
+           (Param("k", "N m/rad", 2.0, 1e5, 1000.0, null=None), Param("c", "N m s/rad", 0.0, 100.0, 5.0, null=None)),
+           lambda s, p: _physics(s, grasp_spring=(p["k"], p["c"])), (1000.0, 5.0)),
+)
+
 
 def parse(spec: str, problem: Problem) -> tuple[Effect, dict[str, float]]:
     """'NAME=k:v,k:v' or 'NAME=v,v' (mass_error: 'mass_error=AB2:10.5' or 'vehicle:AB2,mass_kg:10.5')."""
     name, _, body = spec.partition("=")
     name = name.strip()
-    if name not in NAMES:
-        raise InputError(f"--effect {spec!r}: unknown effect {name!r}; choose one of {', '.join(NAMES)}")
+    known = NAMES + tuple(e.name for e in IMPERFECTIONS)
+    if name not in known:
+        raise InputError(f"--effect {spec!r}: unknown effect {name!r}; choose one of {', '.join(known)}")
     items = [x.strip() for x in body.split(",") if x.strip()]
     if name == "mass_error":
         kv = dict(x.split(":", 1) if ":" in x else ("mass_kg", x) for x in items)
@@ -159,7 +167,7 @@ def parse(spec: str, problem: Problem) -> tuple[Effect, dict[str, float]]:
         items = [f"{k}:{v}" for k, v in kv.items()]
         effect = next(e for e in LIBRARY if e.vehicle == vehicle).bounded(problem)
     else:
-        effect = next(e for e in LIBRARY if e.name == name)
+        effect = next(e for e in LIBRARY + IMPERFECTIONS if e.name == name)
     names = [p.name for p in effect.params]
     values: dict[str, float] = {}
     for k, item in enumerate(items):

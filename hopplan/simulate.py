@@ -5,7 +5,7 @@ Each phase integrates one free-floating chain (model.Chain) in centroidal form:
     y = (c_x, c_y, cdot_x, cdot_y, L_G, theta, q_f..., qdot_f...)
 
 c is the chain's CoM, L_G its angular momentum about c, theta the root link's
-angle, q_f the joints moved by dynamics (servo torque, the q6 spring). A joint
+angle, q_f the joints moved by dynamics (servo torque, the grasp q5 and q6 springs). A joint
 moved by a profile (the ideal servo, a replayed recording) is read from it. The
 root velocity follows from the momentum, A_b v_b = h - A_j qdot_j (A: Pinocchio's
 centroidal map), so momentum is what the external forces make it, exactly
@@ -68,6 +68,11 @@ class Physics:
     release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
     release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
     q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
+    grasp_spring: tuple[float, float] | None = None  # q5 in the toss, the same way: a grasp not quite rigid
+
+    def spring(self, joint: str) -> tuple[float, float] | None:
+        """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""
+        return {"q5": self.grasp_spring, "q6": self.q6_spring}[joint]
 
 
 @dataclass(frozen=True)
@@ -168,7 +173,7 @@ class _Phase:
     def torque(self, t: float, name: str, q: float, qd: float) -> float:
         if name == "q4":
             return self.servo.torque(t, q, qd, self.command, self.released)
-        k, c = self.physics.q6_spring
+        k, c = self.physics.spring(name)
         return -k * (q - self.q0[name]) - c * qd
 
     def state(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -428,15 +433,16 @@ def _toss(
     rtol: float = RTOL,
 ) -> _Separated:
     """Toss from rest until release, then hand each vehicle its links' momentum."""
-    q6_free = ("q6",) if physics.q6_spring is not None else ()
     locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
+    springy = tuple(j for j in locks if physics.spring(j) is not None)  # passive joints that move
+    q6_free = tuple(j for j in springy if j == "q6")
 
     def phase(links: tuple[str, ...], free: tuple[str, ...], released: bool) -> _Phase:
         return _Phase(M.chain(problem, links, free, locks), command, servo,
-                      profile if "q4" in free else None, physics, released, {"q6": stack.q6_rad})
+                      profile if "q4" in free else None, physics, released, locks)
 
-    toss = phase(M.LINKS, ("q4", *q6_free), False)
-    qj = [stack.q4_rad] + [stack.q6_rad] * len(q6_free)
+    toss = phase(M.LINKS, ("q4", *springy), False)
+    qj = [stack.q4_rad] + [locks[j] for j in springy]
     y0 = toss.initial(M.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
                       np.zeros(toss.chain.model.nv))
 
@@ -477,8 +483,9 @@ def _toss(
     grasp = M.point(toss.chain, data, "L2", M.anchors(problem)["L2"][1])
     poses = M.link_poses(toss.chain, data, q)
     x3, y3, th3 = poses["L3"]
-    q2 = M.configuration(x3, y3, th3, q[5:])  # q6 rides along when it is free
-    v2 = np.concatenate([M.local_velocity(q2, M.frame_velocity(toss.chain, data, "L3")), v[4:]])
+    k6 = [toss.chain.joint_index(j) for j in q6_free]  # q6 rides along when it is free
+    q2 = M.configuration(x3, y3, th3, q[[k + 1 for k in k6]])
+    v2 = np.concatenate([M.local_velocity(q2, M.frame_velocity(toss.chain, data, "L3")), v[k6]])
     impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
     y1 = ab1.apply_impulse(ab1.initial(q[:5], v[:4]), impulse, grasp)
     y2 = ab2.apply_impulse(ab2.initial(q2, v2), -impulse, grasp)

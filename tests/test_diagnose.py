@@ -76,9 +76,10 @@ def test_without_measured_joint_the_servo_model_predicts_it(tmp_path: Path) -> N
 
 
 def test_a_stiff_but_not_rigid_grasp_is_not_named(tmp_path: Path) -> None:
-    """A real engine's small imperfection (q6 a stiff spring, the servo lagging) is no effect."""
+    """A real engine's small imperfections (the grasp q5 and q6 stiff springs, the servo lagging) are no effect."""
     p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("coupling_compliance=k:3000,c:5", p)], 41, duration_s=8.0)
+    cols, meta = synthesize(p, [parse("coupling_compliance=k:3000,c:5", p), parse("grasp_compliance=k:1500,c:4", p)],
+                            41, duration_s=8.0)
     path = tmp_path / "stiff.csv"
     write_recording(path, cols, meta)
     assert diagnose(read_recording(path), p).named == ()

@@ -104,3 +104,20 @@ def test_release_at_a_given_time(nps):
     r = launch(nps, cmd(nps), servo=make_servo(nps, "ideal"), release_time_s=0.5)
     assert r.time_s == 0.5
     assert 45.0 < math.degrees(r.angle_rad) < 90.0
+
+
+@pytest.mark.parametrize("springs", [{"grasp_spring": (300.0, 1.0)},
+                                     {"grasp_spring": (300.0, 1.0), "q6_spring": (40.0, 0.3)}])
+def test_compliant_grasp_rings_in_the_toss_and_keeps_momentum(nps, springs):
+    """The grasp q5 as a spring: it moves during the toss, momentum stays exact, and a very stiff
+    grasp flies as the rigid one does."""
+    c0 = cmd(nps)
+    rigid = simulate(nps, c0, servo=make_servo(nps, "ideal"), duration_s=6.0)
+    soft = simulate(nps, c0, servo=make_servo(nps, "ideal"), duration_s=6.0, physics=Physics(**springs))
+    assert soft.momentum_error < 1e-9
+    toss = soft.columns["t"] < soft.release.time_s
+    q5 = soft.columns["q5"][toss]
+    assert np.ptp(q5) > 1e-4 and np.max(np.abs(rigid.columns["q5"][toss] - rigid.columns["q5"][0])) < 1e-12
+    stiff = simulate(nps, c0, servo=make_servo(nps, "ideal"), duration_s=6.0, physics=Physics(grasp_spring=(1e5, 50.0)))
+    for c in ("ab1_x", "ab1_y", "ab2_x", "ab2_y"):
+        assert np.max(np.abs(stiff.columns[c] - rigid.columns[c])) < 2e-5, c

@@ -15,7 +15,8 @@ def command(
     problem: ProblemArg,
     effect: Annotated[list[str] | None, typer.Option(
         "--effect", help="NAME=PARAMS, e.g. table_tilt=ax:0.002,ay:-0.001 or "
-                         "mass_error=vehicle:AB2,mass_kg:10.5 (repeat for several).")] = None,
+                         "mass_error=vehicle:AB2,mass_kg:10.5 (repeat for several); also an engine's "
+                         "imperfection the diagnosis must not name: grasp_compliance=k:2000,c:5.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the measurement noise.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Recording file to write (CSV).")] = Path("out/synth.csv"),
     duration: Annotated[float | None, typer.Option(
