@@ -244,3 +244,16 @@ def test_jittering_time_stamps_invent_nothing(tmp_path: Path) -> None:
     d = diagnose(read_recording(rec), p)
     assert d.named == ()
     assert d.nominal.chi2 / d.nominal.n < 2.0
+
+
+def test_another_engines_servo_invents_nothing(tmp_path: Path) -> None:
+    """Recorded on an engine whose servo tracks well but not as ours (other PD gains), with only
+    q4_cmd recorded, so the joint is predicted through our servo model: nothing is named."""
+    p = load_problem(PROBLEM)
+    loop = p.servo.position_loop.model_copy(update={"kp_n_m_rad": 120.0, "kd_n_m_s_rad": 6.0})
+    engine = p.model_copy(update={"servo": p.servo.model_copy(update={"position_loop": loop})})
+    cols, meta = synthesize(engine, [], 3, duration_s=8.0)
+    del cols["q4"]
+    rec = tmp_path / "other_servo.csv"
+    write_recording(rec, cols, meta)
+    assert diagnose(read_recording(rec), p).named == ()
