@@ -506,7 +506,7 @@ def _compliance_scan(prep: Prepared, effect: Effect) -> tuple[float, float]:
 # A ringing ODE's misfit is smooth only to about its integrator's tolerance: its fits take
 # finite differences ten times wider and stop where the cost changes by less than a millionth
 # (a small share of one unit of chi-square).
-SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 1e-6, "xtol": 1e-6}
+SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0}
 
 
 def _layout(prep: Prepared, cand: Candidate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -534,11 +534,16 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
     starts = [] if start is None else [start]
     if start is None or not slow:
         starts += _starts(prep, cand)
+    # A spring's fit first frees all the rest with (k, c) held: those evaluations reuse the toss.
+    held = np.array([e.name in ON_DEMAND for e, _ in cand.params] + [False] * n_nuisance)
     best = None
     for s in starts:
         z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        sol = least_squares(fun, z0, bounds=(lo, hi), x_scale=1.0, max_nfev=(10 if slow else 40) * (len(z0) + 1),
-                            **(SLOW_TOLERANCES if slow else {"diff_step": 1e-4}))
+        if slow:
+            z0[~held] = least_squares(lambda zf, z0=z0: fun(np.where(held, z0, _spread(zf, held))), z0[~held],
+                                      bounds=(lo[~held], hi[~held]), **SLOW_TOLERANCES).x
+        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=(10 if slow else 40) * (len(z0) + 1),
+                            **(SLOW_TOLERANCES if slow else {"diff_step": 1e-4, "x_scale": 1.0}))
         if best is None or sol.cost < best.cost:
             best = sol
     x = best.x * scale
@@ -572,6 +577,13 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
                                     f"(correlation {corr[i, j]:+.3f})")
     return Fit(cand.label, tuple(e.label for e in cand.effects), values, ci, units, chi2, n, k_bic,
                Nuisance(*x[k:]), tuple(warnings), tuple(float(v) for v in x))
+
+
+def _spread(free: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """The free variables placed where `held` is False (the rest 0, to be filled by np.where)."""
+    out = np.zeros(held.size)
+    out[~held] = free
+    return out
 
 
 def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
@@ -825,12 +837,14 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
         return nominal
     ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:1 if first.name in ON_DEMAND else PAIR_SHORTLIST]}
+    shortlist |= {e.label for e in effects if e.name in ON_DEMAND}  # fitted because its signature is left
     tried = []
     for e in effects:
         if e.label in shortlist and e.name != first.name:
             cand = Candidate((first, e))
-            if cand.label not in pairs:  # the second added to the first where that ended
-                pairs[cand.label] = fit(prep, cand, np.concatenate([best.x[:len(first.params)], e.start]))
+            if cand.label not in pairs:  # the second, from its own start, added to the first where that ended
+                second = _starts(prep, Candidate((e,)))[0]
+                pairs[cand.label] = fit(prep, cand, np.concatenate([best.x[:len(first.params)], second]))
             tried.append(pairs[cand.label])
     best_pair = min(tried, key=lambda f: f.bic) if tried else None
     if best_pair is not None and significant(best_pair, best) and all(
