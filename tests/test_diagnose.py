@@ -257,3 +257,18 @@ def test_another_engines_servo_invents_nothing(tmp_path: Path) -> None:
     rec = tmp_path / "other_servo.csv"
     write_recording(rec, cols, meta)
     assert diagnose(read_recording(rec), p).named == ()
+
+
+def test_a_tilt_and_a_compliant_grasp_are_both_named(tmp_path: Path) -> None:
+    """The spring is fitted on demand (AB2's heading left out of its band by the tilt alone) and
+    then tried as the second effect, so both are named with their true values inside."""
+    p = load_problem(PROBLEM)
+    effects = [parse("table_tilt=ax:0.0005,ay:0.0005", p), parse("coupling_compliance=k:12,c:0.2", p)]
+    cols, meta = synthesize(p, effects, 25, duration_s=8.0)
+    rec = tmp_path / "tilt_spring.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert set(d.named) == {"table_tilt", "coupling_compliance"}
+    for label, name, true in (("table_tilt", "ax", 0.0005), ("coupling_compliance", "k", 12.0)):
+        lo, hi = d.chosen.ci95[label][name]
+        assert lo <= true <= hi
