@@ -56,6 +56,7 @@ SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model
 MIN_REST_S = 0.2
 NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
 PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
+AMBIGUOUS_DBIC = 10.0  # another single this close in BIC explains the recording about as well
 MODEL_REL_ERROR = 0.04  # error the replayed-joint model adds, relative to the value or at least the
 #                        parameter's typical size (calibrated on the study, results/diagnose)
 CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
@@ -761,6 +762,7 @@ class Diagnosis:
     nominal_columns: dict[str, np.ndarray] = field(repr=False)
     refit_columns: dict[str, np.ndarray] = field(repr=False)
     not_fitted: dict[str, str] = field(default_factory=dict)  # candidate -> why it was not fitted
+    alternatives: dict[str, float] = field(default_factory=dict)  # single -> its BIC above the named one's
 
     def delta_bic(self, f: Fit) -> float:
         return f.bic - self.nominal.bic
@@ -798,6 +800,7 @@ class Diagnosis:
                           "rate_prior_deg_s": math.degrees(p.rate_prior_rad_s)},
             "notes": list(p.notes),
             "not_fitted": self.not_fitted,
+            "alternatives": [{"name": label, "delta_bic_vs_named": d} for label, d in self.alternatives.items()],
         }
 
 
@@ -877,9 +880,21 @@ def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
     if heading:
         chosen = _forward(prep, nominal, singles, effects, pairs)
     pred1 = _prediction(prep, chosen, effects)
+    alternatives = _alternatives(singles, chosen)
     return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
-                     rms(prep, pred0), rms(prep, pred1), _verdict(prep, mismatch, nominal, chosen, chosen.effects),
-                     pred0, pred1, not_fitted)
+                     rms(prep, pred0), rms(prep, pred1),
+                     _verdict(prep, mismatch, nominal, chosen, chosen.effects, alternatives), pred0, pred1,
+                     not_fitted, alternatives)
+
+
+def _alternatives(singles: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
+    """Other single effects whose BIC is within AMBIGUOUS_DBIC of the first named one's: they
+    explain the recording about as well (e.g. a short release delay and a release impulse)."""
+    if not chosen.effects:
+        return {}
+    named = next(f for f in singles if f.label == chosen.effects[0])
+    return {f.label: f.bic - named.bic for f in sorted(singles, key=lambda f: f.bic)
+            if f.label not in chosen.effects and f.bic - named.bic < AMBIGUOUS_DBIC}
 
 
 def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
@@ -888,7 +903,8 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
     return predict(prep, cand.scenario(np.array(f.x[:len(cand.params)])), f.nuisance)
 
 
-def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, named: tuple[str, ...]) -> str:
+def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, named: tuple[str, ...],
+             alternatives: dict[str, float]) -> str:
     if not named:
         where = "" if mismatch.phase is None else f" (a small mismatch from the {mismatch.phase} at " \
                                                   f"{mismatch.t_start:.2f} s is not explained clearly by any candidate)"
@@ -897,6 +913,8 @@ def _verdict(prep: Prepared, mismatch: Mismatch, nominal: Fit, chosen: Fit, name
     for label in named:
         vals = ", ".join(f"{p} = {v:.4g} {chosen.units[label][p]}" for p, v in chosen.values[label].items())
         parts.append(f"{label} ({vals})")
+    also = "".join(f", though {label} alone explains it almost as well (BIC {d:+.1f})"
+                   for label, d in alternatives.items())
     return (f"The recording shows {' and '.join(parts)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
             f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"
-                                if mismatch.phase else "") + ".")
+                                if mismatch.phase else "") + also + ".")

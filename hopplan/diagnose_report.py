@@ -55,6 +55,8 @@ def report(d: Diagnosis) -> str:
     lines += [f"warning: {w}" for w in d.chosen.warnings]
     lines += [f"note: {n}" for n in p.notes]
     lines += [f"not fitted: {name} ({why})" for name, why in d.not_fitted.items()]
+    lines += [f"also consistent: {name} alone (BIC {dbic:+.1f} from {d.named[0]} alone): the recording cannot "
+              f"tell them apart clearly" for name, dbic in d.alternatives.items()]
     lines.append(f"verdict: {d.verdict}")
     return "\n".join(lines)
 

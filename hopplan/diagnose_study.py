@@ -78,7 +78,7 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
         path.unlink()
     truth = effects[0] if effects and name not in NOTHING else None
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
-           "params": []}
+           "alternatives": [x.split("(")[0] for x in d.alternatives], "params": []}
     if truth is not None and truth[0].label in d.chosen.values:
         for p, v in truth[1].items():
             est = d.chosen.values[truth[0].label][p]
@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
                             p["inside"]])
     right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
     exact = sum(r["named"] == expected(r["true"]) for r in rows)
+    flagged = sum(r["named"].split("+")[0] != expected(r["true"]) and r["true"] in r["alternatives"] for r in rows)
     params = [p for r in rows for p in r["params"]]
     inside = sum(p["inside"] for p in params)
     med = {}
@@ -136,7 +137,8 @@ def main(argv: list[str] | None = None) -> None:
     lines = [f"# Diagnosis study: {len(rows)} synthetic recordings ({a.duration:g} s after a 1 s rest, "
              f"nps_fss_s3, seeds from {a.seed})", "",
              f"- first named effect right: {right}/{len(rows)}; "
-             f"exactly right (nothing more named): {exact}/{len(rows)}",
+             f"exactly right (nothing more named): {exact}/{len(rows)}; of the others, named with the true "
+             f"effect reported as explaining it almost as well (an alternative): {flagged}/{len(rows) - right}",
              f"- true parameter inside its 95 % interval: {inside}/{len(params)}",
              "- engine_imperfection: nominal runs with a stiff, not rigid, grasp and q6 (q5 and q6 springs, k "
              "1000-5000 N m/rad each); they must name nothing",

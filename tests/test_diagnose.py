@@ -272,3 +272,21 @@ def test_a_tilt_and_a_compliant_grasp_are_both_named(tmp_path: Path) -> None:
     for label, name, true in (("table_tilt", "ax", 0.0005), ("coupling_compliance", "k", 12.0)):
         lo, hi = d.chosen.ci95[label][name]
         assert lo <= true <= hi
+
+
+def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> None:
+    """A 40 ms release delay looks much like a release impulse: whichever is named, the other is
+    reported as an alternative, in the JSON and the verdict."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [parse("release_delay=dt:0.0398", p)], 1506, duration_s=10.0)
+    rec, js = tmp_path / "delay.csv", tmp_path / "d.json"
+    write_recording(rec, cols, meta)
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(js.read_text())
+    named = [e["name"] for e in d["effects"]]
+    alternatives = [a["name"] for a in d["alternatives"]]
+    assert named[:1] in (["release_delay"], ["release_impulse"])
+    if named[0] != "release_delay":
+        assert "release_delay" in alternatives and "release_delay alone explains it almost as well" in d["verdict"]
+        assert "also consistent: release_delay" in r.output
