@@ -431,6 +431,7 @@ class Fit:
     nuisance: Nuisance
     warnings: tuple[str, ...]
     x: tuple[float, ...] = field(repr=False)
+    confounded: tuple[int, ...] = ()  # effect parameters nearly confounded with another variable
 
     @property
     def bic(self) -> float:
@@ -566,6 +567,7 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
         units.setdefault(e.label, {})[p.name] = p.unit
         if np.isclose(x[i], p.lo, atol=1e-6 * p.scale) or np.isclose(x[i], p.hi, atol=1e-6 * p.scale):
             warnings.append(f"{e.label}: {p.name} ended at its bound {x[i]:.4g} {p.unit}")
+    confounded: set[int] = set()
     if cov is None:
         warnings.append(f"{cand.label}: the parameters cannot be told apart (singular Jacobian)")
     else:
@@ -576,8 +578,54 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
                 if abs(corr[i, j]) > CORRELATED:
                     warnings.append(f"{names[i]} and {names[j]} cannot be told apart "
                                     f"(correlation {corr[i, j]:+.3f})")
+                    confounded |= {m for m in (i, j) if m < k}
     return Fit(cand.label, tuple(e.label for e in cand.effects), values, ci, units, chi2, n, k_bic,
-               Nuisance(*x[k:]), tuple(warnings), tuple(float(v) for v in x))
+               Nuisance(*x[k:]), tuple(warnings), tuple(float(v) for v in x), tuple(sorted(confounded)))
+
+
+PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
+PROFILE_BISECTIONS = 5
+
+
+def profiled(prep: Prepared, cand: Candidate, f: Fit) -> Fit:
+    """A confounded parameter's linear interval can be far too narrow where the misfit is not
+    quadratic: widen it to the profile-likelihood interval (the parameter held at a value, all
+    the rest refitted, out to where the objective has risen by PROFILE_LEVEL reduced chi2)."""
+    if not f.confounded:
+        return f
+    scale, lo, hi = _layout(prep, cand)
+    z_best = np.array(f.x) / scale
+    s2 = max(f.chi2 / max(f.n - f.k - 1, 1), 1.0)
+    level = float(np.sum(_residuals(prep, cand, z_best * scale) ** 2)) + PROFILE_LEVEL * s2
+
+    def objective(i: int, zi: float) -> float:
+        free = np.arange(z_best.size) != i
+
+        def fun(zf: np.ndarray) -> np.ndarray:
+            z = z_best.copy()
+            z[free], z[i] = zf, zi
+            return _residuals(prep, cand, z * scale)
+
+        return 2.0 * least_squares(fun, z_best[free], bounds=(lo[free], hi[free]), diff_step=1e-4).cost
+
+    ci = {e: dict(v) for e, v in f.ci95.items()}
+    for i in f.confounded:
+        e, p = cand.params[i]
+        a_lo, a_hi = ci[e.label][p.name]
+        ends = []
+        for sign, linear in ((-1.0, a_lo), (1.0, a_hi)):
+            inside, step = z_best[i], max(abs(linear / scale[i] - z_best[i]), 1e-6)
+            bound = lo[i] if sign < 0 else hi[i]
+            outside = z_best[i] + sign * step
+            while sign * (bound - outside) > 0 and objective(i, outside) < level:  # expand to bracket
+                inside, outside, step = outside, outside + sign * 2 * step, 2 * step
+            outside = bound if sign * (outside - bound) > 0 else outside
+            for _ in range(PROFILE_BISECTIONS):
+                mid = 0.5 * (inside + outside)
+                inside, outside = (mid, outside) if objective(i, mid) < level else (inside, mid)
+            ends.append(outside * scale[i])
+        ci[e.label][p.name] = (float(min(a_lo, ends[0])), float(max(a_hi, ends[1])))
+    return dataclasses.replace(f, ci95=ci)
 
 
 def _spread(free: np.ndarray, held: np.ndarray) -> np.ndarray:
@@ -879,6 +927,8 @@ def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
                                    f"compliant q6")
     if heading:
         chosen = _forward(prep, nominal, singles, effects, pairs)
+    if chosen.effects and not any(e.name in ON_DEMAND for e in _effects_of(chosen, effects)):
+        chosen = profiled(prep, Candidate(_effects_of(chosen, effects)), chosen)
     pred1 = _prediction(prep, chosen, effects)
     alternatives = _alternatives(singles, chosen)
     return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
@@ -897,9 +947,13 @@ def _alternatives(singles: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
             if f.label not in chosen.effects and f.bic - named.bic < AMBIGUOUS_DBIC}
 
 
+def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:
+    return tuple(e for lbl in f.effects for e in effects if e.label == lbl)
+
+
 def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
     """The model's columns with a fit's parameters."""
-    cand = Candidate(tuple(e for lbl in f.effects for e in effects if e.label == lbl))
+    cand = Candidate(_effects_of(f, effects))
     return predict(prep, cand.scenario(np.array(f.x[:len(cand.params)])), f.nuisance)
 
 

@@ -290,3 +290,19 @@ def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> N
     if named[0] != "release_delay":
         assert "release_delay" in alternatives and "release_delay alone explains it almost as well" in d["verdict"]
         assert "also consistent: release_delay" in r.output
+
+
+def test_a_confounded_parameter_gets_its_profile_interval(tmp_path: Path) -> None:
+    """With only q4_cmd, the slowdown's max_rate trades off against the joint rate at separation:
+    its linear interval missed the truth (1.02 [0.94, 1.10] for 0.8); the profile's holds it."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(p, [parse("servo_slowdown=gain:4,max_rate:0.8", p)], 7, duration_s=10.0)
+    del cols["q4"]
+    rec = tmp_path / "slow_cmd.csv"
+    write_recording(rec, cols, meta)
+    d = diagnose(read_recording(rec), p)
+    assert d.named == ("servo_slowdown",)
+    assert any("max_rate" in w and "cannot be told apart" in w for w in d.chosen.warnings)
+    for name, true in (("gain", 4.0), ("max_rate", 0.8)):
+        lo, hi = d.chosen.ci95["servo_slowdown"][name]
+        assert lo <= true <= hi, (name, lo, hi)
