@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,10 @@ from typer.testing import CliRunner
 from hopplan import fastsim, flexsim
 from hopplan.cli import build_app
 from hopplan.commands import default_command
-from hopplan.diagnose import diagnose
+from hopplan.diagnose import Diagnosis, diagnose
 from hopplan.diagnose_study import run_one
 from hopplan.effects import parse
-from hopplan.problem import load_problem
+from hopplan.problem import Problem, load_problem
 from hopplan.recording import read_recording, write_recording
 from hopplan.servo import make_servo
 from hopplan.simulate import Physics, Stack, simulate
@@ -32,6 +33,26 @@ class _CommandProfile:
     def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
         return a[:, 0], a[:, 1]
+
+
+def _recording(path: Path, specs: tuple[str, ...], seed: int, duration_s: float, *, drop: str | None = None,
+               engine: Problem | None = None, edit: Callable[[dict], None] | None = None) -> Path:
+    """A synthetic recording with the effects `specs` (NAME=PARAMS) written to `path`: flown on
+    `engine` (a problem; default PROBLEM), without the column `drop`, its columns changed by `edit`."""
+    p = load_problem(PROBLEM)
+    cols, meta = synthesize(engine or p, [parse(x, p) for x in specs], seed, duration_s=duration_s)
+    if drop:
+        del cols[drop]
+    if edit:
+        edit(cols)
+    write_recording(path, cols, meta)
+    return path
+
+
+def _diagnosed(tmp_path: Path, *specs: str, seed: int, duration_s: float, **kw: object) -> Diagnosis:
+    """The diagnosis of such a recording (against PROBLEM)."""
+    rec = _recording(tmp_path / "rec.csv", specs, seed, duration_s, **kw)
+    return diagnose(read_recording(rec), load_problem(PROBLEM))
 
 
 def test_fast_predictor_matches_the_simulator() -> None:
@@ -62,12 +83,7 @@ def test_blind_recovery(name: str, seed: int) -> None:
 
 
 def test_without_measured_joint_the_servo_model_predicts_it(tmp_path: Path) -> None:
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("release_impulse=jx:0.01,jy:0.005", p)], 31, duration_s=6.0)
-    del cols["q4"]
-    rec = tmp_path / "no_q4.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    d = _diagnosed(tmp_path, "release_impulse=jx:0.01,jy:0.005", seed=31, duration_s=6.0, drop="q4")
     assert d.named == ("release_impulse",)
     assert d.prepared.joint_source == "q4_cmd"
     for name, true in (("jx", 0.01), ("jy", 0.005)):
@@ -77,12 +93,9 @@ def test_without_measured_joint_the_servo_model_predicts_it(tmp_path: Path) -> N
 
 def test_a_stiff_but_not_rigid_grasp_is_not_named(tmp_path: Path) -> None:
     """A real engine's small imperfections (the grasp q5 and q6 stiff springs, the servo lagging) are no effect."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("coupling_compliance=k:3000,c:5", p), parse("grasp_compliance=k:1500,c:4", p)],
-                            41, duration_s=8.0)
-    path = tmp_path / "stiff.csv"
-    write_recording(path, cols, meta)
-    assert diagnose(read_recording(path), p).named == ()
+    d = _diagnosed(tmp_path, "coupling_compliance=k:3000,c:5", "grasp_compliance=k:1500,c:4", seed=41,
+                   duration_s=8.0)
+    assert d.named == ()
 
 
 def test_json_names_the_effect_in_the_issue_shape(tmp_path: Path) -> None:
@@ -208,12 +221,7 @@ def test_blind_recovery_of_a_compliant_grasp() -> None:
 def test_with_only_the_measured_joint_the_toss_start_is_found(tmp_path: Path) -> None:
     """q4 alone (quantised, no command): the onset is found from the encoder, nothing is invented,
     and the report says why servo_slowdown cannot be fitted."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [], 1, duration_s=12.0)
-    del cols["q4_cmd"]
-    rec = tmp_path / "only_q4.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    d = _diagnosed(tmp_path, seed=1, duration_s=12.0, drop="q4_cmd")
     assert abs(d.prepared.toss_start_s - REST_S) < 0.02
     assert d.named == () and d.mismatch.phase is None
     assert "q4_cmd is not recorded" in d.not_fitted["servo_slowdown"]
@@ -222,11 +230,7 @@ def test_with_only_the_measured_joint_the_toss_start_is_found(tmp_path: Path) ->
 def test_a_stiffer_grasp_is_recovered(tmp_path: Path) -> None:
     """k = 30 N m/rad rings faster than the study's grasps; the replayed joint misses the last
     milliseconds of its release transient, which the ringing nuisance takes up."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("coupling_compliance=k:30,c:0.3", p)], 11, duration_s=10.0)
-    rec = tmp_path / "k30.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    d = _diagnosed(tmp_path, "coupling_compliance=k:30,c:0.3", seed=11, duration_s=10.0)
     assert d.named == ("coupling_compliance",)
     lo, hi = d.chosen.ci95["coupling_compliance"]["k"]
     assert lo <= 30.0 <= hi
@@ -236,12 +240,10 @@ def test_a_stiffer_grasp_is_recovered(tmp_path: Path) -> None:
 def test_jittering_time_stamps_invent_nothing(tmp_path: Path) -> None:
     """Samples stamped up to 2 ms off their instant (a logger's clock): the command's replay must
     not turn that into rate noise at release (a false spin), so nothing is named."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [], 5, duration_s=8.0)
-    cols["t"] = cols["t"] + np.random.default_rng(1).uniform(-0.002, 0.002, cols["t"].size)
-    rec = tmp_path / "jitter.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    def jitter(cols: dict) -> None:
+        cols["t"] = cols["t"] + np.random.default_rng(1).uniform(-0.002, 0.002, cols["t"].size)
+
+    d = _diagnosed(tmp_path, seed=5, duration_s=8.0, edit=jitter)
     assert d.named == ()
     assert d.nominal.chi2 / d.nominal.n < 2.0
 
@@ -252,22 +254,14 @@ def test_another_engines_servo_invents_nothing(tmp_path: Path) -> None:
     p = load_problem(PROBLEM)
     loop = p.servo.position_loop.model_copy(update={"kp_n_m_rad": 120.0, "kd_n_m_s_rad": 6.0})
     engine = p.model_copy(update={"servo": p.servo.model_copy(update={"position_loop": loop})})
-    cols, meta = synthesize(engine, [], 3, duration_s=8.0)
-    del cols["q4"]
-    rec = tmp_path / "other_servo.csv"
-    write_recording(rec, cols, meta)
-    assert diagnose(read_recording(rec), p).named == ()
+    assert _diagnosed(tmp_path, seed=3, duration_s=8.0, drop="q4", engine=engine).named == ()
 
 
 def test_a_tilt_and_a_compliant_grasp_are_both_named(tmp_path: Path) -> None:
     """The spring is fitted on demand (AB2's heading left out of its band by the tilt alone) and
     then tried as the second effect, so both are named with their true values inside."""
-    p = load_problem(PROBLEM)
-    effects = [parse("table_tilt=ax:0.0005,ay:0.0005", p), parse("coupling_compliance=k:12,c:0.2", p)]
-    cols, meta = synthesize(p, effects, 25, duration_s=8.0)
-    rec = tmp_path / "tilt_spring.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    d = _diagnosed(tmp_path, "table_tilt=ax:0.0005,ay:0.0005", "coupling_compliance=k:12,c:0.2", seed=25,
+                   duration_s=8.0)
     assert set(d.named) == {"table_tilt", "coupling_compliance"}
     for label, name, true in (("table_tilt", "ax", 0.0005), ("coupling_compliance", "k", 12.0)):
         lo, hi = d.chosen.ci95[label][name]
@@ -277,10 +271,8 @@ def test_a_tilt_and_a_compliant_grasp_are_both_named(tmp_path: Path) -> None:
 def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> None:
     """A 40 ms release delay looks much like a release impulse: whichever is named, the other is
     reported as an alternative, in the JSON and the verdict."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("release_delay=dt:0.0398", p)], 1506, duration_s=10.0)
-    rec, js = tmp_path / "delay.csv", tmp_path / "d.json"
-    write_recording(rec, cols, meta)
+    rec = _recording(tmp_path / "delay.csv", ("release_delay=dt:0.0398",), 1506, 10.0)
+    js = tmp_path / "d.json"
     r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js)])
     assert r.exit_code == 0, r.output
     d = json.loads(js.read_text())
@@ -295,12 +287,7 @@ def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> N
 def test_a_confounded_parameter_gets_its_profile_interval(tmp_path: Path) -> None:
     """With only q4_cmd, the slowdown's max_rate trades off against the joint rate at separation:
     its linear interval missed the truth (1.02 [0.94, 1.10] for 0.8); the profile's holds it."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [parse("servo_slowdown=gain:4,max_rate:0.8", p)], 7, duration_s=10.0)
-    del cols["q4"]
-    rec = tmp_path / "slow_cmd.csv"
-    write_recording(rec, cols, meta)
-    d = diagnose(read_recording(rec), p)
+    d = _diagnosed(tmp_path, "servo_slowdown=gain:4,max_rate:0.8", seed=7, duration_s=10.0, drop="q4")
     assert d.named == ("servo_slowdown",)
     assert any("max_rate" in w and "cannot be told apart" in w for w in d.chosen.warnings)
     for name, true in (("gain", 4.0), ("max_rate", 0.8)):
