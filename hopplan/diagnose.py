@@ -33,11 +33,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from hopplan import fastsim, flexsim
 from hopplan.commands import make_command
@@ -506,8 +507,8 @@ def _compliance_scan(prep: Prepared, effect: Effect) -> tuple[float, float]:
 
 
 # A ringing ODE's misfit is smooth only to about its integrator's tolerance: its fits take
-# finite differences ten times wider and stop where the cost changes by less than a millionth
-# (a small share of one unit of chi-square).
+# finite differences ten times wider and stop where the cost changes by less than 3e-6 of
+# itself (a small share of one unit of chi-square, about the integrator's noise).
 SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0}
 
 
@@ -542,8 +543,7 @@ def fit(prep: Prepared, cand: Candidate, start: np.ndarray | None = None) -> Fit
     for s in starts:
         z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
         if slow:
-            z0[~held] = least_squares(lambda zf, z0=z0: fun(np.where(held, z0, _spread(zf, held))), z0[~held],
-                                      bounds=(lo[~held], hi[~held]), **SLOW_TOLERANCES).x
+            z0 = _refit(fun, z0, ~held, lo, hi, **SLOW_TOLERANCES).x
         sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=(10 if slow else 40) * (len(z0) + 1),
                             **(SLOW_TOLERANCES if slow else {"diff_step": 1e-4, "x_scale": 1.0}))
         if best is None or sol.cost < best.cost:
@@ -599,14 +599,10 @@ def profiled(prep: Prepared, cand: Candidate, f: Fit) -> Fit:
     level = float(np.sum(_residuals(prep, cand, z_best * scale) ** 2)) + PROFILE_LEVEL * s2
 
     def objective(i: int, zi: float) -> float:
-        free = np.arange(z_best.size) != i
-
-        def fun(zf: np.ndarray) -> np.ndarray:
-            z = z_best.copy()
-            z[free], z[i] = zf, zi
-            return _residuals(prep, cand, z * scale)
-
-        return 2.0 * least_squares(fun, z_best[free], bounds=(lo[free], hi[free]), diff_step=1e-4).cost
+        z = z_best.copy()
+        z[i] = zi
+        return 2.0 * _refit(lambda zz: _residuals(prep, cand, zz * scale), z, np.arange(z.size) != i, lo, hi,
+                            diff_step=1e-4).cost
 
     ci = {e: dict(v) for e, v in f.ci95.items()}
     for i in f.confounded:
@@ -628,11 +624,21 @@ def profiled(prep: Prepared, cand: Candidate, f: Fit) -> Fit:
     return dataclasses.replace(f, ci95=ci)
 
 
-def _spread(free: np.ndarray, held: np.ndarray) -> np.ndarray:
-    """The free variables placed where `held` is False (the rest 0, to be filled by np.where)."""
-    out = np.zeros(held.size)
-    out[~held] = free
-    return out
+def _refit(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, free: np.ndarray, lo: np.ndarray,
+           hi: np.ndarray, **opts: object) -> OptimizeResult:
+    """Least squares over the variables `free` (a mask) only, the others held at z; the result's
+    x is the whole vector."""
+
+    def sub(zf: np.ndarray) -> np.ndarray:
+        zz = z.copy()
+        zz[free] = zf
+        return fun(zz)
+
+    sol = least_squares(sub, z[free], bounds=(lo[free], hi[free]), **opts)
+    whole = z.copy()
+    whole[free] = sol.x
+    sol.x = whole
+    return sol
 
 
 def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
@@ -927,8 +933,9 @@ def diagnose(recording: Recording, problem: Problem) -> Diagnosis:
                                    f"compliant q6")
     if heading:
         chosen = _forward(prep, nominal, singles, effects, pairs)
-    if chosen.effects and not any(e.name in ON_DEMAND for e in _effects_of(chosen, effects)):
-        chosen = profiled(prep, Candidate(_effects_of(chosen, effects)), chosen)
+    final = Candidate(_effects_of(chosen, effects))
+    if chosen.effects and not final.rings:
+        chosen = profiled(prep, final, chosen)
     pred1 = _prediction(prep, chosen, effects)
     alternatives = _alternatives(singles, chosen)
     return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,

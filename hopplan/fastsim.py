@@ -101,8 +101,11 @@ class Shape:
 CACHE_SIZE = 64
 
 
-def _memo(cache: OrderedDict, key: tuple, make: Callable[[], object]) -> object:
-    """A small LRU cache: a fit evaluates the same joint path at the same times hundreds of times."""
+def _memo(cache: OrderedDict | None, key: tuple, make: Callable[[], object]) -> object:
+    """A small LRU cache: a fit evaluates the same joint path at the same times hundreds of times
+    (no cache: made afresh)."""
+    if cache is None:
+        return make()
     if key in cache:
         cache.move_to_end(key)
         return cache[key]
@@ -171,10 +174,7 @@ def _grid(a: float, b: float) -> np.ndarray:
 
 def _values(profile: VectorProfile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t = np.ascontiguousarray(t, dtype=float)
-    cache = getattr(profile, "cache", None)
-    if cache is None:
-        return profile.values(t)
-    return _memo(cache, (t.shape, t.tobytes()), lambda: profile.values(t))
+    return _memo(getattr(profile, "cache", None), (t.shape, t.tobytes()), lambda: profile.values(t))
 
 
 def predict(

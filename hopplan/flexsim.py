@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import functools
 from collections import OrderedDict
-from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -124,11 +123,6 @@ def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
 SOLVERS: OrderedDict = OrderedDict()  # coast solvers (a fit asks for the same times again and again)
 
 
-def _cached(cache: OrderedDict | None, key: tuple, make: Callable[[], object]) -> object:
-    """`make()` memoised in `cache` under `key` (made afresh where there is no cache)."""
-    return make() if cache is None else _memo(cache, key, make)
-
-
 def _joint(profile: VectorProfile, t_end: float) -> ca.Function:
     """q4, q4', q4'' on [0, t_end] as a CasADi interpolant (linear on JOINT_STEP_S)."""
 
@@ -137,7 +131,7 @@ def _joint(profile: VectorProfile, t_end: float) -> ca.Function:
         q, qd = _values(profile, tj)
         return ca.interpolant("q4", "linear", [tj], np.column_stack([q, qd, np.gradient(qd, tj)]).ravel())
 
-    return _cached(getattr(profile, "cache", None), ("flexsim.joint", t_end), make)
+    return _memo(getattr(profile, "cache", None), ("flexsim.joint", t_end), make)
 
 
 def predict(
@@ -185,9 +179,9 @@ def predict(
     cache = getattr(profile, "cache", None)
     toss_key = (*model_key, t_sep, tout.tobytes())
     joint = _joint(profile, t_sep)
-    solver = _cached(cache, ("flexsim.toss", *toss_key), lambda: _toss_solver(toss_dyn, joint, tout))
+    solver = _memo(cache, ("flexsim.toss", *toss_key), lambda: _toss_solver(toss_dyn, joint, tout))
     # A fit's finite differences in what acts at separation or after reuse the toss.
-    ys = _cached(cache, ("flexsim.toss.y", *toss_key, q6_rest, th0, k_q6, c_q6),
+    ys = _memo(cache, ("flexsim.toss.y", *toss_key, q6_rest, th0, k_q6, c_q6),
                  lambda: _run(solver, [q6_rest, 0.0, th0], [k_q6, c_q6, q6_rest]))
 
     def toss_poses(tt: np.ndarray, ys: np.ndarray) -> tuple:
@@ -225,7 +219,7 @@ def predict(
 
     # AB2: y = (q6, q6', theta3) with L3 + L4 about their CoM; q4, q5 stay as they were at separation.
     c2, v2, l2 = ab2
-    solver = _cached(SOLVERS, (*model_key, t_sep, tc.tobytes()), lambda: _coast_solver(coast_dyn, t_sep, tc))
+    solver = _memo(SOLVERS, (*model_key, t_sep, tc.tobytes()), lambda: _coast_solver(coast_dyn, t_sep, tc))
     q6c, _, th3 = _run(solver, [q6 + ringing_offset[0], q6d + ringing_offset[1], th + q4 + q5],
                        [k_q6, c_q6, q6_rest, l2])
     rel2, *_ = _kinematics(geom, M.VEHICLES["AB2"], np.full(tc.shape, q4), q5, q6c)
