@@ -17,12 +17,17 @@ Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from hopplan.problem import Problem
+
+if TYPE_CHECKING:
+    from hopplan.symbolic import TossMaps
 
 LINKS = ("L1", "L2", "L3", "L4")
 JOINTS = ("q4", "q5", "q6")  # JOINTS[i] joins LINKS[i] and LINKS[i + 1]
@@ -182,3 +187,59 @@ def link_angles(ch: Chain, theta_root: float, joints: Sequence[float]) -> dict[s
             angle += free[j] if j in free else ch.locked[j]
         out[name] = angle
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class HopModel:
+    """One hop set-up's mechanics, built once from a problem: the only reader of `problem.links`.
+
+    Holds what every algorithm needs of the four links (masses, inertias, joint anchors, body
+    sizes), builds each phase's Pinocchio chain on demand and keeps it, and keeps the CasADi
+    functions generated from those chains. Caches hang on this object: make one model per
+    problem and pass it around (`with_mass` makes the model of a changed problem).
+    """
+
+    problem: Problem
+    mass: dict[str, float] = field(init=False)  # link -> mass [kg]
+    inertia: dict[str, float] = field(init=False)  # link -> inertia about its CoM [kg m^2]
+    length: dict[str, float] = field(init=False)  # link -> length along its x axis [m]
+    width: dict[str, float] = field(init=False)  # link -> drawn width [m] (a body without one: its length)
+    anchors: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = field(init=False)
+    _chains: dict = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        specs = {n: getattr(self.problem.links, n) for n in LINKS}
+        set_ = object.__setattr__
+        set_(self, "mass", {n: s.mass_kg for n, s in specs.items()})
+        set_(self, "inertia", {n: s.inertia_kg_m2 for n, s in specs.items()})
+        set_(self, "length", {n: s.length_m for n, s in specs.items()})
+        set_(self, "width", {n: s.width_m or s.length_m for n, s in specs.items()})
+        set_(self, "anchors", anchors(self.problem))
+        set_(self, "_chains", {})
+
+    @property
+    def label(self) -> str:
+        return self.problem.label
+
+    def vehicle_mass(self, vehicle: str) -> float:
+        """Mass of one vehicle (its two links) [kg]."""
+        return sum(self.mass[n] for n in VEHICLES[vehicle])
+
+    def chain(self, links: Sequence[str] = LINKS, free: Sequence[str] = ("q4",),
+              locked_at: dict[str, float] | None = None) -> Chain:
+        """The chain of `links` with only `free` joints moving (see `chain`), built once and kept."""
+        key = (tuple(links), tuple(free), tuple(sorted((locked_at or {}).items())))
+        if key not in self._chains:
+            self._chains[key] = chain(self.problem, links, free, locked_at)
+        return self._chains[key]
+
+    @cached_property
+    def toss_maps(self) -> TossMaps:
+        """The zero-momentum toss as CasADi functions of (q4, q4dot) (`symbolic.toss_maps`)."""
+        from hopplan.symbolic import toss_maps
+
+        return toss_maps(self.problem)
+
+    def with_mass(self, link: str, mass_kg: float) -> HopModel:
+        """The model of the same set-up with one link's mass changed."""
+        return HopModel(self.problem.with_mass(link, mass_kg))
