@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from hopplan.animate import animate_compare, animate_hop
 from hopplan.commands import default_command
-from hopplan.importers import import_sources
+from hopplan.io.importers import import_sources
 from hopplan.problem import load_problem
 from hopplan.simulate import simulate
 

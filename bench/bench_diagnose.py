@@ -16,8 +16,8 @@ from pathlib import Path
 
 from hopplan.diagnose import diagnose
 from hopplan.diagnose_study import PROBLEM, draw
+from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import load_problem
-from hopplan.recording import read_recording, write_recording
 from hopplan.synth import synthesize
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from hopplan import plots
 from hopplan.errors import InputError
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 
 FPS = 12

@@ -17,7 +17,7 @@ import numpy as np
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
 from hopplan.errors import InputError
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 
 COLUMNS = ("t", "q4_cmd", "q4dot_cmd", "q4ddot_cmd", "gripper_open")

@@ -44,8 +44,8 @@ from hopplan import fastsim, flexsim
 from hopplan.commands import make_command
 from hopplan.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
 from hopplan.errors import HopplanError, InputError
+from hopplan.io.recording import Recording
 from hopplan.problem import Problem
-from hopplan.recording import Recording
 from hopplan.replay import Replay, tracking_basis
 from hopplan.simulate import Stack, simulate
 

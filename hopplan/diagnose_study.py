@@ -64,7 +64,7 @@ def expected(name: str) -> str:
 def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None) -> dict:
     """Synthesize one recording with effect `name`, diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
-    from hopplan.recording import read_recording, write_recording
+    from hopplan.io.recording import read_recording, write_recording
     from hopplan.synth import synthesize
 
     problem = load_problem(PROBLEM)

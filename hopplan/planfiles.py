@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.commands import write_commands_csv
-from hopplan.hopfiles import HOP_FILES, write_hop
-from hopplan.output import write_json
+from hopplan.io.hopfiles import HOP_FILES, write_hop
+from hopplan.io.output import write_json
 from hopplan.plan import Plan
 from hopplan.simulate import Hop, simulate
 from hopplan.toss_limits import torque_use

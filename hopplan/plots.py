@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from hopplan import model as M
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 
 COLORS = {"L1": "tab:red", "L2": "tab:green", "L3": "tab:purple", "L4": "tab:blue"}

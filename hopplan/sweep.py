@@ -26,7 +26,7 @@ import numpy as np
 
 from hopplan.commands import default_command, make_command
 from hopplan.errors import HopplanError, InputError
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 from hopplan.servo import make_servo
 from hopplan.simulate import Release, launch

@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 from hopplan import animate
 from hopplan.cli import build_app
 from hopplan.errors import InputError
+from hopplan.io.recording import read_recording
 from hopplan.plots import COLORS
 from hopplan.problem import load_problem
-from hopplan.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/nps_fss_s3.toml"

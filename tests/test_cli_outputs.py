@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from hopplan.cli import build_app
 from hopplan.commands import default_command
 from hopplan.errors import InputError
+from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import load_problem
-from hopplan.recording import read_recording, write_recording
 from hopplan.synth import min_duration_s, synthesize
 
 from .conftest import NPS

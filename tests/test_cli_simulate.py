@@ -10,7 +10,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
-from hopplan.recording import read_recording
+from hopplan.io.recording import read_recording
 
 from .conftest import NPS
 

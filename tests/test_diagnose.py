@@ -16,8 +16,8 @@ from hopplan.commands import default_command
 from hopplan.diagnose import Diagnosis, diagnose
 from hopplan.diagnose_study import run_one
 from hopplan.effects import parse
+from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import Problem, load_problem
-from hopplan.recording import read_recording, write_recording
 from hopplan.servo import make_servo
 from hopplan.simulate import Physics, Stack, simulate
 from hopplan.synth import REST_S, synthesize

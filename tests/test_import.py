@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
-from hopplan.recording import read_recording
+from hopplan.io.recording import read_recording
 
 ROOT = Path(__file__).resolve().parents[1]
 EPOCH = 1_700_000_000  # the bags' clock [s, Unix time]
@@ -87,7 +87,7 @@ def run(*args: str):
 def write_bag(path: Path, topics: dict[str, list[tuple[float, object]]], types: dict[str, str]) -> Path:
     from rosbags.rosbag1 import Writer
 
-    from hopplan.importers.rosbag import typestore
+    from hopplan.io.importers.rosbag import typestore
 
     store = typestore()
     with Writer(path) as writer:
@@ -114,7 +114,7 @@ def _pose(store, p, q):
 
 def pose_msgs(vehicle: str, t: np.ndarray, kind: str = "PoseStamped",
               shift_s: float = 0.0) -> list[tuple[float, object]]:
-    from hopplan.importers.rosbag import typestore
+    from hopplan.io.importers.rosbag import typestore
 
     store = typestore()
     pos, rot = tracked(t, vehicle)
@@ -139,7 +139,7 @@ def pose_msgs(vehicle: str, t: np.ndarray, kind: str = "PoseStamped",
 
 
 def joint_msgs(t: np.ndarray, values: dict[str, np.ndarray]) -> list[tuple[float, object]]:
-    from hopplan.importers.rosbag import typestore
+    from hopplan.io.importers.rosbag import typestore
 
     store = typestore()
     js = store.types["sensor_msgs/msg/JointState"]

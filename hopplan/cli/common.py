@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from hopplan.errors import HopplanError
-from hopplan.output import check_output
+from hopplan.io.output import check_output
 
 ProblemArg = Annotated[Path, typer.Argument(help="Problem file (TOML), e.g. problems/nps_fss_s3.toml.")]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: out/<command>).")]

@@ -26,9 +26,9 @@ def command(
     from hopplan.diagnose import diagnose
     from hopplan.diagnose_report import FIGURES, figures, report
     from hopplan.errors import InputError
-    from hopplan.output import check_output, write_json
+    from hopplan.io.output import check_output, write_json
+    from hopplan.io.recording import read_recording
     from hopplan.problem import load_problem
-    from hopplan.recording import read_recording
 
     folder = out_folder(out, "diagnose", (*FIGURES, ANIMATION) if animate else FIGURES)
     if json_path is not None:

@@ -18,9 +18,9 @@ def command(
         "pin.buildModelFromUrdf(FILE, pin.JointModelPlanar())."))],
 ) -> None:
     """Export the problem's chain in a standard format: a URDF of the four links and three joints."""
-    from hopplan.output import check_output
+    from hopplan.io.output import check_output
+    from hopplan.io.urdf import write_urdf
     from hopplan.problem import load_problem
-    from hopplan.urdf import write_urdf
 
     check_output(urdf, "--urdf")
     prob = load_problem(problem)

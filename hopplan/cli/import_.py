@@ -32,8 +32,8 @@ def command(
     = None,
 ) -> None:
     """Convert testbed data (Astrobee ROS1 bags, Motive or Vicon CSV exports) into a hopplan recording."""
-    from hopplan.importers import import_sources
-    from hopplan.output import check_output
+    from hopplan.io.importers import import_sources
+    from hopplan.io.output import check_output
     from hopplan.problem import load_problem
 
     check_output(out, "--out")

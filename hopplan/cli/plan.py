@@ -21,7 +21,7 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Plan a hop toward a launch velocity, verify it in the simulator, and write plan.json and commands.csv."""
-    from hopplan.hopfiles import HOP_ANIMATION
+    from hopplan.io.hopfiles import HOP_ANIMATION
     from hopplan.plan import Target, plan
     from hopplan.planfiles import PLAN_FILES, write_plan
     from hopplan.problem import load_problem

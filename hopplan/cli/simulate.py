@@ -26,7 +26,7 @@ def command(
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
     from hopplan.commands import default_command
-    from hopplan.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
+    from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
     from hopplan.problem import load_problem
     from hopplan.servo import make_servo
     from hopplan.simulate import simulate

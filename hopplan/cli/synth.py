@@ -24,9 +24,9 @@ def command(
 ) -> None:
     """Write a synthetic recording: the simulator with concealed effects, mocap noise, a quantised encoder."""
     from hopplan.effects import parse
-    from hopplan.output import check_output
+    from hopplan.io.output import check_output
+    from hopplan.io.recording import write_recording
     from hopplan.problem import load_problem
-    from hopplan.recording import write_recording
     from hopplan.synth import synthesize
 
     check_output(out, "--out")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.errors import InputError
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 
 FORMAT_VERSION = "1"
 REQUIRED_COLUMNS = ("t", "ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.errors import InputError
-from hopplan.importers.common import PoseTrack, Series, Tracks
+from hopplan.io.importers.common import PoseTrack, Series, Tracks
 from hopplan.problem import Problem
 
 MAGIC = b"#ROSBAG V2.0"

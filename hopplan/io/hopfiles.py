@@ -7,9 +7,9 @@ from pathlib import Path
 
 from hopplan import plots
 from hopplan.commands import JointCommand
-from hopplan.output import write_json
+from hopplan.io.output import write_json
+from hopplan.io.recording import write_recording
 from hopplan.problem import Problem
-from hopplan.recording import write_recording
 from hopplan.simulate import Hop
 
 HOP_FILES = ("trajectory.csv", "summary.json", "ghost.png", "momentum.png", "joint.png")

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hopplan.errors import InputError
-from hopplan.importers.common import PoseTrack, Tracks
+from hopplan.io.importers.common import PoseTrack, Tracks
 
 LENGTH_UNITS = {"meters": 1.0, "m": 1.0, "centimeters": 0.01, "cm": 0.01, "millimeters": 0.001, "mm": 0.001}
 ANGLE_UNITS = {"deg": True, "degrees": True, "rad": False, "radians": False}

@@ -11,13 +11,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hopplan.errors import InputError
-from hopplan.importers.common import Imported, assemble
+from hopplan.io.importers.common import Imported, assemble
 from hopplan.problem import Problem
 
 
 def layout(path: Path) -> str:
     """'bag', 'motive' or 'vicon'; an InputError naming the file for anything else."""
-    from hopplan.importers import mocap, rosbag
+    from hopplan.io.importers import mocap, rosbag
 
     if path.is_dir():
         raise InputError(f"{path}: is a folder (a ROS2 bag?): hopplan reads ROS1 bags and CSV exports")
@@ -36,7 +36,7 @@ def import_sources(paths: Sequence[Path], problem: Problem, *, ab1: str | None =
                    pose_topic: str | None = None, start_angle_rad: float | None = None,
                    release_angle_rad: float | None = None, release_time_s: float | None = None) -> Imported:
     """Read bags or one motion-capture export and assemble the recording (see the readers for the layouts)."""
-    from hopplan.importers import mocap, rosbag
+    from hopplan.io.importers import mocap, rosbag
 
     paths = [Path(p) for p in paths]
     kinds = {p: layout(p) for p in paths}

@@ -22,7 +22,7 @@ import pinocchio as pin
 
 from hopplan import model as chains
 from hopplan.errors import InputError
-from hopplan.output import atomic_path
+from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 
 ROOT_NOTE = ("planar root not included: load with "

@@ -28,8 +28,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from hopplan.errors import InputError
+from hopplan.io.recording import unwrap, write_recording
 from hopplan.problem import Problem, VehicleTracking
-from hopplan.recording import unwrap, write_recording
 
 GAP_FACTOR = 3.0  # a gap longer than this many usual sample spacings is a dropout
 
