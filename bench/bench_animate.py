@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hopplan.animate import animate_compare, animate_hop
 from hopplan.commands import default_command
+from hopplan.figures.animate import animate_compare, animate_hop
 from hopplan.io.importers import import_sources
 from hopplan.problem import load_problem
 from hopplan.simulate import simulate

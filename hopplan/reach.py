@@ -90,7 +90,7 @@ def reachable_set(
 
 def write_reach(reach: Reach, maker: RowMaker, out: Path, *, step_deg: float, sector_deg: float) -> list[Path]:
     """reach.csv / reach.md (the envelope), reach_grid.csv (every pair) and reach.png (polar plot)."""
-    from hopplan.sweep_plots import reach_plot
+    from hopplan.figures.sweep import reach_plot
 
     problem = maker.problem
     what = f"{maker.mode} mode, grid step {step_deg:g} deg"

@@ -11,11 +11,11 @@ from matplotlib.colors import to_rgb
 from PIL import Image
 from typer.testing import CliRunner
 
-from hopplan import animate
 from hopplan.cli import build_app
 from hopplan.errors import InputError
+from hopplan.figures import animate
+from hopplan.figures.hop import COLORS
 from hopplan.io.recording import read_recording
-from hopplan.plots import COLORS
 from hopplan.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]

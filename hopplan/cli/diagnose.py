@@ -24,8 +24,8 @@ def command(
 ) -> None:
     """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
     from hopplan.diagnose import diagnose
-    from hopplan.diagnose_report import FIGURES, figures, report
     from hopplan.errors import InputError
+    from hopplan.figures.diagnosis import FIGURES, figures, report
     from hopplan.io.output import check_output, write_json
     from hopplan.io.recording import read_recording
     from hopplan.problem import load_problem
@@ -50,7 +50,7 @@ def command(
         write_json(json_path, d.to_json())
         written.append(json_path)
     if animate:
-        from hopplan.animate import animate_compare
+        from hopplan.figures.animate import animate_compare
 
         model = {"t": d.prepared.t, **{k: v for k, v in d.refit_columns.items() if k != "q4"},
                  "q4": d.prepared.joint.values(d.prepared.t)[0]}

@@ -51,9 +51,9 @@ def command(
     out: OutOpt = None,
 ) -> None:
     """Sweep release angles: each vehicle's launch per (start, release) pair, as tables and figures."""
+    from hopplan.figures.sweep import direction_plot, speed_plot
     from hopplan.problem import load_problem
     from hopplan.sweep import RowMaker, grid, run_sweep, write_csv, write_markdown
-    from hopplan.sweep_plots import direction_plot, speed_plot
 
     folder = out_folder(out, "sweep", SWEEP_FILES)
     prob = load_problem(problem)

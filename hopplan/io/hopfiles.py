@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hopplan import plots
 from hopplan.commands import JointCommand
+from hopplan.figures.hop import ghost_plot, joint_plot, momentum_plot
 from hopplan.io.output import write_json
 from hopplan.io.recording import write_recording
 from hopplan.problem import Problem
@@ -39,17 +39,17 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     paths = [out / name for name in HOP_FILES]
     write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
     write_json(paths[1], {"problem": problem.name, **hop.summary()})
-    plots.ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
-    plots.momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
+    ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
+    momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
     c = hop.columns
-    plots.joint_plot(
+    joint_plot(
         {**(joint_series or {}),
          "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
          "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
         paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s,
         until_s=min(float(c["t"][-1]), 1.5 * command.end_time_s + 0.5))
     if animate:
-        from hopplan.animate import animate_hop
+        from hopplan.figures.animate import animate_hop
 
         paths.append(animate_hop(problem, hop.columns, out / HOP_ANIMATION, title=title,
                                  release_time_s=hop.release.time_s))

@@ -1,7 +1,7 @@
 """Figures of a sweep: launch speed vs release angle (paper Fig. 11), launch direction
 arrows per release angle (Fig. 13), and the reachable set as a polar plot.
 
-Same conventions as hopplan.plots: AB1 in L1's colour, AB2 in L4's, labelled axes with
+Same conventions as hopplan.figures.hop: AB1 in L1's colour, AB2 in L4's, labelled axes with
 units, a legend and a title, written whole (atomically) as PNG.
 """
 
@@ -11,10 +11,10 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from hopplan import plots
+from hopplan.figures import hop
 from hopplan.sweep import SweepRow
 
-VEHICLE_COLORS = {"AB1": plots.COLORS["L1"], "AB2": plots.COLORS["L4"]}
+VEHICLE_COLORS = {"AB1": hop.COLORS["L1"], "AB2": hop.COLORS["L4"]}
 START_STYLES = ("o-", "s--", "^:", "D-.", "v-", "P--")
 LABELLED_ARROWS = 12  # name each arrow's release angle up to this many rows
 
@@ -36,7 +36,7 @@ def _no_rows_note(ax, rows: Sequence[SweepRow]) -> None:
 
 def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch speed and the relative speed [m/s] vs release angle [deg] (Fig. 11)."""
-    fig, ax = plots.pyplot().subplots(figsize=(7, 5))
+    fig, ax = hop.pyplot().subplots(figsize=(7, 5))
     for k, (start, group) in enumerate(sorted(_by_start(rows).items())):
         group = sorted(group, key=lambda r: r.point.release_rad)
         ra = [math.degrees(r.point.release_rad) for r in group]
@@ -60,12 +60,12 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="best")
-    plots.save(fig, path)
+    hop.save(fig, path)
 
 
 def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch velocity as an arrow from the origin, coloured by release angle (Fig. 13)."""
-    plt = plots.pyplot()
+    plt = hop.pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
     done = [row for row in rows if row.ok]
     ras = [math.degrees(r.point.release_rad) for r in done]
@@ -95,14 +95,14 @@ def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    plots.save(fig, path)
+    hop.save(fig, path)
 
 
 def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_rad: float, path: Path, *,
                title: str) -> None:
     """Polar plot of launch direction [deg] and speed [m/s]: every flown pair as a dot, and per
     vehicle the reachable set as wedges (up to the fastest pair of each direction sector)."""
-    plt = plots.pyplot()
+    plt = hop.pyplot()
     fig = plt.figure(figsize=(7, 7.5))
     ax = fig.add_subplot(projection="polar")
     done = [r for r in rows if r.ok]
@@ -123,4 +123,4 @@ def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_ra
     ax.set_xlabel("launch direction [deg] (table frame); radius: launch speed [m/s]")
     ax.set_title(title)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2)
-    plots.save(fig, path)
+    hop.save(fig, path)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan import plots
 from hopplan.diagnose import Diagnosis, band
+from hopplan.figures import hop
 
 FIGURES = ("trajectories.png", "residuals.png")
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
@@ -63,7 +63,7 @@ def report(d: Diagnosis) -> str:
 
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
     """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
-    plt = plots.pyplot()
+    plt = hop.pyplot()
     from matplotlib import ticker
 
     p = d.prepared
@@ -81,7 +81,7 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s] (dotted: release)")
     fig.suptitle(f"Recording vs nominal vs refit: {p.recording.label}", fontsize=10)
-    plots.save(fig, paths[0])
+    hop.save(fig, paths[0])
 
     fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
     before, after = band(p, nominal), band(p, refit)
@@ -102,5 +102,5 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     axes[-1].set_xlabel("time t [s]")
     fig.suptitle(f"Residuals in noise units, linear to +-3 then logarithmic (thin: each sample; thick: 0.5 s "
                  f"mean; dashed: where the mean leaves the noise band)\n{p.recording.label}", fontsize=9)
-    plots.save(fig, paths[1])
+    hop.save(fig, paths[1])
     return paths

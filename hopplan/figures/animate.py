@@ -1,7 +1,7 @@
 """Animations of a hop: both vehicles with their arms moving, CoM paths, the release marked.
 
 Frames are drawn from recording-format columns with the model's geometry
-(plots.link_poses_at, plots' link drawing), so a simulated hop, a testbed
+(hop.link_poses_at, hop's link drawing), so a simulated hop, a testbed
 recording and a refit model are animated alike. The run is time-lapsed into a
 few seconds at FPS frames per second so that `--animate` stays quick; the frame
 nearest the release instant is always among those drawn. A `.gif` path is
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan import plots
 from hopplan.errors import InputError
+from hopplan.figures import hop
 from hopplan.io.output import atomic_path
 from hopplan.problem import Problem
 
@@ -70,7 +70,7 @@ def _joint_known(cols: dict[str, np.ndarray], k: int) -> bool:
 def poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict[str, tuple[float, float, float]]:
     """Link poses at sample k: all four links where q4 is known, else the two bodies only."""
     if _joint_known(cols, k):
-        return plots.link_poses_at(problem, cols, k)
+        return hop.link_poses_at(problem, cols, k)
     return {"L1": (cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k]),
             "L4": (cols["ab2_x"][k], cols["ab2_y"][k], cols["ab2_theta"][k])}
 
@@ -113,7 +113,7 @@ def _static(ax, problem: Problem, panel: _Panel, release_time_s: float | None, l
     """What does not move: the full CoM paths (faint), the release positions, axes and labels."""
     c = panel.cols
     for v, link in (("ab1", "L1"), ("ab2", "L4")):
-        ax.plot(c[f"{v}_x"], c[f"{v}_y"], ":", color=plots.COLORS[link], lw=0.8, alpha=0.5)
+        ax.plot(c[f"{v}_x"], c[f"{v}_y"], ":", color=hop.COLORS[link], lw=0.8, alpha=0.5)
     if "com_x" in c:
         ax.plot(c["com_x"], c["com_y"], "k-", lw=0.8, alpha=0.4, label="system CoM path")
     if release_time_s is not None and c["t"][0] <= release_time_s <= c["t"][-1]:
@@ -134,7 +134,7 @@ class _Moving:
 
     def __init__(self, ax, problem: Problem, panel: _Panel, release_time_s: float | None) -> None:
         self.ax, self.problem, self.panel, self.release = ax, problem, panel, release_time_s
-        self.trails = {v: ax.plot([], [], "-", color=plots.COLORS[link], lw=1.4, animated=True)[0]
+        self.trails = {v: ax.plot([], [], "-", color=hop.COLORS[link], lw=1.4, animated=True)[0]
                        for v, link in (("ab1", "L1"), ("ab2", "L4"))}
         self.clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9,
                              family="monospace", animated=True)
@@ -145,7 +145,7 @@ class _Moving:
         for patch in self.links:
             patch.remove()
         before = set(self.ax.patches)
-        plots.draw_links(self.ax, self.problem, self.panel.poses[i], 1.0, label=False)
+        hop.draw_links(self.ax, self.problem, self.panel.poses[i], 1.0, label=False)
         self.links = [p for p in self.ax.patches if p not in before]
         k = self.panel.samples[i]
         c = self.panel.cols
@@ -164,8 +164,8 @@ def _legend(ax, problem: Problem, panel: _Panel) -> None:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [Patch(fill=False, edgecolor=plots.COLORS[n], label=plots.LABELS[n]) for n in panel.poses[0]]
-    handles += [Line2D([], [], color=plots.COLORS[link], lw=1.4, label=f"{v} body CoM path")
+    handles = [Patch(fill=False, edgecolor=hop.COLORS[n], label=hop.LABELS[n]) for n in panel.poses[0]]
+    handles += [Line2D([], [], color=hop.COLORS[link], lw=1.4, label=f"{v} body CoM path")
                 for v, link in (("AB1", "L1"), ("AB2", "L4"))]
     handles += ax.get_legend_handles_labels()[0]
     ax.legend(handles=handles, loc="lower right", fontsize=7)
@@ -190,7 +190,7 @@ def _writer(path: Path):
 
 def _render(problem: Problem, panels: list[_Panel], path: Path, title: str, speed: str,
             release_time_s: float | None) -> Path:
-    plt = plots.pyplot()
+    plt = hop.pyplot()
     from matplotlib.animation import FFMpegWriter
 
     path = Path(path)
