@@ -13,10 +13,7 @@ from hopplan import plan as P
 from hopplan.cli import build_app
 from hopplan.commands import COLUMNS, make_command, write_commands_csv
 from hopplan.errors import UnreachableError, VerificationError
-from hopplan.problem import load_problem
-from hopplan.servo import make_servo, torque_limits
-from hopplan.simulate import launch, simulate
-from hopplan.toss_limits import (
+from hopplan.limits import (
     BRAKE,
     COMMAND_VELOCITY,
     DIRECTION,
@@ -25,6 +22,9 @@ from hopplan.toss_limits import (
     distance_to_reach,
     rate_within,
 )
+from hopplan.problem import load_problem
+from hopplan.servo import make_servo, torque_limits
+from hopplan.simulate import launch, simulate
 
 from .conftest import AMES, NPS
 

@@ -23,7 +23,7 @@ def command(
     """Plan a hop toward a launch velocity, verify it in the simulator, and write plan.json and commands.csv."""
     from hopplan.io.hopfiles import HOP_ANIMATION
     from hopplan.plan import Target, plan
-    from hopplan.planfiles import PLAN_FILES, write_plan
+    from hopplan.plan.files import PLAN_FILES, write_plan
     from hopplan.problem import load_problem
 
     folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)

@@ -2,7 +2,7 @@
 
 `plan(problem, target)` screens the target on the release map (reachable? which
 start/release to begin from), solves the toss by direct collocation
-(`hopplan.collocation`), turns it into the Ruckig command the servo gets
+(`hopplan.plan.collocation`), turns it into the Ruckig command the servo gets
 (`commands.make_command`), and flies that command through the problem's servo
 model (`simulate.launch`, release at the commanded instant). Where the simulated
 launch misses the target by more than the tolerance, the aim is moved by the miss
@@ -20,15 +20,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from ruckig import Trajectory
 
-from hopplan import release_map as rmap
-from hopplan.collocation import W_SPIN, CollocationError, Guess, Solution, toss_problem
 from hopplan.commands import JointCommand, make_command
 from hopplan.errors import InputError, UnreachableError, VerificationError
-from hopplan.problem import Problem
-from hopplan.servo import ServoModel, make_servo
-from hopplan.simulate import Launch, Release, launch
-from hopplan.symbolic import cached_toss_maps
-from hopplan.toss_limits import (
+from hopplan.limits import (
     BRAKE,
     COMMAND_VELOCITY,
     DIRECTION,
@@ -38,6 +32,12 @@ from hopplan.toss_limits import (
     rate_within,
     torque_use,
 )
+from hopplan.plan import release_map as rmap
+from hopplan.plan.collocation import W_SPIN, CollocationError, Guess, Solution, toss_problem
+from hopplan.problem import Problem
+from hopplan.servo import ServoModel, make_servo
+from hopplan.simulate import Launch, Release, launch
+from hopplan.symbolic import cached_toss_maps
 
 TORQUE_SAMPLES = 200  # points along a toss where the torque-speed curve is checked
 MAX_VERIFICATIONS = 5  # simulator runs per plan: the first aim and up to 4 corrections

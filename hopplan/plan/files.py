@@ -15,9 +15,9 @@ import numpy as np
 from hopplan.commands import write_commands_csv
 from hopplan.io.hopfiles import HOP_FILES, write_hop
 from hopplan.io.output import write_json
-from hopplan.plan import Plan
+from hopplan.limits import torque_use
+from hopplan.plan.planner import Plan
 from hopplan.simulate import Hop, simulate
-from hopplan.toss_limits import torque_use
 
 PLAN_FILES = ("commands.csv", *HOP_FILES, "plan.json")  # and HOP_ANIMATION with animate=True
 

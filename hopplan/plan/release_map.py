@@ -9,7 +9,7 @@ range) and u(q) AB1's CoM velocity per unit q4 rate in AB1's body frame. So the
 reachable set is a fan of segments: one direction per (start, release, sign),
 speeds from 0 to |u| times the fastest toss there. The planner uses this map to
 screen a target (is it reachable, and what is closest if not) and to pick its
-initial guess; the exact problem is then solved by `hopplan.collocation`.
+initial guess; the exact problem is then solved by `hopplan.plan.collocation`.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import cumulative_simpson
 
+from hopplan.limits import BRAKE, COMMAND_VELOCITY, NO_LOAD_SPEED, RUN_UP, rate_within
 from hopplan.problem import Problem
 from hopplan.symbolic import cached_toss_maps
-from hopplan.toss_limits import BRAKE, COMMAND_VELOCITY, NO_LOAD_SPEED, RUN_UP, rate_within
 
 GRID_STEP_RAD = math.radians(0.25)  # of the q4 grid the map is tabulated on
 SEARCH_STEP = 4  # the free-start search uses every 4th grid angle (1 deg) for the start

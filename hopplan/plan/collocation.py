@@ -26,8 +26,8 @@ import casadi as ca
 import numpy as np
 
 from hopplan.errors import HopplanError
+from hopplan.plan.release_map import turn_table
 from hopplan.problem import Problem
-from hopplan.release_map import turn_table
 from hopplan.symbolic import cached_toss_maps
 
 # Objective: among the plans that meet the target, prefer, in this order,
