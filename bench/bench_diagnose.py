@@ -15,10 +15,10 @@ import time
 from pathlib import Path
 
 from hopplan.diagnose import diagnose
-from hopplan.diagnose_study import PROBLEM, draw
+from hopplan.diagnose.study import PROBLEM, draw
+from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import load_problem
-from hopplan.synth import synthesize
 
 
 def main() -> None:

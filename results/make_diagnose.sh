@@ -4,4 +4,4 @@
 #   bash results/make_diagnose.sh     (a few minutes on 2 cores)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python -m hopplan.diagnose_study results/diagnose --per-effect 10 --duration 10 --seed 1000
+python -m hopplan.diagnose.study results/diagnose --per-effect 10 --duration 10 --seed 1000

@@ -10,10 +10,10 @@ from typer.testing import CliRunner
 
 from hopplan.cli import build_app
 from hopplan.commands import default_command
+from hopplan.diagnose.synth import min_duration_s, synthesize
 from hopplan.errors import InputError
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import load_problem
-from hopplan.synth import min_duration_s, synthesize
 
 from .conftest import NPS
 

@@ -14,13 +14,13 @@ from hopplan import fastsim, flexsim
 from hopplan.cli import build_app
 from hopplan.commands import default_command
 from hopplan.diagnose import Diagnosis, diagnose
-from hopplan.diagnose_study import run_one
-from hopplan.effects import parse
+from hopplan.diagnose.effects import parse
+from hopplan.diagnose.study import run_one
+from hopplan.diagnose.synth import REST_S, synthesize
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import Problem, load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import Physics, Stack, simulate
-from hopplan.synth import REST_S, synthesize
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
 runner = CliRunner()

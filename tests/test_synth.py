@@ -10,9 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
+from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording
 from hopplan.problem import load_problem
-from hopplan.synth import synthesize
 
 PROBLEM = str(Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml")
 runner = CliRunner()

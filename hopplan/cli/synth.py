@@ -23,11 +23,11 @@ def command(
         "--duration", help="Length of the run after the rest segment [s].")] = None,
 ) -> None:
     """Write a synthetic recording: the simulator with concealed effects, mocap noise, a quantised encoder."""
-    from hopplan.effects import parse
+    from hopplan.diagnose.effects import parse
+    from hopplan.diagnose.synth import synthesize
     from hopplan.io.output import check_output
     from hopplan.io.recording import write_recording
     from hopplan.problem import load_problem
-    from hopplan.synth import synthesize
 
     check_output(out, "--out")
     prob = load_problem(problem)

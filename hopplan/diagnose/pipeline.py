@@ -42,11 +42,11 @@ from scipy.optimize import OptimizeResult, least_squares
 
 from hopplan import fastsim, flexsim
 from hopplan.commands import make_command
-from hopplan.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
+from hopplan.diagnose.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
+from hopplan.diagnose.replay import Replay, tracking_basis
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.recording import Recording
 from hopplan.problem import Problem
-from hopplan.replay import Replay, tracking_basis
 from hopplan.simulate import Stack, simulate
 
 CHANNELS = fastsim.POSE_COLUMNS

@@ -1,6 +1,6 @@
 """The blind study of the diagnosis: synthetic recordings with random concealed effects.
 
-`python -m hopplan.diagnose_study results/diagnose [--per-effect N] [--duration S] [--seed K]`
+`python -m hopplan.diagnose.study results/diagnose [--per-effect N] [--duration S] [--seed K]`
 writes confusion.csv (true effect vs named effect), params.csv (recovered parameters,
 their 95 % intervals, errors), and summary.md. The random draws (`draw`) are the same
 ones the tests use: each effect sized to be clearly present, random signs and seeds.
@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.effects import IMPERFECTIONS, LIBRARY, NAMES, Effect
+from hopplan.diagnose.effects import IMPERFECTIONS, LIBRARY, NAMES, Effect
 from hopplan.problem import Problem, load_problem
 
-PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
+PROBLEM = Path(__file__).resolve().parents[2] / "problems" / "nps_fss_s3.toml"
 
 
 def _signed(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -64,8 +64,8 @@ def expected(name: str) -> str:
 def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None) -> dict:
     """Synthesize one recording with effect `name`, diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
+    from hopplan.diagnose.synth import synthesize
     from hopplan.io.recording import read_recording, write_recording
-    from hopplan.synth import synthesize
 
     problem = load_problem(PROBLEM)
     rng = np.random.default_rng(seed)
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
              "| parameter | median relative error | max relative error |", "|---|---|---|"]
     lines += [f"| {k} | {np.median(v):.2%} | {np.max(v):.2%} |" for k, v in sorted(med.items())]
     lines += ["", "Confusion matrix: confusion.csv; every recovered parameter: params.csv.",
-              f"Regenerate: python -m hopplan.diagnose_study {a.out} --per-effect {a.per_effect} "
+              f"Regenerate: python -m hopplan.diagnose.study {a.out} --per-effect {a.per_effect} "
               f"--duration {a.duration:g} --seed {a.seed}"]
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

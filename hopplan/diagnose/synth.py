@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from hopplan.commands import default_command
-from hopplan.effects import Effect, SlowdownProfile, scenario_of
+from hopplan.diagnose.effects import Effect, SlowdownProfile, scenario_of
 from hopplan.errors import InputError
 from hopplan.problem import Problem
 from hopplan.simulate import simulate
