@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -71,11 +72,10 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
     rng = np.random.default_rng(seed)
     effects = draw(name, rng, problem)
     cols, meta = synthesize(problem, effects, seed, duration_s=duration_s)
-    path = (folder or Path("/tmp")) / f"study_{name}_{seed}.csv"
-    write_recording(path, cols, meta)
-    d = diagnose(read_recording(path), problem)
-    if folder is None:
-        path.unlink()
+    with tempfile.TemporaryDirectory() as scratch:  # a private folder: parallel runs never share a file
+        path = (folder or Path(scratch)) / f"study_{name}_{seed}.csv"
+        write_recording(path, cols, meta)
+        d = diagnose(read_recording(path), problem)
     truth = effects[0] if effects and name not in NOTHING else None
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
            "alternatives": [x.split("(")[0] for x in d.alternatives], "params": []}
