@@ -1,17 +1,29 @@
-"""The limits a toss runs into, by the names reports use, and the jerk-limited run-up.
+"""The limits a toss runs into, each written once, and the names reports give them.
 
-Shared by the planner (`hopplan.plan`), its release map and the tools that ask how
-fast a toss can be (sweep, reach). The values themselves live in the problem file.
+- the servo's torque-speed line (`torque_line`, `torque_limits`, `torque_use`),
+- the rate cap: the command's velocity limit or the servo's no-load speed (`rate_cap`),
+- the jerk-limited run-up from rest to a rate (`distance_to_reach`, `rate_within`),
+- the braking room from the release angle to the joint limit ahead (`braking_room`),
+
+and from them the fastest release rate a toss between two angles may have before its
+torque is checked (`fastest_rate`). The planner, its release map, the collocation, the
+sweeps and the servo models all call these. The values themselves live in the problem
+file ([servo], [command], [joints.q4]). The line, the run-up and the room take numbers
+or CasADi symbols (the run-up with `ops=casadi`), so the collocation states the same
+limits as the numeric code.
+
+numpy is imported where used: the servo registry imports this module, and the problem
+schema and the CLI's help texts import the registry.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from hopplan.problem import Servo
-from hopplan.servo import torque_limits
+if TYPE_CHECKING:
+    from hopplan.problem import Problem
+    from hopplan.problem import Servo as ServoSpec
 
 COMMAND_VELOCITY = "command max_velocity_rad_s"
 NO_LOAD_SPEED = "servo no_load_speed_rad_s"
@@ -20,35 +32,118 @@ BRAKE = "braking distance from the release angle to the q4 joint limit"
 TORQUE_SPEED = "servo torque-speed curve (stall_torque_n_m, no_load_speed_rad_s)"
 DIRECTION = "q4 joint limits (the launch directions the release angles reach)"
 
+SQRT_FLOOR = 1e-12  # the run-up's sqrt is taken of at least this rate [rad/s]: finite derivatives at rest
 
-def distance_to_reach(rate_rad_s: float, accel: float, jerk: float) -> float:
-    """Shortest distance [rad] to go from rest to `rate` (zero acceleration at both ends).
 
-    The same distance brakes from `rate` to rest; Ruckig's time-optimal profile does both.
+class _Floats:
+    """The operations `distance_to_reach` needs, on Python floats (CasADi has the same names)."""
+
+    sqrt = staticmethod(math.sqrt)
+    fmax = staticmethod(max)
+
+    @staticmethod
+    def if_else(condition: bool, if_true: float, if_false: float) -> float:
+        return if_true if condition else if_false
+
+
+FLOATS = _Floats()
+
+
+def torque_line(spec: ServoSpec, rate_rad_s: Any) -> tuple[Any, Any]:
+    """The motor's linear torque-speed lines at this joint rate, uncapped: (lowest, highest) [N m].
+
+    Driving along the motion the torque falls from stall at rest to zero at the no-load speed:
+    highest = stall (1 - w), lowest = -stall (1 + w), w = rate / no-load speed. Works on floats,
+    arrays and CasADi symbols; `torque_limits` adds the caps.
     """
-    if rate_rad_s <= accel**2 / jerk:
-        return rate_rad_s * math.sqrt(rate_rad_s / jerk)
-    return 0.5 * rate_rad_s * (rate_rad_s / accel + accel / jerk)
+    stall, w0 = spec.stall_torque_n_m, spec.no_load_speed_rad_s
+    return -stall * (1 + rate_rad_s / w0), stall * (1 - rate_rad_s / w0)
 
 
-def rate_within(distance_rad, accel: float, jerk: float):
-    """Highest rate [rad/s] reachable from rest (or brakeable to rest) within `distance` [rad].
+def torque_limits(spec: ServoSpec, rate_rad_s: float) -> tuple[float, float]:
+    """(lowest, highest) joint torque [N m] the motor gives at this joint rate [rad/s].
 
-    Takes a float (gives a float) or an array of distances (gives an array).
+    The torque-speed line (`torque_line`), never beyond stall and never reversed: braking
+    against the motion it is capped at stall, and past the no-load speed it gives no drive.
     """
-    d = np.maximum(np.asarray(distance_rad, dtype=float), 0.0)
-    corner = accel**2 / jerk  # rate at which the acceleration first saturates
-    jerk_only = (d * math.sqrt(jerk)) ** (2.0 / 3.0)
-    saturated = 0.5 * (-corner + np.sqrt(corner**2 + 8.0 * accel * d))
-    rate = np.where(d <= distance_to_reach(corner, accel, jerk), jerk_only, saturated)
-    return float(rate) if rate.ndim == 0 else rate
+    lo, hi = torque_line(spec, rate_rad_s)
+    stall = spec.stall_torque_n_m
+    return max(min(lo, 0.0), -stall), min(max(hi, 0.0), stall)
 
 
-def torque_use(spec: Servo, rates_rad_s, torques_n_m) -> float:
+def torque_use(spec: ServoSpec, rates_rad_s: Any, torques_n_m: Any) -> float:
     """Largest |torque| as a fraction of the torque-speed curve at its rate (1 = on the curve)."""
+    import numpy as np
+
     worst = 0.0
     for rate, tau in zip(np.ravel(rates_rad_s), np.ravel(torques_n_m), strict=True):
         lo, hi = torque_limits(spec, float(rate))
         bound = hi if tau >= 0 else -lo
         worst = max(worst, abs(tau) / bound if bound > 0 else (0.0 if tau == 0 else math.inf))
     return worst
+
+
+def rate_cap(problem: Problem) -> tuple[float, str]:
+    """The fastest the joint may move [rad/s], the command's velocity limit or the servo's
+    no-load speed, whichever is lower, and the name of the one that binds (the command's on a tie)."""
+    command, no_load = problem.command.max_velocity_rad_s, problem.servo.no_load_speed_rad_s
+    return (command, COMMAND_VELOCITY) if command <= no_load else (no_load, NO_LOAD_SPEED)
+
+
+def distance_to_reach(rate_rad_s: Any, accel_rad_s2: float, jerk_rad_s3: float, ops: Any = FLOATS) -> Any:
+    """Shortest distance [rad] to go from rest to `rate` [rad/s], zero acceleration at both ends.
+
+    The same distance brakes from `rate` to rest; Ruckig's time-optimal profile does both.
+    `ops` gives sqrt, fmax and if_else: floats by default, or the `casadi` module for symbols.
+    """
+    corner = accel_rad_s2**2 / jerk_rad_s3  # rate at which the acceleration first saturates
+    jerk_only = rate_rad_s * ops.sqrt(ops.fmax(rate_rad_s, SQRT_FLOOR) / jerk_rad_s3)
+    saturated = 0.5 * rate_rad_s * (rate_rad_s / accel_rad_s2 + accel_rad_s2 / jerk_rad_s3)
+    return ops.if_else(rate_rad_s <= corner, jerk_only, saturated)
+
+
+def rate_within(distance_rad: Any, accel_rad_s2: float, jerk_rad_s3: float) -> Any:
+    """Highest rate [rad/s] reachable from rest (or brakeable to rest) within `distance` [rad],
+    the inverse of `distance_to_reach`. Takes a float (gives a float) or an array (gives an array)."""
+    import numpy as np
+
+    d = np.maximum(np.asarray(distance_rad, dtype=float), 0.0)
+    corner = accel_rad_s2**2 / jerk_rad_s3
+    jerk_only = (d * math.sqrt(jerk_rad_s3)) ** (2.0 / 3.0)
+    saturated = 0.5 * (-corner + np.sqrt(corner**2 + 8.0 * accel_rad_s2 * d))
+    rate = np.where(d <= distance_to_reach(corner, accel_rad_s2, jerk_rad_s3), jerk_only, saturated)
+    return float(rate) if rate.ndim == 0 else rate
+
+
+def braking_room(release_rad: Any, sign: Any, lower_rad: float, upper_rad: float) -> Any:
+    """Distance [rad] from the release angle to the joint limit ahead of a toss of direction
+    `sign` (+1: q4 rising, toward `upper_rad`; -1: toward `lower_rad`): the room the brake has.
+
+    Written without a branch, so that `sign` may be a float, an array or a CasADi symbol.
+    """
+    return 0.5 * (1 + sign) * (upper_rad - release_rad) + 0.5 * (1 - sign) * (release_rad - lower_rad)
+
+
+def fastest_rate(problem: Problem, start_rad: Any, release_rad: Any) -> tuple[Any, Any]:
+    """The fastest release rate [rad/s] (unsigned) of a toss from `start` at rest to `release`,
+    before its torque is checked, and the name of the limit that sets it.
+
+    The lowest of the rate cap, the rate the command's acceleration and jerk reach over the
+    run-up |release - start|, and the rate that still brakes to rest inside the q4 joint limits
+    (on a tie the first of these). Floats give (float, str); arrays give arrays.
+    """
+    import numpy as np
+
+    c, q4 = problem.command, problem.joints.q4
+    start, release = np.asarray(start_rad, dtype=float), np.asarray(release_rad, dtype=float)
+    cap, cap_name = rate_cap(problem)
+    room = braking_room(release, np.sign(release - start), q4.lower, q4.upper)
+    caps = np.stack(np.broadcast_arrays(
+        cap,
+        rate_within(np.abs(release - start), c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
+        rate_within(room, c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
+    ), axis=-1)
+    which = np.argmin(caps, axis=-1)
+    rate = np.take_along_axis(caps, which[..., None], axis=-1)[..., 0]
+    names = np.array([cap_name, RUN_UP, BRAKE])[which]
+    return (float(rate), str(names)) if rate.ndim == 0 else (rate, names)

@@ -17,21 +17,11 @@ from typing import Protocol
 
 from hopplan.commands import JointCommand
 from hopplan.errors import InputError
+from hopplan.limits import torque_limits
 from hopplan.problem import SERVO_MODELS, Problem
 from hopplan.problem import Servo as ServoSpec
 
 SETTLED_RAD_S = 1e-7  # a position loop this slow after its command ended is at rest for good
-
-
-def torque_limits(spec: ServoSpec, rate_rad_s: float) -> tuple[float, float]:
-    """(lowest, highest) joint torque [N m] the motor gives at this joint rate.
-
-    Linear torque-speed curve: driving along the motion it falls from stall at rest to
-    zero at the no-load speed; braking against the motion it is capped at stall.
-    """
-    w = rate_rad_s / spec.no_load_speed_rad_s
-    stall = spec.stall_torque_n_m
-    return -stall * min(max(1.0 + w, 0.0), 1.0), stall * min(max(1.0 - w, 0.0), 1.0)
 
 
 class ServoModel(Protocol):

@@ -21,9 +21,10 @@ from hopplan.limits import (
     TORQUE_SPEED,
     distance_to_reach,
     rate_within,
+    torque_limits,
 )
 from hopplan.problem import load_problem
-from hopplan.servo import make_servo, torque_limits
+from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
 
 from .conftest import AMES, NPS

@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from hopplan.errors import HopplanError
+from hopplan.limits import braking_room, distance_to_reach, rate_cap, torque_line
 from hopplan.plan.release_map import turn_table
 from hopplan.problem import Problem
 from hopplan.symbolic import cached_toss_maps
@@ -119,13 +120,6 @@ class Solution:
         return Guess(self.q4, self.q4dot, self.tau, self.toss_time_s)
 
 
-def _run_up(rate: ca.MX, accel: float, jerk: float) -> ca.MX:
-    """Shortest distance to go from rest to `rate` (and to brake back) with jerk limits."""
-    corner = accel**2 / jerk
-    return ca.if_else(rate <= corner, rate * ca.sqrt(ca.fmax(rate, 1e-12) / jerk),
-                      0.5 * rate * (rate / accel + accel / jerk))
-
-
 class TossProblem:
     """The collocation problem of one problem file, built once and solved many times."""
 
@@ -184,20 +178,19 @@ class TossProblem:
         opti.subject_to(opti.bounded(q4j.lower + margin, q[1:], q4j.upper - margin))
         if free_start:
             opti.subject_to(opti.bounded(q4j.lower, start, q4j.upper))
-        rate_cap = min(c.max_velocity_rad_s, s.no_load_speed_rad_s)
-        opti.subject_to(opti.bounded(0, sign * qd[1:], rate_cap))  # toward release, command/no-load
+        opti.subject_to(opti.bounded(0, sign * qd[1:], rate_cap(problem)[0]))  # toward release
         opti.subject_to(opti.bounded(-c.max_acceleration_rad_s2, accel, c.max_acceleration_rad_s2))
         jerk = accel[1:] - accel[:-1]  # command jerk limit over each interval
         opti.subject_to(jerk <= c.max_jerk_rad_s3 * h)
         opti.subject_to(-jerk <= c.max_jerk_rad_s3 * h)
-        stall, w0 = s.stall_torque_n_m, s.no_load_speed_rad_s  # linear torque-speed curve
+        stall = s.stall_torque_n_m  # the torque-speed curve: capped at stall, under its lines
         opti.subject_to(opti.bounded(-stall, U, stall))
-        opti.subject_to(stall * (1 - qd / w0) >= U)
-        opti.subject_to(-stall * (1 + qd / w0) <= U)
+        lowest, highest = torque_line(s, qd)
+        opti.subject_to(highest >= U)
+        opti.subject_to(lowest <= U)
         # After release the command brakes to rest; that must stay inside the joint limits.
-        beyond = 0.5 * (1 + sign) * (q4j.upper - q[N]) + 0.5 * (1 - sign) * (q[N] - q4j.lower)
-        run_up = _run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3)
-        opti.subject_to(run_up <= beyond - LIMIT_MARGIN_RAD)
+        brake = distance_to_reach(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, ca)
+        opti.subject_to(brake <= braking_room(q[N], sign, q4j.lower, q4j.upper) - LIMIT_MARGIN_RAD)
         self.T_lo, self.T_hi = opti.parameter(), opti.parameter()  # a free or a fixed toss time
         opti.subject_to(opti.bounded(self.T_lo, T, self.T_hi))
 

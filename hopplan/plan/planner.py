@@ -29,6 +29,9 @@ from hopplan.limits import (
     NO_LOAD_SPEED,
     RUN_UP,
     TORQUE_SPEED,
+    braking_room,
+    fastest_rate,
+    rate_cap,
     rate_within,
     torque_use,
 )
@@ -95,17 +98,9 @@ def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> Fast
     problem.check_q4(release_rad, "release angle")
     if math.isclose(start_rad, release_rad, abs_tol=1e-9):
         raise InputError("start and release angle are the same: there is no toss")
-    c, q4 = problem.command, problem.joints.q4
     sign = 1.0 if release_rad > start_rad else -1.0
-    beyond = q4.upper - release_rad if sign > 0 else release_rad - q4.lower
-    caps = {
-        COMMAND_VELOCITY: c.max_velocity_rad_s,
-        NO_LOAD_SPEED: problem.servo.no_load_speed_rad_s,
-        RUN_UP: rate_within(abs(release_rad - start_rad), c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
-        BRAKE: rate_within(max(beyond, 0.0), c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
-    }
-    binding = min(caps, key=caps.get)
-    rate = caps[binding] * (1.0 - 1e-9)
+    rate, binding = fastest_rate(problem, start_rad, release_rad)
+    rate *= 1.0 - 1e-9
     if rate <= 1e-9:
         raise InputError(
             f"release angle {math.degrees(release_rad):.4g} deg leaves no room to brake "
@@ -347,7 +342,7 @@ def _command(problem: Problem, sol: Solution, start_rad: float | None) -> JointC
     """The Ruckig command for a solved toss (a fixed start exactly; the rest clipped onto the
     limits, which IPOPT meets to its tolerance)."""
     q4 = problem.joints.q4
-    cap = min(problem.command.max_velocity_rad_s, problem.servo.no_load_speed_rad_s)
+    cap, _ = rate_cap(problem)
     start, release = (float(np.clip(a, q4.lower, q4.upper)) for a in (sol.start_rad, sol.release_rad))
     if start_rad is not None:
         start = start_rad
@@ -489,12 +484,12 @@ def _binding(problem: Problem, sol: Solution) -> str:
     """The limit a solved toss comes closest to, as a fraction of each limit."""
     c, s, q4 = problem.command, problem.servo, problem.joints.q4
     rate = abs(sol.release_rate_rad_s)
-    beyond = q4.upper - sol.release_rad if sol.sign > 0 else sol.release_rad - q4.lower
+    room = braking_room(sol.release_rad, sol.sign, q4.lower, q4.upper)
     used = {
         COMMAND_VELOCITY: np.max(np.abs(sol.q4dot)) / c.max_velocity_rad_s,
         NO_LOAD_SPEED: np.max(np.abs(sol.q4dot)) / s.no_load_speed_rad_s,
         RUN_UP: np.max(np.abs(sol.q4ddot)) / c.max_acceleration_rad_s2,
-        BRAKE: rate / max(rate_within(max(beyond, 0.0), c.max_acceleration_rad_s2, c.max_jerk_rad_s3), 1e-12),
+        BRAKE: rate / max(rate_within(room, c.max_acceleration_rad_s2, c.max_jerk_rad_s3), 1e-12),
         TORQUE_SPEED: torque_use(s, sol.q4dot, sol.tau),
     }
     return max(used, key=used.get)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import cumulative_simpson
 
-from hopplan.limits import BRAKE, COMMAND_VELOCITY, NO_LOAD_SPEED, RUN_UP, rate_within
+from hopplan.limits import fastest_rate
 from hopplan.problem import Problem
 from hopplan.symbolic import cached_toss_maps
 
@@ -39,12 +39,6 @@ class ReleaseMap:
     spin: np.ndarray  # (n,) AB1 spin per q4 rate [1]
     inertia: np.ndarray  # (n,) effective q4 inertia at zero momentum [kg m^2]
     theta1_0: float  # AB1 body angle before the toss [rad]
-    rate_cap: float  # min(command velocity limit, no-load speed) [rad/s]
-    rate_cap_name: str
-    accel: float
-    jerk: float
-    lower: float
-    upper: float
 
 
 def turn_table(problem: Problem, pad_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -61,19 +55,13 @@ def turn_table(problem: Problem, pad_rad: float = 0.0) -> tuple[np.ndarray, np.n
 
 def _build(problem: Problem) -> ReleaseMap:
     maps = cached_toss_maps(problem)
-    q4 = problem.joints.q4
     q, turn = turn_table(problem)
     n = len(q)
     ones, zeros = np.ones(n), np.zeros(n)
     v_ab1, spin, _, _ = maps.launch.map(n)(q, ones, zeros)
     spin = np.asarray(spin).ravel()
     inertia = np.asarray(maps.inverse.map(n)(q, zeros, ones)).ravel()
-    c = problem.command
-    caps = {COMMAND_VELOCITY: c.max_velocity_rad_s, NO_LOAD_SPEED: problem.servo.no_load_speed_rad_s}
-    cap_name = min(caps, key=caps.get)
-    return ReleaseMap(q, turn, np.asarray(v_ab1).T, spin, inertia,
-                      math.radians(problem.initial_pose.theta_deg), caps[cap_name], cap_name,
-                      c.max_acceleration_rad_s2, c.max_jerk_rad_s3, q4.lower, q4.upper)
+    return ReleaseMap(q, turn, np.asarray(v_ab1).T, spin, inertia, math.radians(problem.initial_pose.theta_deg))
 
 
 @functools.lru_cache(maxsize=8)
@@ -98,7 +86,7 @@ class Candidates:
     binding: np.ndarray  # (m,) name of the limit on the rate
 
 
-def candidates(rm: ReleaseMap, start_rad: float | None) -> Candidates:
+def candidates(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Candidates:
     """All (start, release) pairs on the grid; the start fixed where given."""
     n = len(rm.q)
     if start_rad is None:
@@ -120,21 +108,14 @@ def candidates(rm: ReleaseMap, start_rad: float | None) -> Candidates:
     u = rm.u[r_idx]
     v = sign[:, None] * np.column_stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]])
     gain = np.hypot(v[:, 0], v[:, 1])
-    beyond = np.where(sign > 0, rm.upper - q_r, q_r - rm.lower)
-    caps = np.column_stack([
-        np.full(len(q_r), rm.rate_cap),
-        rate_within(np.abs(q_r - q_s), rm.accel, rm.jerk),
-        rate_within(np.maximum(beyond, 0.0), rm.accel, rm.jerk),
-    ])
-    names = np.array([rm.rate_cap_name, RUN_UP, BRAKE])
-    which = np.argmin(caps, axis=1)
-    rate = caps[np.arange(len(q_r)), which]
-    return Candidates(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, names[which])
+    rate, binding = fastest_rate(problem, q_s, q_r)
+    return Candidates(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
 
 
 @functools.lru_cache(maxsize=32)
 def _cached_candidates(problem_json: str, start_rad: float | None) -> Candidates:
-    return candidates(_cached(problem_json), start_rad)
+    problem = Problem.model_validate_json(problem_json)
+    return candidates(problem, _cached(problem_json), start_rad)
 
 
 def cached_candidates(problem: Problem, start_rad: float | None) -> Candidates:
