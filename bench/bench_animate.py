@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 from hopplan.commands import default_command
 from hopplan.figures.animate import animate_compare, animate_hop
 from hopplan.io.importers import import_sources
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.simulate import simulate
 
@@ -47,7 +48,7 @@ def motive_export(path: Path, cols: dict[str, np.ndarray]) -> None:
 def main() -> None:
     problem = load_problem(ROOT / "problems/nps_fss_s3.toml")
     cmd = default_command(problem)
-    hop = simulate(problem, cmd)
+    hop = simulate(HopModel(problem), cmd)
     cols, release = hop.columns, hop.release.time_s
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)

@@ -5,10 +5,12 @@ Links L1..L4 hang in a chain joined by q4 (L1-L2), q5 (L2-L3) and q6 (L3-L4). A
 a planar root joint on its first link (frame at that link's CoM) and the
 joints between its links, of which only the *free* ones stay in the dynamics;
 the others are locked at their initial value with `pin.buildReducedModel`.
+Chains are built only through a `HopModel` (built once from the problem, kept):
 
-    toss:       chain(problem, ("L1", "L2", "L3", "L4"), free=("q4",))
-    AB1 coast:  chain(problem, ("L1", "L2"), free=("q4",))
-    AB2 coast:  chain(problem, ("L3", "L4"), free=())
+    model = HopModel(problem)
+    toss:       model.chain(("L1", "L2", "L3", "L4"), free=("q4",))
+    AB1 coast:  model.chain(("L1", "L2"), free=("q4",))
+    AB2 coast:  model.chain(("L3", "L4"), free=())
 
 Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
 (vx, vy, w) in the root frame; `configuration` and `local_velocity` convert.
@@ -16,10 +18,12 @@ Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -32,10 +36,11 @@ if TYPE_CHECKING:
 LINKS = ("L1", "L2", "L3", "L4")
 JOINTS = ("q4", "q5", "q6")  # JOINTS[i] joins LINKS[i] and LINKS[i + 1]
 VEHICLES = {"AB1": ("L1", "L2"), "AB2": ("L3", "L4")}
-BODY_LINK = {"AB1": "L1", "AB2": "L4"}
+BODY_LINK = {"AB1": "L1", "AB2": "L4"}  # the body link of each vehicle (its pose is the vehicle's)
+T = TypeVar("T")
 
 
-def anchors(problem: Problem) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
+def _anchors(problem: Problem) -> dict[str, tuple[np.ndarray | None, np.ndarray | None]]:
     """Vectors from each link's CoM to its inbound and outbound joint, in the link frame (Eq. 12)."""
     L = problem.links
     half = {name: getattr(L, name).length_m / 2 for name in LINKS}
@@ -79,13 +84,14 @@ class Chain:
         return 3 + self.joints.index(name)
 
 
-def chain(
-    problem: Problem,
-    links: Sequence[str] = LINKS,
-    free: Sequence[str] = ("q4",),
-    locked_at: dict[str, float] | None = None,
+def _build_chain(
+    model: HopModel,
+    links: Sequence[str],
+    free: Sequence[str],
+    locked_at: dict[str, float] | None,
 ) -> Chain:
     """Build the chain of `links` (contiguous, in L1..L4 order) with only `free` joints moving."""
+    problem = model.problem
     links = tuple(links)
     first = LINKS.index(links[0])
     if links != LINKS[first : first + len(links)]:
@@ -97,44 +103,43 @@ def chain(
     ref = {j: getattr(problem.joints, j).initial for j in joint_names}
     ref.update({j: a for j, a in (locked_at or {}).items() if j in ref})
 
-    arms = anchors(problem)
-    model = pin.Model()
-    model.name = "+".join(links)
+    arms = model.anchors
+    pm = pin.Model()
+    pm.name = "+".join(links)
     parent, inbound = 0, np.zeros(2)
     placement = pin.SE3.Identity()
     frame_ids: dict[str, int] = {}
     for k, name in enumerate(links):
-        spec = getattr(problem.links, name)
         if k == 0:
-            jid = model.addJoint(0, pin.JointModelPlanar(), placement, "root")
+            jid = pm.addJoint(0, pin.JointModelPlanar(), placement, "root")
         else:
-            jid = model.addJoint(parent, pin.JointModelRZ(), placement, joint_names[k - 1])
+            jid = pm.addJoint(parent, pin.JointModelRZ(), placement, joint_names[k - 1])
             inbound = arms[name][0]
-        joint_frame = model.addJointFrame(jid)
+        joint_frame = pm.addJointFrame(jid)
         lever = -inbound  # from the joint frame to the link CoM, in the link frame
-        model.appendBodyToJoint(jid, _inertia(spec.mass_kg, spec.inertia_kg_m2, lever), pin.SE3.Identity())
-        frame_ids[name] = model.addFrame(
+        pm.appendBodyToJoint(jid, _inertia(model.mass[name], model.inertia[name], lever), pin.SE3.Identity())
+        frame_ids[name] = pm.addFrame(
             pin.Frame(name, jid, joint_frame, _se3(lever), pin.FrameType.BODY)
         )
         if k + 1 < len(links):
             placement = _se3(arms[name][1] - inbound)
         parent = jid
 
-    lock = [model.getJointId(j) for j in joint_names if j not in free]
+    lock = [pm.getJointId(j) for j in joint_names if j not in free]
     if lock:
-        q_ref = pin.neutral(model)
+        q_ref = pin.neutral(pm)
         for j in joint_names:
-            q_ref[model.joints[model.getJointId(j)].idx_q] = ref[j]
-        model = pin.buildReducedModel(model, lock, q_ref)
-        frame_ids = {name: model.getFrameId(name) for name in links}
+            q_ref[pm.joints[pm.getJointId(j)].idx_q] = ref[j]
+        pm = pin.buildReducedModel(pm, lock, q_ref)
+        frame_ids = {name: pm.getFrameId(name) for name in links}
     free_order = tuple(j for j in joint_names if j in free)
     return Chain(
-        model=model,
+        model=pm,
         links=links,
         joints=free_order,
         frame_ids=frame_ids,
         locked={j: ref[j] for j in joint_names if j not in free},
-        mass_kg=sum(getattr(problem.links, n).mass_kg for n in links),
+        mass_kg=sum(model.mass[n] for n in links),
     )
 
 
@@ -177,7 +182,7 @@ def frame_velocity(ch: Chain, data: pin.Data, link: str) -> np.ndarray:
 
 
 def link_angles(ch: Chain, theta_root: float, joints: Sequence[float]) -> dict[str, float]:
-    """Unwrapped angle of every link: the root angle plus the joints before it (PHYSICS.md)."""
+    """Unwrapped angle of every link: the root angle plus the joints before it (docs/physics.md)."""
     angle, out = theta_root, {}
     free = dict(zip(ch.joints, joints))
     first = LINKS.index(ch.links[0])
@@ -189,14 +194,53 @@ def link_angles(ch: Chain, theta_root: float, joints: Sequence[float]) -> dict[s
     return out
 
 
+@dataclass(frozen=True)
+class VehicleMomentum:
+    """A vehicle's momentum when the grippers part: what its coast starts from."""
+
+    com: np.ndarray  # CoM position (2) [m], table frame
+    velocity: np.ndarray  # CoM velocity (2) [m/s]
+    spin_momentum: float  # angular momentum about its CoM [N m s]
+
+
+def handoff(model: HopModel, links: dict[str, Sequence[float]],
+            impulse_n_s: Sequence[float] = (0.0, 0.0)) -> dict[str, VehicleMomentum]:
+    """The release hand-off, written once: each vehicle keeps the momentum its links have at the
+    separation instant, plus the release impulse [N s] on AB1 at the grasp and the opposite on AB2.
+
+    `links`: each link's (x, y, theta, vx, vy, w) in the table frame at that instant (from any
+    simulator's state). The grasp is the joint J23 at L2's outbound anchor."""
+    state = {n: np.asarray(links[n], dtype=float) for n in LINKS}
+    th2 = state["L2"][2]
+    arm = model.anchors["L2"][1]
+    grasp = state["L2"][:2] + np.array([np.cos(th2) * arm[0] - np.sin(th2) * arm[1],
+                                        np.sin(th2) * arm[0] + np.cos(th2) * arm[1]])
+    j = np.asarray(impulse_n_s, dtype=float)
+    out = {}
+    for vehicle, sign in (("AB1", 1.0), ("AB2", -1.0)):
+        names = VEHICLES[vehicle]
+        m = model.vehicle_mass(vehicle)
+        com = sum(model.mass[n] * state[n][:2] for n in names) / m
+        vel = sum(model.mass[n] * state[n][3:5] for n in names) / m
+        spin = sum(model.mass[n] * _cross(state[n][:2] - com, state[n][3:5] - vel) + model.inertia[n] * state[n][5]
+                   for n in names)
+        out[vehicle] = VehicleMomentum(com, vel + sign * j / m, float(spin + _cross(grasp - com, sign * j)))
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> float:
+    return a[0] * b[1] - a[1] * b[0]
+
+
 @dataclass(frozen=True, eq=False)
 class HopModel:
     """One hop set-up's mechanics, built once from a problem: the only reader of `problem.links`.
 
     Holds what every algorithm needs of the four links (masses, inertias, joint anchors, body
     sizes), builds each phase's Pinocchio chain on demand and keeps it, and keeps the CasADi
-    functions generated from those chains. Caches hang on this object: make one model per
-    problem and pass it around (`with_mass` makes the model of a changed problem).
+    functions generated from those chains. Caches hang on this object (`cached`): make one model
+    per problem and pass it around (`with_mass` makes the model of a changed problem, with its
+    own caches).
     """
 
     problem: Problem
@@ -206,6 +250,7 @@ class HopModel:
     width: dict[str, float] = field(init=False)  # link -> drawn width [m] (a body without one: its length)
     anchors: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = field(init=False)
     _chains: dict = field(init=False, repr=False)
+    _cache: dict = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         specs = {n: getattr(self.problem.links, n) for n in LINKS}
@@ -214,12 +259,19 @@ class HopModel:
         set_(self, "inertia", {n: s.inertia_kg_m2 for n, s in specs.items()})
         set_(self, "length", {n: s.length_m for n, s in specs.items()})
         set_(self, "width", {n: s.width_m or s.length_m for n, s in specs.items()})
-        set_(self, "anchors", anchors(self.problem))
+        set_(self, "anchors", _anchors(self.problem))
         set_(self, "_chains", {})
+        set_(self, "_cache", {})
 
     @property
     def label(self) -> str:
+        """The problem's label (its name and file), for messages and reports."""
         return self.problem.label
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole stack [kg]."""
+        return sum(self.mass.values())
 
     def vehicle_mass(self, vehicle: str) -> float:
         """Mass of one vehicle (its two links) [kg]."""
@@ -227,19 +279,44 @@ class HopModel:
 
     def chain(self, links: Sequence[str] = LINKS, free: Sequence[str] = ("q4",),
               locked_at: dict[str, float] | None = None) -> Chain:
-        """The chain of `links` with only `free` joints moving (see `chain`), built once and kept."""
+        """The chain of `links` (contiguous, L1..L4 order) with only `free` joints moving, the others
+        locked at `locked_at` or the problem's initial angles; built once and kept."""
         key = (tuple(links), tuple(free), tuple(sorted((locked_at or {}).items())))
         if key not in self._chains:
-            self._chains[key] = chain(self.problem, links, free, locked_at)
+            self._chains[key] = _build_chain(self, links, free, locked_at)
         return self._chains[key]
+
+    def cached(self, key: Hashable, make: Callable[[], T], size: int | None = None) -> T:
+        """`make()`, kept on this model under `key` (what hangs on a model: symbolic functions,
+        solvers, shapes). With `size`, the keys sharing key[0] form an LRU of that many."""
+        store = self._cache
+        if size is not None:
+            store = store.setdefault(("lru", key[0]), OrderedDict())
+            if key in store:
+                store.move_to_end(key)
+                return store[key]
+            value = store[key] = make()
+            if len(store) > size:
+                store.popitem(last=False)
+            return value
+        if key not in store:
+            store[key] = make()
+        return store[key]
 
     @cached_property
     def toss_maps(self) -> TossMaps:
         """The zero-momentum toss as CasADi functions of (q4, q4dot) (`symbolic.toss_maps`)."""
         from hopplan.symbolic import toss_maps
 
-        return toss_maps(self.problem)
+        return toss_maps(self)
 
     def with_mass(self, link: str, mass_kg: float) -> HopModel:
-        """The model of the same set-up with one link's mass changed."""
+        """The model of the same set-up with one link's mass changed (a new model, its own caches)."""
         return HopModel(self.problem.with_mass(link, mass_kg))
+
+
+@functools.lru_cache(maxsize=16)
+def model_of(problem: Problem) -> HopModel:
+    """The `HopModel` of `problem`, one per problem value: a bridge for callers that still hold a
+    problem rather than a model (each layer should build its model once and pass it down)."""
+    return HopModel(problem)

@@ -13,7 +13,8 @@ centroidal map), so momentum is what the external forces make it, exactly
 joint-space dynamics M a + nle = tau solved for the unknown accelerations.
 
 Release hands each vehicle the momentum its links have at that instant, computed
-from the stack's state (no finite differences).
+from the stack's state (no finite differences), by `model.handoff` (the one hand-off,
+shared with the fast predictor, which this simulator checks in the tests).
 """
 
 from __future__ import annotations
@@ -21,16 +22,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from scipy.integrate import solve_ivp
 
-from hopplan import model as M
+from hopplan import model as hm
 from hopplan.commands import JointCommand
 from hopplan.errors import HopplanError, InputError
-from hopplan.problem import Problem
+from hopplan.model import HopModel
+from hopplan.results import Hop, Launch, Release, link_momenta, momentum_error
+from hopplan.scenario import NOMINAL, Physics, Profile, Stack, translate
 from hopplan.servo import ServoModel, make_servo
 
 RTOL = 1e-9
@@ -53,51 +56,11 @@ class SimulationError(HopplanError, RuntimeError):
     """The run did not happen as asked (e.g. the joint never reached the release angle)."""
 
 
-class Profile(Protocol):
-    """A prescribed joint motion: angle [rad], rate [rad/s], acceleration [rad/s^2] at t [s]."""
-
-    def at(self, t: float) -> tuple[float, float, float]: ...
-
-
-@dataclass(frozen=True)
-class Physics:
-    """What the simulation adds to the nominal model; the defaults are the nominal model."""
-
-    accel_m_s2: tuple[float, float] = (0.0, 0.0)  # uniform in-plane acceleration on every body
-    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (on the stack's CoM in the toss)
-    release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
-    release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
-    q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
-    grasp_spring: tuple[float, float] | None = None  # q5 in the toss, the same way: a grasp not quite rigid
-
-    def spring(self, joint: str) -> tuple[float, float] | None:
-        """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""
-        return {"q5": self.grasp_spring, "q6": self.q6_spring}[joint]
-
-
-@dataclass(frozen=True)
-class Stack:
-    """The stack at rest before the toss: AB1 body pose and the three joint angles [m, rad]."""
-
-    x_m: float
-    y_m: float
-    theta_rad: float
-    q4_rad: float
-    q5_rad: float
-    q6_rad: float
-
-    @classmethod
-    def from_problem(cls, problem: Problem, start_rad: float) -> Stack:
-        p = problem.initial_pose
-        return cls(p.x_m, p.y_m, math.radians(p.theta_deg), start_rad,
-                   problem.joints.q5.initial, problem.joints.q6.initial)
-
-
 @dataclass(eq=False)
 class _Phase:
     """One chain's dynamics in centroidal form, with what drives each of its free joints."""
 
-    chain: M.Chain
+    chain: hm.Chain
     command: JointCommand
     servo: ServoModel
     profile: Profile | None  # prescribes q4 when given (or when the servo is ideal)
@@ -142,7 +105,7 @@ class _Phase:
         """Pinocchio (q, v) from the state: the root velocity follows from the momentum."""
         ch = self.chain
         qj, qdj, qddj = self.joints(t, y)
-        q = M.configuration(0.0, 0.0, y[5], qj)
+        q = hm.configuration(0.0, 0.0, y[5], qj)
         A = pin.computeCentroidalMap(ch.model, self.data, q).take(_PLANAR_ROWS, axis=0)
         h = np.array([ch.mass_kg * y[2], ch.mass_kg * y[3], y[4]])
         vb = _solve3(A[:, :3], h - A[:, 3:] @ qdj)
@@ -200,29 +163,22 @@ class _Phase:
         return dy
 
     def ambient(self, vc: np.ndarray) -> np.ndarray:
-        """CoM acceleration from the uniform field and the drag [m/s^2]."""
-        return np.asarray(self.physics.accel_m_s2) - self.physics.drag_per_s * vc
+        """CoM acceleration [m/s^2] from what acts on the chain's CoM (`Physics.ambient`)."""
+        return self.physics.ambient(vc)
 
     def initial(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Phase state y from a Pinocchio (q, v) of this chain."""
-        ch = self.chain
-        h = pin.computeCentroidalMomentum(ch.model, self.data, q, v)
-        y = np.zeros(6 + 2 * self.n)
-        y[0:2] = self.data.com[0][:2]
-        y[2:4] = h.linear[:2] / ch.mass_kg
-        y[4] = h.angular[2]
-        y[5] = M.root_pose(q)[2]
-        for i, j in enumerate(self.integrated):
-            k = ch.joint_index(j)
-            y[6 + i], y[6 + self.n + i] = q[k + 1], v[k]
-        return y
+        h = pin.computeCentroidalMomentum(self.chain.model, self.data, q, v)
+        joints = {j: (q[self.chain.joint_index(j) + 1], v[self.chain.joint_index(j)]) for j in self.chain.joints}
+        momentum = hm.VehicleMomentum(self.data.com[0][:2], h.linear[:2] / self.chain.mass_kg, h.angular[2])
+        return self.start(momentum, hm.root_pose(q)[2], joints)
 
-    def apply_impulse(self, y: np.ndarray, impulse: np.ndarray, at: np.ndarray) -> np.ndarray:
-        """y after an impulse [N s] at a table-frame point: momentum jumps, the joints do not."""
-        y = y.copy()
-        y[2:4] += impulse / self.chain.mass_kg
-        r = at - y[0:2]
-        y[4] += r[0] * impulse[1] - r[1] * impulse[0]
+    def start(self, momentum: hm.VehicleMomentum, theta: float, joints: dict[str, tuple[float, float]]) -> np.ndarray:
+        """Phase state y from the chain's momentum, its root angle and its joints' (angle, rate)."""
+        y = np.zeros(6 + 2 * self.n)
+        y[0:2], y[2:4], y[4], y[5] = momentum.com, momentum.velocity, momentum.spin_momentum, theta
+        for i, j in enumerate(self.integrated):
+            y[6 + i], y[6 + self.n + i] = joints[j]
         return y
 
     def rest_time(self) -> float | None:
@@ -242,11 +198,11 @@ class _Phase:
         settled.direction = -1
         return settled
 
-    def frozen(self, problem: Problem, t: float, y: np.ndarray) -> tuple[_Phase, np.ndarray]:
-        """The same chain with its joints locked where they are now, and its state."""
+    def locked(self, model: HopModel, t: float, y: np.ndarray) -> tuple[_Phase, np.ndarray]:
+        """The same chain with its joints locked where they are now (one rigid body), and its state."""
         qj = self.joints(t, y)[0]
         locked = {**self.chain.locked, **dict(zip(self.chain.joints, qj))}
-        ch = M.chain(problem, self.chain.links, (), locked)
+        ch = model.chain(self.chain.links, (), locked)
         rigid = _Phase(ch, self.command, self.servo, None, self.physics, self.released, self.q0)
         return rigid, y[:6].copy()
 
@@ -261,18 +217,6 @@ class _Segment:
     y0: np.ndarray
     sol: Any = None  # solve_ivp result; None for a rigid chain
 
-    def _com(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Closed-form CoM position and velocity under the uniform field and linear drag."""
-        a = np.asarray(self.phase.physics.accel_m_s2)
-        c = self.phase.physics.drag_per_s
-        dt = (t - self.t0)[:, None]
-        c0, v0 = self.y0[0:2], self.y0[2:4]
-        if c == 0.0:
-            return c0 + v0 * dt + 0.5 * a * dt**2, v0 + a * dt
-        decay = np.exp(-c * dt)
-        v_inf = a / c
-        return c0 + v_inf * dt + (v0 - v_inf) * (1.0 - decay) / c, v_inf + (v0 - v_inf) * decay
-
     def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
         """Link states (N, 6) = (x, y, theta, vx, vy, w) per link, and "q4" (N, 3): angle, rate, torque."""
         if self.sol is not None:
@@ -281,7 +225,7 @@ class _Segment:
         ph, ch = self.phase, self.phase.chain
         spin = ph.velocity(self.t0, self.y0)[1][2]
         base = _sample(ph, self.t0, self.y0)
-        c, vc = self._com(t)
+        c, vc = translate(self.y0[0:2], self.y0[2:4], t - self.t0, ph.physics)
         theta = self.y0[5] + spin * (t - self.t0)
         out = {}
         for name in ch.links:
@@ -295,78 +239,6 @@ class _Segment:
         if "q4" in ch.locked:
             out["q4"] = np.column_stack([np.full_like(t, ch.locked["q4"]), np.zeros_like(t), np.zeros_like(t)])
         return out
-
-
-@dataclass(frozen=True)
-class Launch:
-    """One vehicle right after release, in the table frame."""
-
-    velocity_m_s: tuple[float, float]  # of the vehicle's CoM
-    spin_rad_s: float  # angular rate of its body link
-
-    @property
-    def speed_m_s(self) -> float:
-        return math.hypot(*self.velocity_m_s)
-
-    @property
-    def direction_rad(self) -> float:
-        return math.atan2(self.velocity_m_s[1], self.velocity_m_s[0])
-
-    def to_json(self) -> dict:
-        return {
-            "vx": self.velocity_m_s[0],
-            "vy": self.velocity_m_s[1],
-            "speed": self.speed_m_s,
-            "direction_deg": math.degrees(self.direction_rad),
-            "spin_deg_s": math.degrees(self.spin_rad_s),
-        }
-
-
-@dataclass(frozen=True)
-class Release:
-    """The release instant: when and where q4 was, and what each vehicle leaves with."""
-
-    time_s: float  # the release instant (the vehicles separate physics.release_delay_s later)
-    angle_rad: float
-    rate_rad_s: float
-    ab1: Launch
-    ab2: Launch
-    ab1_pose: tuple[float, float, float]  # AB1 body (L1) x [m], y [m], theta [rad] at separation
-    ab2_pose: tuple[float, float, float]  # AB2 body (L4)
-
-    def to_json(self) -> dict:
-        return {
-            "release_time_s": self.time_s,
-            "release_angle_deg": math.degrees(self.angle_rad),
-            "release_rate_deg_s": math.degrees(self.rate_rad_s),
-            "ab1": self.ab1.to_json(),
-            "ab2": self.ab2.to_json(),
-            "ab1_pose": _pose_json(self.ab1_pose),
-            "ab2_pose": _pose_json(self.ab2_pose),
-            "relative_speed": math.dist(self.ab1.velocity_m_s, self.ab2.velocity_m_s),
-        }
-
-
-def _pose_json(pose: tuple[float, float, float]) -> dict:
-    return {"x": pose[0], "y": pose[1], "theta_deg": math.degrees(pose[2])}
-
-
-@dataclass(frozen=True, eq=False)
-class Hop:
-    """A simulated hop: recording-style columns, the release, and the momentum check."""
-
-    columns: dict[str, np.ndarray]
-    release: Release
-    momentum_error: float  # max |h(t) - h(0)| over the peak link momentum (no external force)
-    com_drift_m: float  # max distance of the system CoM from its start
-    servo: str
-
-    def summary(self) -> dict:
-        return {
-            "servo": self.servo,
-            **self.release.to_json(),
-            "momentum_check": {"relative_error": self.momentum_error, "com_drift_m": self.com_drift_m},
-        }
 
 
 def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
@@ -385,7 +257,7 @@ def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
     return sol
 
 
-def _coast(problem: Problem, phase: _Phase, y0: np.ndarray, t0: float, t1: float) -> list[_Segment]:
+def _coast(model: HopModel, phase: _Phase, y0: np.ndarray, t0: float, t1: float) -> list[_Segment]:
     """A vehicle's coast: integrate while its joint moves, then the closed form of a rigid body."""
     if phase.rigid:
         return [_Segment(phase, t0, t1, y0)]
@@ -404,7 +276,7 @@ def _coast(problem: Problem, phase: _Phase, y0: np.ndarray, t0: float, t1: float
         y_stop = sol.sol(t_stop)
         if not stopped and t_rest is None:
             return segments
-    rigid, y_rigid = phase.frozen(problem, t_stop, y_stop)
+    rigid, y_rigid = phase.locked(model, t_stop, y_stop)
     return [*segments, _Segment(rigid, t_stop, t1, y_rigid)]
 
 
@@ -422,7 +294,7 @@ class _Separated:
 
 
 def _toss(
-    problem: Problem,
+    model: HopModel,
     command: JointCommand,
     servo: ServoModel,
     profile: Profile | None,
@@ -432,18 +304,17 @@ def _toss(
     max_time_s: float,
     rtol: float = RTOL,
 ) -> _Separated:
-    """Toss from rest until release, then hand each vehicle its links' momentum."""
+    """Toss from rest until release, then hand each vehicle its links' momentum (`_handoff`)."""
     locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
     springy = tuple(j for j in locks if physics.spring(j) is not None)  # passive joints that move
-    q6_free = tuple(j for j in springy if j == "q6")
 
     def phase(links: tuple[str, ...], free: tuple[str, ...], released: bool) -> _Phase:
-        return _Phase(M.chain(problem, links, free, locks), command, servo,
+        return _Phase(model.chain(links, free, locks), command, servo,
                       profile if "q4" in free else None, physics, released, locks)
 
-    toss = phase(M.LINKS, ("q4", *springy), False)
+    toss = phase(hm.LINKS, ("q4", *springy), False)
     qj = [stack.q4_rad] + [locks[j] for j in springy]
-    y0 = toss.initial(M.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
+    y0 = toss.initial(hm.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
                       np.zeros(toss.chain.model.nv))
 
     # Toss until q4 reaches the release angle (or the given release time).
@@ -473,39 +344,38 @@ def _toss(
         y_sep = sol.sol(t_sep)
         segments.append(_Segment(toss, t_rel, t_sep, y_rel, sol))
 
-    # Hand-off: each vehicle keeps the momentum its links have at the separation instant.
-    ab1 = phase(M.VEHICLES["AB1"], ("q4",), True)
-    ab2 = phase(M.VEHICLES["AB2"], q6_free, True)
-    q, v, _ = toss.velocity(t_sep, y_sep)
-    model, data = toss.chain.model, toss.data
-    pin.forwardKinematics(model, data, q, v)
-    pin.updateFramePlacements(model, data)
-    grasp = M.point(toss.chain, data, "L2", M.anchors(problem)["L2"][1])
-    poses = M.link_poses(toss.chain, data, q)
-    x3, y3, th3 = poses["L3"]
-    k6 = [toss.chain.joint_index(j) for j in q6_free]  # q6 rides along when it is free
-    q2 = M.configuration(x3, y3, th3, q[[k + 1 for k in k6]])
-    v2 = np.concatenate([M.local_velocity(q2, M.frame_velocity(toss.chain, data, "L3")), v[k6]])
-    impulse = np.asarray(physics.release_impulse_n_s, dtype=float)
-    y1 = ab1.apply_impulse(ab1.initial(q[:5], v[:4]), impulse, grasp)
-    y2 = ab2.apply_impulse(ab2.initial(q2, v2), -impulse, grasp)
+    q6_free = ("q6",) if "q6" in springy else ()
+    ab1 = phase(hm.VEHICLES["AB1"], ("q4",), True)
+    ab2 = phase(hm.VEHICLES["AB2"], q6_free, True)
+    y1, y2, links = _handoff(model, toss, ab1, ab2, t_sep, y_sep)
     spin1 = ab1.velocity(t_sep, y1)[1][2]
     v2v = ab2.velocity(t_sep, y2)[1]
     spin2 = v2v[2] + (v2v[3] if q6_free else 0.0)  # AB2's body L4 turns with L3 plus q6
-    angles = M.link_angles(toss.chain, y_sep[5], q[4:])
     release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2),
-                      (*poses["L1"][:2], angles["L1"]), (*poses["L4"][:2], angles["L4"]))
+                      tuple(links["L1"][:3]), tuple(links["L4"][:3]))
     return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
 
 
+def _handoff(model: HopModel, toss: _Phase, ab1: _Phase, ab2: _Phase, t: float,
+             y: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Each vehicle's coast state at separation (`model.handoff`: its links' momentum plus the
+    release impulse), and the links' states (x, y, theta, vx, vy, w) then."""
+    links = _sample(toss, t, y)
+    q, v, _ = toss.velocity(t, y)
+    joints = {j: (q[toss.chain.joint_index(j) + 1], v[toss.chain.joint_index(j)]) for j in toss.chain.joints}
+    momenta = hm.handoff(model, links, toss.physics.release_impulse_n_s)
+    return (ab1.start(momenta["AB1"], links["L1"][2], joints),
+            ab2.start(momenta["AB2"], links["L3"][2], joints), links)
+
+
 def launch(
-    problem: Problem,
+    model: HopModel,
     command: JointCommand,
     *,
     servo: ServoModel | None = None,
     profile: Profile | None = None,
     stack: Stack | None = None,
-    physics: Physics = Physics(),
+    physics: Physics = NOMINAL,
     release_time_s: float | None = None,
     max_time_s: float | None = None,
     rtol: float = RTOL,
@@ -514,20 +384,20 @@ def launch(
 
     `rtol` is the integrator's relative tolerance; the momentum hand-off is exact at any.
     """
-    servo = servo or make_servo(problem)
-    stack = stack or Stack.from_problem(problem, command.start_rad)
-    max_time_s = max_time_s or problem.defaults.simulate.duration_s
-    return _toss(problem, command, servo, profile, stack, physics, release_time_s, max_time_s, rtol).release
+    servo = servo or make_servo(model.problem)
+    stack = stack or Stack.nominal(model, command.start_rad)
+    max_time_s = max_time_s or model.problem.defaults.simulate.duration_s
+    return _toss(model, command, servo, profile, stack, physics, release_time_s, max_time_s, rtol).release
 
 
 def simulate(
-    problem: Problem,
+    model: HopModel,
     command: JointCommand,
     *,
     servo: ServoModel | None = None,
     profile: Profile | None = None,
     stack: Stack | None = None,
-    physics: Physics = Physics(),
+    physics: Physics = NOMINAL,
     release_time_s: float | None = None,
     duration_s: float | None = None,
     output_rate_hz: float | None = None,
@@ -539,7 +409,7 @@ def simulate(
     `physics.release_delay_s` later the vehicles separate. The columns are sampled at
     `output_rate_hz` from 0 to `duration_s`, or at the given `times` [s] (t = 0: toss start).
     """
-    d = problem.defaults.simulate
+    d = model.problem.defaults.simulate
     if times is not None:
         t = np.asarray(times, dtype=float)
         duration_s = float(t[-1])
@@ -549,16 +419,16 @@ def simulate(
         duration_s = duration_s or d.duration_s
         rate = output_rate_hz or d.output_rate_hz
         t = np.arange(0.0, duration_s + 0.5 / rate, 1.0 / rate)
-    servo = servo or make_servo(problem)
-    stack = stack or Stack.from_problem(problem, command.start_rad)
-    sep = _toss(problem, command, servo, profile, stack, physics, release_time_s, duration_s)
-    coast = (_coast(problem, sep.ab1, sep.y1, sep.t_sep, duration_s),
-             _coast(problem, sep.ab2, sep.y2, sep.t_sep, duration_s))
-    cols = _columns(problem, t, sep, coast, command)
+    servo = servo or make_servo(model.problem)
+    stack = stack or Stack.nominal(model, command.start_rad)
+    sep = _toss(model, command, servo, profile, stack, physics, release_time_s, duration_s)
+    coast = (_coast(model, sep.ab1, sep.y1, sep.t_sep, duration_s),
+             _coast(model, sep.ab2, sep.y2, sep.t_sep, duration_s))
+    cols = _columns(model, t, sep, coast, command)
     return Hop(
         columns=cols,
         release=sep.release,
-        momentum_error=_momentum_error(problem, cols),
+        momentum_error=momentum_error(model, cols),
         com_drift_m=float(np.max(np.hypot(cols["com_x"] - cols["com_x"][0], cols["com_y"] - cols["com_y"][0]))),
         servo="replay" if profile is not None else servo.name,
     )
@@ -570,11 +440,11 @@ def _sample(phase: _Phase, t: float, y: np.ndarray) -> dict:
     q, v, _, tau = phase.state(t, y)
     pin.forwardKinematics(ch.model, phase.data, q, v)
     pin.updateFramePlacements(ch.model, phase.data)
-    angles = M.link_angles(ch, y[5], q[4:])
+    angles = hm.link_angles(ch, y[5], q[4:])
     out: dict = {}
     for name in ch.links:
         x, yy = phase.data.oMf[ch.frame_ids[name]].translation[:2]
-        out[name] = (x, yy, angles[name], *M.frame_velocity(ch, phase.data, name))
+        out[name] = (x, yy, angles[name], *hm.frame_velocity(ch, phase.data, name))
     if "q4" in ch.joints:
         i = ch.joint_index("q4")
         out["q4"] = (q[i + 1], v[i], tau[i])
@@ -591,7 +461,7 @@ def _sample_segments(segments: list[_Segment], t: np.ndarray) -> dict[str, np.nd
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def _columns(problem: Problem, t: np.ndarray, sep: _Separated, coast: tuple[list[_Segment], ...],
+def _columns(model: HopModel, t: np.ndarray, sep: _Separated, coast: tuple[list[_Segment], ...],
              command: JointCommand) -> dict[str, np.ndarray]:
     """Recording-style columns at times t: the stack before separation, the two vehicles after."""
     before = t[t < sep.t_sep] if sep.t_sep > 0 else t[:0]
@@ -602,9 +472,9 @@ def _columns(problem: Problem, t: np.ndarray, sep: _Separated, coast: tuple[list
     if after.size:
         blocks.append({**_sample_segments(coast[0], after), **_sample_segments(coast[1], after)})
     s = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-    link, q4 = {n: s[n] for n in M.LINKS}, s["q4"]
+    link, q4 = {n: s[n] for n in hm.LINKS}, s["q4"]
     cmd = np.array([command.at(tk) for tk in t]).reshape(-1, 3)
-    mass = {n: getattr(problem.links, n).mass_kg for n in M.LINKS}
+    mass = model.mass
     cols = {
         "t": t,
         "ab1_x": link["L1"][:, 0], "ab1_y": link["L1"][:, 1], "ab1_theta": link["L1"][:, 2],
@@ -614,41 +484,16 @@ def _columns(problem: Problem, t: np.ndarray, sep: _Separated, coast: tuple[list
         "q5": link["L3"][:, 2] - link["L2"][:, 2], "q6": link["L4"][:, 2] - link["L3"][:, 2],
         "gripper_open": (t >= sep.release.time_s).astype(float),
     }
-    for n in M.LINKS:
+    for n in hm.LINKS:
         for k, key in enumerate(("x", "y", "theta", "vx", "vy", "omega")):
             cols[f"{n.lower()}_{key}"] = link[n][:, k]
-    for vehicle, names in M.VEHICLES.items():
-        m = sum(mass[n] for n in names)
+    for vehicle, names in hm.VEHICLES.items():
+        m = model.vehicle_mass(vehicle)
         for k, key in ((0, "com_x"), (1, "com_y"), (3, "vx"), (4, "vy")):
             cols[f"{vehicle.lower()}_{key}"] = sum(mass[n] * link[n][:, k] for n in names) / m
-    total = sum(mass.values())
-    cols["com_x"] = sum(mass[n] * link[n][:, 0] for n in M.LINKS) / total
-    cols["com_y"] = sum(mass[n] * link[n][:, 1] for n in M.LINKS) / total
-    px, py, lz = link_momenta(problem, cols)
+    total = model.total_mass
+    cols["com_x"] = sum(mass[n] * link[n][:, 0] for n in hm.LINKS) / total
+    cols["com_y"] = sum(mass[n] * link[n][:, 1] for n in hm.LINKS) / total
+    px, py, lz = link_momenta(model, cols)
     cols["px"], cols["py"], cols["lz"] = px.sum(axis=0), py.sum(axis=0), lz.sum(axis=0)
     return cols
-
-
-def link_momenta(problem: Problem, cols: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
-    """Each link's linear momentum (x, y) [N s] and angular momentum about the table origin [N m s].
-
-    From the columns' link CoM positions, velocities and spins; each array is (4, N) in L1..L4 order.
-    """
-    px, py, lz = [], [], []
-    for n in M.LINKS:
-        spec = getattr(problem.links, n)
-        k = n.lower()
-        px.append(spec.mass_kg * cols[f"{k}_vx"])
-        py.append(spec.mass_kg * cols[f"{k}_vy"])
-        lz.append(spec.mass_kg * (cols[f"{k}_x"] * cols[f"{k}_vy"] - cols[f"{k}_y"] * cols[f"{k}_vx"])
-                  + spec.inertia_kg_m2 * cols[f"{k}_omega"])
-    return np.array(px), np.array(py), np.array(lz)
-
-
-def _momentum_error(problem: Problem, cols: dict[str, np.ndarray]) -> float:
-    """Largest change of system momentum over the run, relative to the peak link momentum."""
-    px, py, lz = link_momenta(problem, cols)
-    lin = max(np.max(np.hypot(px, py)), 1e-300)
-    ang = max(np.max(np.abs(lz)), 1e-300)
-    dp = np.hypot(cols["px"] - cols["px"][0], cols["py"] - cols["py"][0])
-    return float(max(np.max(dp) / lin, np.max(np.abs(cols["lz"] - cols["lz"][0])) / ang))

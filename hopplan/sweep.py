@@ -27,9 +27,11 @@ import numpy as np
 from hopplan.commands import default_command, make_command
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.output import atomic_path
+from hopplan.model import model_of
 from hopplan.problem import Problem
+from hopplan.results import Release
 from hopplan.servo import make_servo
-from hopplan.simulate import Release, launch
+from hopplan.simulate import launch
 
 CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
 ROW_RTOL = 1e-7  # integrator tolerance per row: launch velocities to about 1e-6 relative, twice as fast
@@ -154,7 +156,7 @@ class RowMaker:
         """(release, commanded release rate [rad/s], binding limit) of one pair."""
         if self.mode == "servo":
             command = default_command(self.problem, point.start_rad, point.release_rad, self.release_rate_rad_s)
-            release = launch(self.problem, command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
+            release = launch(model_of(self.problem), command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
             return release, command.release_rate_rad_s, ""
         from hopplan.plan import fastest_toss  # CasADi: loaded only where max mode runs
 
@@ -162,7 +164,7 @@ class RowMaker:
         # its command exactly (the ideal servo), as the planner's torque check assumes.
         toss = fastest_toss(self.problem, point.start_rad, point.release_rad)
         command = make_command(self.problem, point.start_rad, point.release_rad, toss.release_rate_rad_s)
-        release = launch(self.problem, command, servo=make_servo(self.problem, "ideal"), rtol=ROW_RTOL)
+        release = launch(model_of(self.problem), command, servo=make_servo(self.problem, "ideal"), rtol=ROW_RTOL)
         return release, toss.release_rate_rad_s, toss.binding
 
 

@@ -1,7 +1,7 @@
 """CasADi expressions of a planar chain, built by walking its Pinocchio model.
 
 The `pin` wheel ships no `pinocchio.casadi`, so this module reads the model that
-`hopplan.model.chain` built (joint kinds, parents, joint placements, body
+`HopModel.chain` built (joint kinds, parents, joint placements, body
 inertias, frames) and writes the same kinematics and dynamics as CasADi SX
 expressions. Nothing here knows a length or a mass: the model is the geometry.
 
@@ -19,7 +19,7 @@ at zero momentum and only q4 moving, everything is a function of (q4, q4dot).
 
 from __future__ import annotations
 
-import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from hopplan import model as chains
+from hopplan.model import HopModel
 from hopplan.problem import Problem
 
 Pose = tuple[ca.SX, ca.SX, ca.SX]  # (x, y, angle) in the table frame
@@ -150,7 +151,7 @@ def build(ch: chains.Chain) -> ChainSymbolic:
 
 @dataclass(frozen=True, eq=False)
 class TossMaps:
-    """The toss at zero momentum as functions of q4 alone (PHYSICS.md), as CasADi SX functions.
+    """The toss at zero momentum as functions of q4 alone (docs/physics.md), as CasADi SX functions.
 
       root_rate(q4, q4dot) -> root velocity (vx, vy, w) of L1 in its own frame [m/s, rad/s]
       forward(q4, q4dot, tau) -> q4ddot [rad/s^2]      (servo torque tau [N m] on q4)
@@ -168,10 +169,17 @@ class TossMaps:
     launch: ca.Function
 
 
-def toss_maps(problem: Problem) -> TossMaps:
-    """Build (once per problem; see `cached_toss_maps`) the zero-momentum toss functions."""
-    toss = build(chains.chain(problem, chains.LINKS, ("q4",)))
-    ab1 = build(chains.chain(problem, chains.VEHICLES["AB1"], ("q4",)))
+def symbolic(model: HopModel, links: Sequence[str] = chains.LINKS, free: Sequence[str] = ("q4",),
+             locked_at: dict[str, float] | None = None) -> ChainSymbolic:
+    """`build` of `model.chain(links, free, locked_at)`, built once and kept on the model."""
+    ch = model.chain(links, free, locked_at)
+    return model.cached(("symbolic", ch), lambda: build(ch))
+
+
+def toss_maps(model: HopModel) -> TossMaps:
+    """Build the zero-momentum toss functions (`model.toss_maps` builds them once and keeps them)."""
+    toss = symbolic(model, chains.LINKS, ("q4",))
+    ab1 = symbolic(model, chains.VEHICLES["AB1"], ("q4",))
     q4, q4d, q4dd, tau, th1 = (ca.SX.sym(n) for n in ("q4", "q4dot", "q4ddot", "tau", "theta1"))
 
     # Zero momentum: the centroidal map's root columns fix the root velocity, A_b v_b = -A_j q4dot.
@@ -207,11 +215,6 @@ def toss_maps(problem: Problem) -> TossMaps:
     )
 
 
-@functools.lru_cache(maxsize=8)
-def _cached(problem_json: str) -> TossMaps:
-    return toss_maps(Problem.model_validate_json(problem_json))
-
-
 def cached_toss_maps(problem: Problem) -> TossMaps:
-    """`toss_maps(problem)`, built once per distinct problem content and reused."""
-    return _cached(problem.model_dump_json())
+    """`model_of(problem).toss_maps`: for callers that still hold a problem rather than a model."""
+    return chains.model_of(problem).toss_maps

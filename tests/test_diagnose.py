@@ -10,29 +10,16 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from hopplan import fastsim, flexsim
 from hopplan.cli import build_app
-from hopplan.commands import default_command
 from hopplan.diagnose import Diagnosis, diagnose
 from hopplan.diagnose.effects import parse
 from hopplan.diagnose.study import run_one
 from hopplan.diagnose.synth import REST_S, synthesize
-from hopplan.io.recording import read_recording, write_recording
+from hopplan.io.recording import POSE_COLUMNS, read_recording, write_recording
 from hopplan.problem import Problem, load_problem
-from hopplan.servo import make_servo
-from hopplan.simulate import Physics, Stack, simulate
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
 runner = CliRunner()
-
-
-class _CommandProfile:
-    def __init__(self, command) -> None:
-        self.command = command
-
-    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
-        return a[:, 0], a[:, 1]
 
 
 def _recording(path: Path, specs: tuple[str, ...], seed: int, duration_s: float, *, drop: str | None = None,
@@ -53,20 +40,6 @@ def _diagnosed(tmp_path: Path, *specs: str, seed: int, duration_s: float, **kw: 
     """The diagnosis of such a recording (against PROBLEM)."""
     rec = _recording(tmp_path / "rec.csv", specs, seed, duration_s, **kw)
     return diagnose(read_recording(rec), load_problem(PROBLEM))
-
-
-def test_fast_predictor_matches_the_simulator() -> None:
-    p = load_problem(PROBLEM)
-    cmd = default_command(p)
-    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
-    phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
-                   release_delay_s=0.05)
-    t = np.arange(0.0, 5.0, 0.01)
-    ref = simulate(p, cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
-                   release_time_s=cmd.release_time_s, times=t).columns
-    fast = fastsim.predict(p, stack, _CommandProfile(cmd), t, cmd.release_time_s, phys)
-    for c in fastsim.POSE_COLUMNS:
-        assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
 
 
 CASES = [("table_tilt", 11), ("drag", 12), ("release_impulse", 13), ("release_delay", 14),
@@ -130,7 +103,7 @@ def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
     d = json.loads(js.read_text())
     assert d["effects"] == []
     assert "Nothing significant" in d["verdict"]
-    assert set(d["rms_before"]) >= set(fastsim.POSE_COLUMNS)
+    assert set(d["rms_before"]) >= set(POSE_COLUMNS)
     assert (out / "trajectories.png").stat().st_size > 0 and (out / "residuals.png").stat().st_size > 0
     assert "verdict:" in r.output
 
@@ -193,22 +166,6 @@ def test_bad_recording_exit_2(tmp_path: Path, header: str, rows: list[str], word
     for w in words:
         assert w in r.output
     assert not js.exists()
-
-
-def test_compliant_predictor_matches_the_simulator() -> None:
-    p = load_problem(PROBLEM)
-    cmd = default_command(p)
-    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
-    phys = Physics(accel_m_s2=(0.002, -0.001), release_impulse_n_s=(0.01, -0.02), q6_spring=(8.0, 0.1))
-    t = np.arange(0.0, 5.0, 0.01)
-    ref = simulate(p, cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
-                   release_time_s=cmd.release_time_s, times=t).columns
-    assert np.ptp(ref["q6"]) > 0.05  # it rings
-    profile = _CommandProfile(cmd)
-    profile.at = cmd.at
-    fast = flexsim.predict(p, stack, profile, t, cmd.release_time_s, phys, geometry=fastsim.Geometry.from_problem(p))
-    for c in fastsim.POSE_COLUMNS:
-        assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
 
 
 def test_blind_recovery_of_a_compliant_grasp() -> None:

@@ -24,7 +24,7 @@ def exported(request, tmp_path_factory) -> tuple[chains.Chain, pin.Model, Path]:
     assert str(path) in result.output
     problem = load_problem(request.param)
     loaded = pin.buildModelFromUrdf(str(path), pin.JointModelPlanar())
-    return chains.chain(problem, chains.LINKS, free=chains.JOINTS), loaded, path
+    return chains.HopModel(problem).chain(chains.LINKS, free=chains.JOINTS), loaded, path
 
 
 def test_same_structure_masses_inertias_placements(exported) -> None:

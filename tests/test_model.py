@@ -15,7 +15,7 @@ LINK_COMS = {"L1": (0, 0), "L2": (0.2765, 0.0575), "L3": (0.2765, 0.2225), "L4":
 
 @pytest.fixture(scope="module")
 def full(nps):
-    return M.chain(nps, M.LINKS, free=("q4", "q5", "q6"))
+    return M.HopModel(nps).chain(M.LINKS, free=("q4", "q5", "q6"))
 
 
 def check_q(q4=math.pi / 2):
@@ -31,7 +31,7 @@ def test_link_coms_match_check_values(full):
 def test_joints_match_check_values(nps, full):
     data = full.data()
     M.link_poses(full, data, check_q())
-    arms = M.anchors(nps)
+    arms = M.HopModel(nps).anchors
     np.testing.assert_allclose(M.point(full, data, "L1", arms["L1"][1]), (0.2765, -0.025), atol=1e-12)
     np.testing.assert_allclose(M.point(full, data, "L2", arms["L2"][1]), (0.2765, 0.14), atol=1e-12)
     np.testing.assert_allclose(M.point(full, data, "L3", arms["L3"][1]), (0.2765, 0.305), atol=1e-12)
@@ -44,14 +44,14 @@ def test_system_com_matches_check_value(full):
 
 
 def test_locked_joints_are_removed_not_sprung(nps):
-    toss = M.chain(nps)
+    toss = M.HopModel(nps).chain()
     assert toss.model.nv == 4 and toss.joints == ("q4",)
     assert set(toss.locked) == {"q5", "q6"}
-    assert M.chain(nps, M.VEHICLES["AB2"], free=()).model.nv == 3
+    assert M.HopModel(nps).chain(M.VEHICLES["AB2"], free=()).model.nv == 3
 
 
 def test_reduced_toss_chain_has_same_geometry_and_mass(nps, full):
-    toss = M.chain(nps)
+    toss = M.HopModel(nps).chain()
     a = M.link_poses(toss, toss.data(), M.configuration(0.1, -0.2, 0.3, [0.7]))
     b = M.link_poses(full, full.data(), M.configuration(0.1, -0.2, 0.3, [0.7, 0.0, 0.0]))
     for name in M.LINKS:

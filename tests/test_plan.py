@@ -23,6 +23,7 @@ from hopplan.limits import (
     rate_within,
     torque_limits,
 )
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
@@ -58,7 +59,7 @@ def test_verified_launch_meets_the_tolerance(planned):
     problem, result, start = planned
     d = problem.defaults.plan
     # Fly the accepted command again, independently of the planner's own check.
-    rel = launch(problem, result.command, servo=make_servo(problem),
+    rel = launch(HopModel(problem), result.command, servo=make_servo(problem),
                  release_time_s=result.command.release_time_s)
     v = np.array(rel.ab1.velocity_m_s)
     speed_err = (np.hypot(*v) - result.target.speed_m_s) / result.target.speed_m_s
@@ -102,7 +103,7 @@ def test_commands_file_stays_within_the_command_limits(planned, tmp_path):
 def test_simulated_torque_inside_the_torque_speed_curve(planned):
     problem, result, _ = planned
     cmd = result.command
-    hop = simulate(problem, cmd, servo=make_servo(problem), release_time_s=cmd.release_time_s,
+    hop = simulate(HopModel(problem), cmd, servo=make_servo(problem), release_time_s=cmd.release_time_s,
                    duration_s=cmd.end_time_s + 0.2, output_rate_hz=200.0)
     lo, hi = np.array([torque_limits(problem.servo, w) for w in hop.columns["q4dot"]]).T
     tau = hop.columns["tau4"]

@@ -15,6 +15,7 @@ from hopplan.cli import build_app
 from hopplan.cli._sweeping import degrees_list, degrees_range
 from hopplan.commands import make_command
 from hopplan.errors import InputError
+from hopplan.model import HopModel
 from hopplan.plan import fastest_toss
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
@@ -57,7 +58,7 @@ def test_servo_row_is_the_launch_of_the_problems_nominal_command(nps):
     row = sw.RowMaker(nps, "servo")(point)
     rate = rad(nps.defaults.simulate.release_rate_deg_s)
     command = make_command(nps, point.start_rad, point.release_rad, rate)
-    release = launch(nps, command, servo=make_servo(nps), rtol=sw.ROW_RTOL)
+    release = launch(HopModel(nps), command, servo=make_servo(nps), rtol=sw.ROW_RTOL)
     c = row.columns()
     assert c["status"] == "ok"
     assert c["start_angle_deg"] == pytest.approx(90.0) and c["release_angle_deg"] == pytest.approx(45.0)

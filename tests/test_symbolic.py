@@ -42,7 +42,7 @@ def _states(nv: int, n: int = 5, seed: int = 7):
 
 @pytest.mark.parametrize(("links", "free"), CHAINS, ids=["toss", "toss+q6", "AB1", "AB2"])
 def test_dynamics_equal_pinocchio(problem, links, free):
-    ch = chains.chain(problem, links, free)
+    ch = chains.HopModel(problem).chain(links, free)
     sym = symbolic.build(ch)
     data = ch.data()
     for q, v, tau in _states(ch.model.nv):
@@ -62,7 +62,7 @@ def test_dynamics_equal_pinocchio(problem, links, free):
 
 
 def test_frames_equal_pinocchio(problem):
-    ch = chains.chain(problem, chains.LINKS, ("q4",))
+    ch = chains.HopModel(problem).chain(chains.LINKS, ("q4",))
     sym, data = symbolic.build(ch), ch.data()
     for q, v, _ in _states(ch.model.nv, n=3):
         qp = symbolic.pinocchio_configuration(q)
@@ -80,7 +80,7 @@ def test_frames_equal_pinocchio(problem):
 
 def test_toss_maps_zero_momentum_and_dynamics(problem):
     """Root rate keeps the momentum at zero; forward and inverse agree with Pinocchio's ABA."""
-    maps = symbolic.toss_maps(problem)
+    maps = symbolic.toss_maps(chains.HopModel(problem))
     ch = maps.toss.chain
     data = ch.data()
     rng = np.random.default_rng(3)
@@ -98,11 +98,11 @@ def test_toss_maps_zero_momentum_and_dynamics(problem):
 
 def test_launch_map_matches_the_simulator(problem):
     """PHYSICS.md: the launch is the configuration map at q4 times the rate (ideal servo)."""
-    maps = symbolic.toss_maps(problem)
+    maps = symbolic.toss_maps(chains.HopModel(problem))
     d = problem.defaults.simulate
     start, release = math.radians(d.start_angle_deg), math.radians(d.release_angle_deg)
     cmd = make_command(problem, start, release, math.radians(d.release_rate_deg_s))
-    rel = launch(problem, cmd, servo=make_servo(problem, "ideal"))
+    rel = launch(chains.HopModel(problem), cmd, servo=make_servo(problem, "ideal"))
     # AB1's body turn at zero momentum is path independent: theta1 = theta0 + int spin(q4) dq4.
     turn = quad(lambda q: float(maps.root_rate(q, 1.0)[2]), start, rel.angle_rad, epsabs=1e-13)[0]
     theta1 = math.radians(problem.initial_pose.theta_deg) + turn

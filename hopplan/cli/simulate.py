@@ -27,6 +27,7 @@ def command(
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
     from hopplan.commands import default_command
     from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
+    from hopplan.model import HopModel
     from hopplan.problem import load_problem
     from hopplan.servo import make_servo
     from hopplan.simulate import simulate
@@ -34,7 +35,7 @@ def command(
     folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
     prob = load_problem(problem)
     cmd = default_command(prob, deg_opt(start_angle), deg_opt(release_angle), deg_opt(release_rate))
-    hop = simulate(prob, cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
+    hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
     written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
     _print(hop.summary(), written)
 

@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hopplan.errors import InputError
+from hopplan.model import BODY_LINK as BODY
 from hopplan.problem import Problem
-from hopplan.simulate import Physics
+from hopplan.scenario import Physics
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,6 @@ class Effect:
 
     def apply(self, scenario: Scenario, values: dict[str, float]) -> Scenario:
         return self.change(scenario, values)
-
-
-BODY = {"AB1": "L1", "AB2": "L4"}
 
 
 def _physics(scenario: Scenario, **fields: object) -> Scenario:

@@ -3,14 +3,14 @@
 Pipeline (issue 5):
 1. prepare: the toss start, the rest segment's stack configuration and noise level,
    the release time, and the joint motion to replay (the measured q4, else q4_cmd).
-2. predict with the nominal model (fastsim, the joint replayed) and locate the
+2. predict with the nominal model (hopplan.predict, the joint replayed) and locate the
    mismatch per channel and phase (rest, toss, coast), with its shape.
 3. fit every candidate effect of effects.LIBRARY by least squares on the simulated
    trajectories, compare by BIC (chi-square with the measured noise + k ln N), then a
    forward search for a second effect. An effect is named only when it improves the
    fit clearly: BIC lower by SIGNIFICANT_DBIC and by SIGNIFICANT_FRACTION of the
    nominal misfit, so that a real engine's small imperfections are not named.
-   coupling_compliance (flexsim: a ringing ODE, ~15 ms per evaluation, a few hundred of them) is
+   coupling_compliance (a ringing ODE, ~15 ms per evaluation, a few hundred of them) is
    fitted only where AB2's heading is still out of its band after the forward search of the
    others, started from a scan over the stiffness on the toss's first second, a window that then
    doubles.
@@ -40,16 +40,18 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import OptimizeResult, least_squares
 
-from hopplan import fastsim, flexsim
+from hopplan import predict as predictor
 from hopplan.commands import make_command
 from hopplan.diagnose.effects import LIBRARY, Effect, Scenario, SlowdownProfile, scenario_of
 from hopplan.diagnose.replay import Replay, tracking_basis
 from hopplan.errors import HopplanError, InputError
-from hopplan.io.recording import Recording
+from hopplan.io.recording import POSE_COLUMNS, Recording
+from hopplan.model import LINKS, HopModel, model_of
 from hopplan.problem import Problem
-from hopplan.simulate import Stack, simulate
+from hopplan.scenario import Stack
+from hopplan.simulate import simulate
 
-CHANNELS = fastsim.POSE_COLUMNS
+CHANNELS = POSE_COLUMNS
 JOINT = "q4"
 SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and by
 SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
@@ -88,7 +90,7 @@ class Prepared:
     release_angle_rad: float
     rate_prior_rad_s: float
     notes: tuple[str, ...] = ()
-    geometries: dict = field(default_factory=dict, repr=False)  # masses -> fastsim.Geometry
+    models: dict = field(default_factory=dict, repr=False)  # masses -> HopModel (each with its caches)
     scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
 
     @functools.cached_property
@@ -258,7 +260,7 @@ def _servo_joint(problem: Problem, rec: Recording, command: Replay, stack: Stack
         notes.append("q4 replayed from q4_cmd as if tracked exactly: the remade command differs from it")
         return command
     times = np.concatenate([[0.0], t[after] - t0])
-    hop = simulate(problem, cmd, stack=stack, release_time_s=t_rel - t0, times=times)
+    hop = simulate(model_of(problem), cmd, stack=stack, release_time_s=t_rel - t0, times=times)
     notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model")
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
@@ -287,16 +289,16 @@ def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: floa
 
 def _stack(problem: Problem, m: dict[str, float], q4: float, sigma: dict[str, float]) -> Stack:
     """Stack at the toss start: AB1's pose from the rest fit; q5, q6 from where AB2 sits relative to AB1."""
-    geom = fastsim.Geometry.from_problem(problem)
+    model = model_of(problem)
     th1 = m["ab1_theta"]
 
     def res(x: np.ndarray) -> np.ndarray:
-        pos, phi, _ = geom.links(np.array([q4]), x[0], x[1])
+        sh = predictor.shape(model, LINKS, np.array([q4]), x[0], x[1], cached=False)
         c, s = math.cos(th1), math.sin(th1)
-        p = pos["L4"][0]
+        p = sh.rel["L4"][0] - sh.rel["L1"][0]
         px, py = m["ab1_x"] + c * p[0] - s * p[1], m["ab1_y"] + s * p[0] + c * p[1]
         return np.array([(px - m["ab2_x"]) / sigma["ab2_x"], (py - m["ab2_y"]) / sigma["ab2_y"],
-                         (th1 + phi["L4"][0] - m["ab2_theta"]) / sigma["ab2_theta"]])
+                         (th1 + q4 + x[0] + x[1] - m["ab2_theta"]) / sigma["ab2_theta"]])
 
     x0 = np.array([problem.joints.q5.initial, problem.joints.q6.initial])
     sol = least_squares(res, x0)
@@ -365,30 +367,24 @@ def predict(prep: Prepared, scenario: Scenario, nuisance: Nuisance = Nuisance(),
             t: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Pose channels (and q4 where measured) at recording times t under a scenario."""
     t = prep.t if t is None else t
-    problem = scenario.problem(prep.problem)
     origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
     slowdown = _slowdown(prep, scenario) if scenario.slowdown is not None else None
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    geometry = _geometry(prep, problem, scenario.masses_kg)
-    if scenario.physics.q6_spring is not None:
-        out = flexsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin, scenario.physics,
-                              geometry=geometry, rate_offset_rad_s=nuisance.rate_rad_s,
-                              ringing_offset=nuisance.ringing)
-    else:
-        out = fastsim.predict(problem, prep.stack, profile, t - origin, prep.release_time_s - origin,
-                              scenario.physics, rate_offset_rad_s=nuisance.rate_rad_s, geometry=geometry)
+    out = predictor.predict(_model(prep, scenario), prep.stack, profile, t - origin, prep.release_time_s - origin,
+                            scenario.physics, rate_offset_rad_s=nuisance.rate_rad_s, ringing_offset=nuisance.ringing)
     if prep.has_joint_channel:
         out[JOINT] = _joint_prediction(prep, slowdown, t)
     return out
 
 
-def _geometry(prep: Prepared, problem: Problem, masses: tuple) -> fastsim.Geometry:
-    """One Geometry (and so one shape cache) per set of masses."""
-    if masses not in prep.geometries:
-        prep.geometries[masses] = fastsim.Geometry.from_problem(problem)
-    return prep.geometries[masses]
+def _model(prep: Prepared, scenario: Scenario) -> HopModel:
+    """One model (and so one set of caches) per set of masses."""
+    masses = scenario.masses_kg
+    if masses not in prep.models:
+        prep.models[masses] = HopModel(scenario.problem(prep.problem))
+    return prep.models[masses]
 
 
 def _slowdown(prep: Prepared, scenario: Scenario) -> SlowdownProfile:
@@ -731,23 +727,23 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
 
 def vehicle_coms(prep: Prepared, poses: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Each vehicle's CoM (N, 2) from body poses, the replayed q4 and the rest's q5, q6."""
-    geom = _geometry(prep, prep.problem, ())
+    model = _model(prep, Scenario())
     q4 = prep.joint.values(prep.t)[0]
     q5, q6 = prep.stack.q5_rad, prep.stack.q6_rad
-    s1 = fastsim.shape(geom, ("L1", "L2"), q4, q5, q6)
-    s2 = fastsim.shape(geom, ("L3", "L4"), q4, q5, q6)
+    s1 = predictor.shape(model, ("L1", "L2"), q4, q5, q6)
+    s2 = predictor.shape(model, ("L3", "L4"), q4, q5, q6)
     p1 = np.column_stack([poses["ab1_x"], poses["ab1_y"]])
     p4 = np.column_stack([poses["ab2_x"], poses["ab2_y"]])
-    c1 = p1 - fastsim._rot(poses["ab1_theta"], s1.rel["L1"])
-    c2 = p4 - fastsim._rot(poses["ab2_theta"] - (q4 + q5 + q6), s2.rel["L4"])
+    c1 = p1 - predictor.rotate(poses["ab1_theta"], s1.rel["L1"])
+    c2 = p4 - predictor.rotate(poses["ab2_theta"] - (q4 + q5 + q6), s2.rel["L4"])
     return c1, c2
 
 
 def _shapes(prep: Prepared, pred: dict[str, np.ndarray]) -> tuple[str, ...]:
     """What the residual's form says (system CoM drift, velocity step, joint lag)."""
     t, out = prep.t, []
-    g = fastsim.Geometry.from_problem(prep.problem)
-    m1, m2 = g.mass["L1"] + g.mass["L2"], g.mass["L3"] + g.mass["L4"]
+    model = _model(prep, Scenario())
+    m1, m2 = model.vehicle_mass("AB1"), model.vehicle_mass("AB2")
     (o1, o2), (e1, e2) = vehicle_coms(prep, prep.observed), vehicle_coms(prep, pred)
     r1, r2 = o1 - e1, o2 - e2
     coast = t > prep.release_time_s

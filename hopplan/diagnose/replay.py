@@ -55,7 +55,7 @@ class Replay:
     t_first: float
     t_last: float
     shift_s: float = 0.0
-    cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # fastsim memoises values here
+    cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # hopplan.predict memoises values here
 
     @classmethod
     def from_samples(cls, t: np.ndarray, q: np.ndarray, *, shift_s: float = 0.0,

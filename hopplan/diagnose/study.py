@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.diagnose.effects import IMPERFECTIONS, LIBRARY, NAMES, Effect
+from hopplan.model import BODY_LINK
 from hopplan.problem import Problem, load_problem
 
 PROBLEM = Path(__file__).resolve().parents[2] / "problems" / "nps_fss_s3.toml"
@@ -38,7 +39,7 @@ def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Ef
     if name == "mass_error":
         vehicle = str(rng.choice(["AB1", "AB2"]))
         e = next(x for x in LIBRARY if x.vehicle == vehicle).bounded(problem)
-        m = getattr(problem.links, "L1" if vehicle == "AB1" else "L4").mass_kg
+        m = getattr(problem.links, BODY_LINK[vehicle]).mass_kg
         return [(e, {"mass_kg": m * (1.0 + _signed(rng, 0.1, 0.3))})]
     e = next(x for x in LIBRARY if x.name == name)
     values = {

@@ -18,6 +18,7 @@ import numpy as np
 from hopplan.commands import default_command
 from hopplan.diagnose.effects import Effect, SlowdownProfile, scenario_of
 from hopplan.errors import InputError
+from hopplan.model import model_of
 from hopplan.problem import Problem
 from hopplan.simulate import simulate
 
@@ -78,7 +79,7 @@ def synthesize(
     # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.
     t_joint = t_toss - scenario.joint_delay_s
     times = np.unique(np.clip(np.concatenate([t_toss, t_joint]), 0.0, duration_s))
-    hop = simulate(flown, command, profile=profile, physics=scenario.physics, release_time_s=t_rel,
+    hop = simulate(model_of(flown), command, profile=profile, physics=scenario.physics, release_time_s=t_rel,
                    times=times)
     c = hop.columns
 

@@ -19,12 +19,12 @@ import numpy as np
 from hopplan.errors import InputError
 from hopplan.figures import hop
 from hopplan.io.output import atomic_path
+from hopplan.io.recording import POSE_COLUMNS
 from hopplan.problem import Problem
 
 FPS = 12
 MAX_FRAMES = 60  # 5 s of animation at FPS
 DPI = 80
-POSE_COLUMNS = ("ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")
 
 
 def frame_times(t0_s: float, t1_s: float, release_time_s: float | None,

@@ -41,8 +41,9 @@ def save(fig, path: Path) -> None:
 @functools.cache
 def _vehicle_chains(problem: Problem) -> tuple[tuple[M.Chain, pin.Data], tuple[M.Chain, pin.Data]]:
     """AB1 (L1-L2 on q4) and AB2 (L3-L4 on q6) as chains, with their data; built once per problem."""
-    ab1 = M.chain(problem, M.VEHICLES["AB1"], ("q4",))
-    ab2 = M.chain(problem, M.VEHICLES["AB2"], ("q6",))
+    model = M.model_of(problem)
+    ab1 = model.chain(M.VEHICLES["AB1"], ("q4",))
+    ab2 = model.chain(M.VEHICLES["AB2"], ("q6",))
     return (ab1, ab1.data()), (ab2, ab2.data())
 
 
@@ -67,7 +68,7 @@ def draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) -> 
     from matplotlib.patches import Rectangle
     from matplotlib.transforms import Affine2D
 
-    arms = M.anchors(problem)
+    arms = M.model_of(problem).anchors
     for name, (x, y, th) in poses.items():
         spec = getattr(problem.links, name)
         if name in M.BODY_LINK.values():  # the mounting bracket from the body to its joint
@@ -113,12 +114,12 @@ def ghost_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, tit
 
 def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
     """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
-    from hopplan.simulate import link_momenta
+    from hopplan.results import link_momenta
 
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     t = cols["t"]
-    px, py, lz = link_momenta(problem, cols)
+    px, py, lz = link_momenta(M.model_of(problem), cols)
     for vehicle, links in M.VEHICLES.items():
         idx = [M.LINKS.index(n) for n in links]
         c = COLORS[M.BODY_LINK[vehicle]]

@@ -10,7 +10,7 @@ from hopplan.figures.hop import ghost_plot, joint_plot, momentum_plot
 from hopplan.io.output import write_json
 from hopplan.io.recording import write_recording
 from hopplan.problem import Problem
-from hopplan.simulate import Hop
+from hopplan.results import Hop
 
 HOP_FILES = ("trajectory.csv", "summary.json", "ghost.png", "momentum.png", "joint.png")
 HOP_ANIMATION = "hop.gif"  # with animate=True

@@ -19,7 +19,8 @@ from hopplan.errors import InputError
 from hopplan.io.output import atomic_path
 
 FORMAT_VERSION = "1"
-REQUIRED_COLUMNS = ("t", "ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")
+POSE_COLUMNS = ("ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")  # each vehicle body's pose
+REQUIRED_COLUMNS = ("t", *POSE_COLUMNS)
 OPTIONAL_COLUMNS = ("q4", "q4_cmd")
 ANGLE_COLUMNS = ("ab1_theta", "ab2_theta", "q4", "q4_cmd")
 REQUIRED_META = ("hopplan-recording", "problem", "start_angle_deg", "release_angle_deg")

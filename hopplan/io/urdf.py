@@ -70,7 +70,7 @@ def _limits(problem: Problem, joint: str) -> dict[str, str]:
 
 def to_urdf(problem: Problem) -> str:
     """URDF text of the whole stack (L1..L4 joined by q4, q5, q6), from hopplan's Pinocchio model."""
-    ch = chains.chain(problem, chains.LINKS, free=chains.JOINTS)
+    ch = chains.model_of(problem).chain(chains.LINKS, free=chains.JOINTS)
     model = ch.model
     robot = ET.Element("robot", name=problem.name)
     robot.append(ET.Comment(f" written by hopplan from {problem.label}; {ROOT_NOTE} "))

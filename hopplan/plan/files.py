@@ -16,8 +16,10 @@ from hopplan.commands import write_commands_csv
 from hopplan.io.hopfiles import HOP_FILES, write_hop
 from hopplan.io.output import write_json
 from hopplan.limits import torque_use
+from hopplan.model import model_of
 from hopplan.plan.planner import Plan
-from hopplan.simulate import Hop, simulate
+from hopplan.results import Hop
+from hopplan.simulate import simulate
 
 PLAN_FILES = ("commands.csv", *HOP_FILES, "plan.json")  # and HOP_ANIMATION with animate=True
 
@@ -77,7 +79,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     plan.json, last.
     """
     prob, cmd, sol = p.problem, p.command, p.solution
-    hop = simulate(prob, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
+    hop = simulate(model_of(prob), cmd, servo=p.servo, release_time_s=cmd.release_time_s,
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / PLAN_FILES[0]]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)

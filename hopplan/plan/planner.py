@@ -35,11 +35,13 @@ from hopplan.limits import (
     rate_within,
     torque_use,
 )
+from hopplan.model import model_of
 from hopplan.plan import release_map as rmap
 from hopplan.plan.collocation import W_SPIN, CollocationError, Guess, Solution, toss_problem
 from hopplan.problem import Problem
+from hopplan.results import Launch, Release
 from hopplan.servo import ServoModel, make_servo
-from hopplan.simulate import Launch, Release, launch
+from hopplan.simulate import launch
 from hopplan.symbolic import cached_toss_maps
 
 TORQUE_SAMPLES = 200  # points along a toss where the torque-speed curve is checked
@@ -421,7 +423,7 @@ def plan(
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        rel = launch(problem, cmd, servo=servo, release_time_s=cmd.release_time_s)
+        rel = launch(model_of(problem), cmd, servo=servo, release_time_s=cmd.release_time_s)
         timings["verify"] += time.perf_counter() - t0
         v_sim = np.array(rel.ab1.velocity_m_s)
         speed_err, dir_err = misses(target, v_sim)

@@ -1,0 +1,95 @@
+"""What a run adds to the nominal model: the physics beyond it, the stack's start, the joint's motion.
+
+`Physics` holds every effect the simulators know beyond the nominal model (docs/physics.md); its
+defaults are the nominal model. A new physical effect is one field here, read in exactly two
+places, one per simulator:
+
+- `hopplan.simulate` (the reference): `_Phase.ambient` (a force on a chain's CoM), `_Phase.torque`
+  (a torque on a joint) or `_handoff` (what happens at separation);
+- `hopplan.predict` (the fast predictor): `_ambient` (a force on each CoM, with its closed form
+  `translate`), or `_separate` (at separation); a field it cannot model goes into `_refuse`, so
+  that it fails with a clear error instead of being silently ignored.
+
+The diagnosis's effect library (hopplan.diagnose.effects) then adds one `Effect` that sets the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from hopplan.model import HopModel
+
+
+@dataclass(frozen=True)
+class Physics:
+    """What the simulation adds to the nominal model; the defaults are the nominal model."""
+
+    accel_m_s2: tuple[float, float] = (0.0, 0.0)  # uniform in-plane acceleration on every body
+    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (on the stack's CoM in the toss)
+    release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
+    release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
+    q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
+    grasp_spring: tuple[float, float] | None = None  # q5 in the toss, the same way: a grasp not quite rigid
+
+    def spring(self, joint: str) -> tuple[float, float] | None:
+        """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""
+        return {"q5": self.grasp_spring, "q6": self.q6_spring}[joint]
+
+    def ambient(self, velocity: np.ndarray) -> np.ndarray:
+        """Acceleration [m/s^2] of a CoM moving at `velocity` [m/s] (..., 2): the field and the drag."""
+        return np.asarray(self.accel_m_s2) - self.drag_per_s * np.asarray(velocity)
+
+
+NOMINAL = Physics()  # nothing beyond the nominal model
+
+
+@dataclass(frozen=True)
+class Stack:
+    """The stack at rest before the toss: AB1 body pose and the three joint angles [m, rad]."""
+
+    x_m: float
+    y_m: float
+    theta_rad: float
+    q4_rad: float
+    q5_rad: float
+    q6_rad: float
+
+    @classmethod
+    def nominal(cls, model: HopModel, start_rad: float) -> Stack:
+        """The problem file's initial pose and passive joint angles, q4 at `start_rad`."""
+        p, joints = model.problem.initial_pose, model.problem.joints
+        return cls(p.x_m, p.y_m, math.radians(p.theta_deg), start_rad, joints.q5.initial, joints.q6.initial)
+
+
+class Profile(Protocol):
+    """A prescribed joint motion: angle [rad], rate [rad/s], acceleration [rad/s^2] at t [s]."""
+
+    def at(self, t: float) -> tuple[float, float, float]: ...
+
+
+class VectorProfile(Protocol):
+    """A joint motion that can be evaluated on arrays of times: (q [rad], qd [rad/s])."""
+
+    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def translate(x0: np.ndarray, v0: np.ndarray, tau: np.ndarray, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+    """CoM position and velocity tau [s] (N,) after (x0, v0) under `Physics.ambient` (closed form).
+
+    x'' = a - c x' with a the uniform field and c the drag; written with expm1 and a series for
+    a small c tau so that c -> 0 joins the drag-free parabola smoothly (one formula for both
+    simulators)."""
+    tau = np.asarray(tau, dtype=float)[:, None]
+    a, k = np.asarray(physics.accel_m_s2, dtype=float), physics.drag_per_s
+    if k * max(float(np.max(tau, initial=0.0)), 1e-12) < 1e-6:
+        e1 = tau - k * tau**2 / 2  # (1 - exp(-k tau)) / k
+        e2 = tau**2 / 2 - k * tau**3 / 6  # (tau - e1) / k
+    else:
+        e1 = -np.expm1(-k * tau) / k
+        e2 = (tau - e1) / k
+    return x0 + v0 * e1 + a * e2, v0 * np.exp(-k * tau) + a * e1
