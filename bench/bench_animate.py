@@ -48,15 +48,16 @@ def motive_export(path: Path, cols: dict[str, np.ndarray]) -> None:
 def main() -> None:
     problem = load_problem(ROOT / "problems/nps_fss_s3.toml")
     cmd = default_command(problem)
-    hop = simulate(HopModel(problem), cmd)
+    model = HopModel(problem)
+    hop = simulate(model, cmd)
     cols, release = hop.columns, hop.release.time_s
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        animate_hop(problem, cols, out / "warm.gif", title="warm-up", release_time_s=release)  # imports
+        animate_hop(model, cols, out / "warm.gif", title="warm-up", release_time_s=release)  # imports
         t0 = time.perf_counter()
-        gif = animate_hop(problem, cols, out / "hop.gif", title="bench", release_time_s=release)
+        gif = animate_hop(model, cols, out / "hop.gif", title="bench", release_time_s=release)
         t1 = time.perf_counter()
-        animate_compare(problem, cols, cols, out / "cmp.gif", title="bench", release_time_s=release)
+        animate_compare(model, cols, cols, out / "cmp.gif", title="bench", release_time_s=release)
         t2 = time.perf_counter()
         print(f"animate_hop, {len(cols['t'])} samples: {t1 - t0:.2f} s, GIF {gif.stat().st_size / 1e3:.0f} kB")
         print(f"animate_compare, two panels: {t2 - t1:.2f} s")

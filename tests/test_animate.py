@@ -16,6 +16,7 @@ from hopplan.errors import InputError
 from hopplan.figures import animate
 from hopplan.figures.hop import COLORS
 from hopplan.io.recording import read_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,15 +74,15 @@ def test_frames_slow_the_toss_and_hit_the_release() -> None:
 
 
 def test_compare_is_side_by_side_and_copes_with_dropped_samples(simulated, tmp_path) -> None:
-    problem = load_problem(PROBLEM)
+    model = HopModel(load_problem(PROBLEM))
     rec = read_recording(simulated / "trajectory.csv")
     recorded = {k: v.copy() for k, v in rec.columns.items() if k in ("t", "ab1_x", "ab1_y", "ab1_theta", "ab2_x",
                                                                      "ab2_y", "ab2_theta", "q4")}
     recorded["ab2_x"][5:40] = np.nan  # an occlusion
     recorded["q4"][:] = np.nan  # no joint telemetry at all: bodies only
-    single = animate.animate_hop(problem, rec.columns, tmp_path / "one.gif", title="one",
+    single = animate.animate_hop(model, rec.columns, tmp_path / "one.gif", title="one",
                                  release_time_s=rec.release_time_s)
-    both = animate.animate_compare(problem, recorded, rec.columns, tmp_path / "cmp.gif", title="cmp",
+    both = animate.animate_compare(model, recorded, rec.columns, tmp_path / "cmp.gif", title="cmp",
                                    release_time_s=rec.release_time_s)
     w1, h1 = Image.open(single).size
     w2, h2 = Image.open(both).size
@@ -97,17 +98,17 @@ def test_compare_is_side_by_side_and_copes_with_dropped_samples(simulated, tmp_p
 def test_bad_suffix_is_refused_and_nothing_written(simulated, tmp_path) -> None:
     rec = read_recording(simulated / "trajectory.csv")
     with pytest.raises(InputError, match=r"hop\.png: an animation is written as \.gif or \.mp4"):
-        animate.animate_hop(load_problem(PROBLEM), rec.columns, tmp_path / "hop.png", title="x",
+        animate.animate_hop(HopModel(load_problem(PROBLEM)), rec.columns, tmp_path / "hop.png", title="x",
                             release_time_s=None)
     assert not list(tmp_path.iterdir())
 
 
 def test_mp4_goes_through_ffmpeg_or_falls_back_to_gif(simulated, tmp_path, monkeypatch) -> None:
-    problem, rec = load_problem(PROBLEM), read_recording(simulated / "trajectory.csv")
+    model, rec = HopModel(load_problem(PROBLEM)), read_recording(simulated / "trajectory.csv")
     import matplotlib
 
     monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(tmp_path / "no-ffmpeg-here"))
-    fallback = animate.animate_hop(problem, rec.columns, tmp_path / "hop.mp4", title="x", release_time_s=None)
+    fallback = animate.animate_hop(model, rec.columns, tmp_path / "hop.mp4", title="x", release_time_s=None)
     assert fallback == tmp_path / "hop.gif" and Image.open(fallback).format == "GIF"
 
     # A stand-in ffmpeg that stores the raw RGBA frames it is piped, to count them.
@@ -116,7 +117,7 @@ def test_mp4_goes_through_ffmpeg_or_falls_back_to_gif(simulated, tmp_path, monke
     fake.write_text('#!/bin/sh\nfor last in "$@"; do :; done\ncat > "$last"\n')
     fake.chmod(fake.stat().st_mode | stat.S_IEXEC)
     monkeypatch.setitem(matplotlib.rcParams, "animation.ffmpeg_path", str(fake))
-    out = animate.animate_hop(problem, rec.columns, tmp_path / "hop.mp4", title="x", release_time_s=None)
+    out = animate.animate_hop(model, rec.columns, tmp_path / "hop.mp4", title="x", release_time_s=None)
     assert out == tmp_path / "hop.mp4"
     size = out.stat().st_size
     per_frame = size // animate.MAX_FRAMES

@@ -58,3 +58,26 @@ def test_every_subcommand_has_one_line_help():
     app = build_app()
     for cmd in app.registered_commands:
         assert cmd.help and "\n" not in cmd.help.strip(), cmd.name
+
+
+def test_version_is_the_package_version():
+    from importlib.metadata import version
+
+    import hopplan
+
+    result = run("--version")
+    assert result.exit_code == 0
+    assert result.stdout.strip() == f"hopplan {hopplan.__version__}"
+    assert hopplan.__version__ == version("hopplan")  # pyproject.toml reads the same constant
+
+
+def test_usage_lines_read_plainly():
+    app = build_app()
+    for cmd in app.registered_commands:
+        result = CliRunner().invoke(app, [cmd.name, "--help"], prog_name="hopplan")
+        usage = result.stdout.splitlines()[0]
+        assert result.exit_code == 0 and usage.startswith(f"Usage: hopplan {cmd.name} [OPTIONS]"), usage
+        assert not set("{}<>") & set(usage), usage
+    shown = subprocess.run([sys.executable, "-m", "hopplan", "simulate", "--help"], capture_output=True, text=True,
+                           check=True)
+    assert shown.stdout.startswith("Usage: hopplan simulate [OPTIONS] PROBLEM\n")

@@ -3,18 +3,49 @@
 Each module in this package that defines `command` is a subcommand named after
 the module (`import_.py` gives `import`); its docstring's first line is the
 one-line help. Modules import heavy libraries inside `command`, so `--help`
-stays fast.
+and `--version` stay fast (bench/bench_cli.py times them).
 """
 
 from __future__ import annotations
 
 import importlib
 import pkgutil
+from typing import Annotated
 
 import typer
+from typer.core import TyperCommand
+
+from hopplan import __version__
+
+PROG = "hopplan"
+
+
+class PlainUsage(TyperCommand):
+    """A subcommand whose usage line reads plainly, `hopplan simulate [OPTIONS] PROBLEM`.
+
+    Typer writes a required argument as `{problem}`, which reads like shell syntax.
+    """
+
+    def collect_usage_pieces(self, ctx: typer.Context) -> list[str]:
+        """[OPTIONS], then each argument in capitals: bracketed if optional, `...` if repeated."""
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if param.param_type_name != "argument":
+                continue
+            name = (param.metavar or param.name or "").upper()
+            name = name if param.required else f"[{name}]"
+            pieces.append(name + ("..." if param.nargs != 1 else ""))
+        return pieces
+
+
+def _version(show: bool) -> None:
+    if show:
+        print(f"{PROG} {__version__}")
+        raise typer.Exit()
 
 
 def build_app() -> typer.Typer:
+    """The `hopplan` application with every subcommand of this package registered."""
     app = typer.Typer(
         help="Plan and check propellantless hop (self-toss) maneuvers of free-flying robots.",
         no_args_is_help=True,
@@ -25,16 +56,21 @@ def build_app() -> typer.Typer:
     )
 
     @app.callback()
-    def _root() -> None:
+    def _root(
+        version: Annotated[bool, typer.Option(
+            "--version", help="Show the version and exit.", is_eager=True, callback=_version)] = False,
+    ) -> None:
         """Plan and check propellantless hop (self-toss) maneuvers of free-flying robots."""
+
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{__name__}.{info.name}")
         fn = getattr(module, "command", None)
         if fn is not None:
             line = (fn.__doc__ or "").strip()
-            app.command(name=info.name.rstrip("_"), help=line, short_help=line)(fn)  # listed whole
+            app.command(name=info.name.rstrip("_"), help=line, short_help=line, cls=PlainUsage)(fn)  # listed whole
     return app
 
 
 def main() -> None:
-    build_app()()
+    """The `hopplan` console script (and `python -m hopplan`)."""
+    build_app()(prog_name=PROG)

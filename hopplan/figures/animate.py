@@ -1,18 +1,21 @@
 """Animations of a hop: both vehicles with their arms moving, CoM paths, the release marked.
 
 Frames are drawn from recording-format columns with the model's geometry
-(hop.link_poses_at, hop's link drawing), so a simulated hop, a testbed
-recording and a refit model are animated alike. The run is time-lapsed into a
-few seconds at FPS frames per second so that `--animate` stays quick; the frame
-nearest the release instant is always among those drawn. A `.gif` path is
-written with Pillow; an `.mp4` path with ffmpeg where ffmpeg exists, otherwise
-as a GIF beside it. Every file is written whole (atomically).
+(hop.link_poses_at, hop.Links), so a simulated hop, a testbed recording and a
+refit model are animated alike. Like every figure here they are drawn on the
+Agg canvas without pyplot, and only the moving artists are redrawn per frame.
+The run is time-lapsed into a few seconds at FPS frames per second so that
+`--animate` stays quick; the frame nearest the release instant is always among
+those drawn. A `.gif` path is written with Pillow; an `.mp4` path with ffmpeg
+where ffmpeg exists, otherwise as a GIF beside it. Every file is written whole
+(atomically).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,7 +23,11 @@ from hopplan.errors import InputError
 from hopplan.figures import hop
 from hopplan.io.output import atomic_path
 from hopplan.io.recording import POSE_COLUMNS
-from hopplan.problem import Problem
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from hopplan.model import HopModel
 
 FPS = 12
 MAX_FRAMES = 60  # 5 s of animation at FPS
@@ -67,10 +74,10 @@ def _joint_known(cols: dict[str, np.ndarray], k: int) -> bool:
     return any(c in cols and np.isfinite(cols[c][k]) for c in ("q4", "q4_cmd"))
 
 
-def poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict[str, tuple[float, float, float]]:
+def poses_at(model: HopModel, cols: dict[str, np.ndarray], k: int) -> hop.Poses:
     """Link poses at sample k: all four links where q4 is known, else the two bodies only."""
     if _joint_known(cols, k):
-        return hop.link_poses_at(problem, cols, k)
+        return hop.link_poses_at(model, cols, k)
     return {"L1": (cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k]),
             "L4": (cols["ab2_x"][k], cols["ab2_y"][k], cols["ab2_theta"][k])}
 
@@ -82,17 +89,17 @@ class _Panel:
     label: str
     cols: dict[str, np.ndarray]
     samples: list[int]
-    poses: list[dict[str, tuple[float, float, float]]]
+    poses: list[hop.Poses]
 
 
-def _panel(problem: Problem, label: str, cols: dict[str, np.ndarray], times: np.ndarray) -> _Panel:
+def _panel(model: HopModel, label: str, cols: dict[str, np.ndarray], times: np.ndarray) -> _Panel:
     samples = [_sample_at(cols, s) for s in times]
-    return _Panel(label, cols, samples, [poses_at(problem, cols, k) for k in samples])
+    return _Panel(label, cols, samples, [poses_at(model, cols, k) for k in samples])
 
 
-def _limits(problem: Problem, panels: list[_Panel]) -> tuple[tuple[float, float], tuple[float, float]]:
+def _limits(model: HopModel, panels: list[_Panel]) -> tuple[tuple[float, float], tuple[float, float]]:
     """Axis limits that hold every drawn link (its half-length around its CoM) and every path."""
-    reach = max(getattr(problem.links, n).length_m for n in ("L1", "L2", "L3", "L4")) / 2
+    reach = max(model.length.values()) / 2
     xs, ys = [], []
     for p in panels:
         for poses in p.poses:
@@ -109,7 +116,7 @@ def _limits(problem: Problem, panels: list[_Panel]) -> tuple[tuple[float, float]
     return (cx - half, cx + half), (cy - half, cy + half)
 
 
-def _static(ax, problem: Problem, panel: _Panel, release_time_s: float | None, limits) -> None:
+def _static(ax: Axes, panel: _Panel, release_time_s: float | None, limits) -> None:
     """What does not move: the full CoM paths (faint), the release positions, axes and labels."""
     c = panel.cols
     for v, link in (("ab1", "L1"), ("ab2", "L4")):
@@ -132,21 +139,17 @@ def _static(ax, problem: Problem, panel: _Panel, release_time_s: float | None, l
 class _Moving:
     """The moving part of one panel (links, CoM trails up to now, a clock), drawn over a cached background."""
 
-    def __init__(self, ax, problem: Problem, panel: _Panel, release_time_s: float | None) -> None:
-        self.ax, self.problem, self.panel, self.release = ax, problem, panel, release_time_s
+    def __init__(self, ax: Axes, model: HopModel, panel: _Panel, release_time_s: float | None) -> None:
+        self.ax, self.panel, self.release = ax, panel, release_time_s
+        self.links = hop.Links(ax, model, animated=True)
         self.trails = {v: ax.plot([], [], "-", color=hop.COLORS[link], lw=1.4, animated=True)[0]
                        for v, link in (("ab1", "L1"), ("ab2", "L4"))}
         self.clock = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=9,
                              family="monospace", animated=True)
-        self.links: list = []
 
     def draw(self, i: int) -> None:
         """Move everything to frame i and draw it onto the canvas (the background restored before)."""
-        for patch in self.links:
-            patch.remove()
-        before = set(self.ax.patches)
-        hop.draw_links(self.ax, self.problem, self.panel.poses[i], 1.0, label=False)
-        self.links = [p for p in self.ax.patches if p not in before]
+        self.links.show([(self.panel.poses[i], 1.0)])
         k = self.panel.samples[i]
         c = self.panel.cols
         for v, line in self.trails.items():
@@ -154,17 +157,15 @@ class _Moving:
         t = c["t"][k]
         phase = "" if self.release is None else ("  toss" if t < self.release else "  coast")
         self.clock.set_text(f"t = {t:6.2f} s{phase}")
-        for artist in (*self.links, *self.trails.values(), self.clock):
-            artist.set_animated(True)
+        for artist in (self.links.outlines, self.links.brackets, *self.trails.values(), self.clock):
             self.ax.draw_artist(artist)
 
 
-def _legend(ax, problem: Problem, panel: _Panel) -> None:
+def _legend(ax: Axes, panel: _Panel) -> None:
     """Legend from proxies (the moving artists are redrawn each frame, so they cannot carry it)."""
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
-    handles = [Patch(fill=False, edgecolor=hop.COLORS[n], label=hop.LABELS[n]) for n in panel.poses[0]]
+    handles = hop.Links.legend_handles(list(panel.poses[0]))
     handles += [Line2D([], [], color=hop.COLORS[link], lw=1.4, label=f"{v} body CoM path")
                 for v, link in (("AB1", "L1"), ("AB2", "L4"))]
     handles += ax.get_legend_handles_labels()[0]
@@ -188,9 +189,9 @@ def _writer(path: Path):
     return Mp4Frames(fps=FPS) if path.suffix.lower() == ".mp4" else GifFrames(fps=FPS)
 
 
-def _render(problem: Problem, panels: list[_Panel], path: Path, title: str, speed: str,
+def _render(model: HopModel, panels: list[_Panel], path: Path, title: str, speed: str,
             release_time_s: float | None) -> Path:
-    plt = hop.pyplot()
+    """Draw the panels' frames side by side and write them to `path`; return the path written."""
     from matplotlib.animation import FFMpegWriter
 
     path = Path(path)
@@ -198,49 +199,46 @@ def _render(problem: Problem, panels: list[_Panel], path: Path, title: str, spee
         raise InputError(f"{path}: an animation is written as .gif or .mp4, not {path.suffix or 'no suffix'}")
     if path.suffix.lower() == ".mp4" and not FFMpegWriter.isAvailable():
         path = path.with_suffix(".gif")  # no ffmpeg here: the GIF is what can be written
-    limits = _limits(problem, panels)
+    limits = _limits(model, panels)
     # Fixed margins [in] (no layout engine: the layout must not change between frames).
-    w, h = 5.0 * len(panels), 5.6
-    fig, axes = plt.subplots(1, len(panels), figsize=(w, h), dpi=DPI, squeeze=False,
-                             gridspec_kw={"left": 0.7 / w, "right": 1 - 0.15 / w, "bottom": 0.55 / h,
-                                          "top": 1 - 0.75 / h, "wspace": 0.25})
+    fig = hop.new_figure(5.0 * len(panels), 5.6, dpi=DPI, left_in=0.7, right_in=0.15, bottom_in=0.55,
+                         top_in=0.75)
+    fig.subplotpars.update(wspace=0.25)
+    axes = fig.subplots(1, len(panels), squeeze=False)
     moving = []
     for ax, panel in zip(axes[0], panels, strict=True):
-        _static(ax, problem, panel, release_time_s, limits)
-        _legend(ax, problem, panel)
-        moving.append(_Moving(ax, problem, panel, release_time_s))
+        _static(ax, panel, release_time_s, limits)
+        _legend(ax, panel)
+        moving.append(_Moving(ax, model, panel, release_time_s))
     fig.suptitle(f"{title}\n{speed}", fontsize=10)
     writer = _writer(path)
-    try:
-        with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=DPI):
-            fig.canvas.draw()
-            background = fig.canvas.copy_from_bbox(fig.bbox)
-            for i in range(len(panels[0].samples)):
-                fig.canvas.restore_region(background)
-                for m in moving:
-                    m.draw(i)
-                writer.grab_frame()
-    finally:
-        plt.close(fig)
+    with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=DPI):
+        fig.canvas.draw()
+        background = fig.canvas.copy_from_bbox(fig.bbox)
+        for i in range(len(panels[0].samples)):
+            fig.canvas.restore_region(background)
+            for m in moving:
+                m.draw(i)
+            writer.grab_frame()
     return path
 
 
-def animate_hop(problem: Problem, columns: dict[str, np.ndarray], path: Path, *, title: str,
+def animate_hop(model: HopModel, columns: dict[str, np.ndarray], path: Path, *, title: str,
                 release_time_s: float | None) -> Path:
     """Animate one hop (simulated or recorded) into `path` (.gif, or .mp4 with ffmpeg); return the path."""
     t = columns["t"]
     times = frame_times(t[0], t[-1], release_time_s)
-    return _render(problem, [_panel(problem, "hop", columns, times)], path, title,
+    return _render(model, [_panel(model, "hop", columns, times)], path, title,
                    speed_label(times, release_time_s), release_time_s)
 
 
-def animate_compare(problem: Problem, recording_columns: dict[str, np.ndarray],
+def animate_compare(model: HopModel, recording_columns: dict[str, np.ndarray],
                     model_columns: dict[str, np.ndarray], path: Path, *, title: str,
                     release_time_s: float | None) -> Path:
     """The recording and the refit model side by side, on one clock and one scale; return the path."""
     t0 = min(recording_columns["t"][0], model_columns["t"][0])
     t1 = max(recording_columns["t"][-1], model_columns["t"][-1])
     times = frame_times(t0, t1, release_time_s)
-    panels = [_panel(problem, "recording", recording_columns, times),
-              _panel(problem, "refit model", model_columns, times)]
-    return _render(problem, panels, path, title, speed_label(times, release_time_s), release_time_s)
+    panels = [_panel(model, "recording", recording_columns, times),
+              _panel(model, "refit model", model_columns, times)]
+    return _render(model, panels, path, title, speed_label(times, release_time_s), release_time_s)

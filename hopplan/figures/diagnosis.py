@@ -63,14 +63,14 @@ def report(d: Diagnosis) -> str:
 
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
     """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
-    plt = hop.pyplot()
     from matplotlib import ticker
 
     p = d.prepared
     t = p.t
     chans = p.channels
     paths = [out / name for name in FIGURES]
-    fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
+    fig = hop.new_figure(9, 2.0 * len(chans), left_in=0.9, top_in=0.45, hspace=0.15)
+    axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     for ax, c in zip(axes, chans, strict=True):
         u, k = _unit(c)
         ax.plot(t, p.observed[c] * k, ".", ms=1.5, color="0.5", label="recording")
@@ -83,7 +83,8 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     fig.suptitle(f"Recording vs nominal vs refit: {p.recording.label}", fontsize=10)
     hop.save(fig, paths[0])
 
-    fig, axes = plt.subplots(len(chans), 1, figsize=(9, 2.0 * len(chans)), sharex=True)
+    fig = hop.new_figure(9, 2.0 * len(chans), left_in=0.9, top_in=0.75, hspace=0.15)
+    axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     before, after = band(p, nominal), band(p, refit)
     for ax, c in zip(axes, chans, strict=True):
         (z0, m0, level), (z1, m1, _) = before[c], after[c]
@@ -100,7 +101,7 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
         ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s]")
-    fig.suptitle(f"Residuals in noise units, linear to +-3 then logarithmic (thin: each sample; thick: 0.5 s "
+    fig.suptitle(f"Residuals in noise units, linear to +-3 then logarithmic\n(thin: each sample; thick: 0.5 s "
                  f"mean; dashed: where the mean leaves the noise band)\n{p.recording.label}", fontsize=9)
     hop.save(fig, paths[1])
     return paths

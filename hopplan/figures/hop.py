@@ -1,125 +1,183 @@
-"""Figures for people: the ghost plot (paper Fig. 8), momentum (Fig. 9), the joint over time.
+"""Figures of one hop for people: the ghost plot (paper Fig. 8), momentum (Fig. 9), the joint over time.
 
-Every figure has labelled axes with units, a legend and a title, and is written
-whole (atomically) as PNG. Link shapes are drawn from the model's geometry.
+Drawn with matplotlib's object-oriented API on the Agg canvas (`new_figure`): no pyplot,
+no GUI, no global figure state, and matplotlib is imported only when a figure is made,
+so the command line starts fast. Every figure has labelled axes with units, a legend
+and a title, and is written whole (atomically) as PNG. The links are drawn from the
+model's geometry (frames as in docs/physics.md), as collections: one artist for all
+the link outlines of a figure, one for the bodies' mounting brackets.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
 from hopplan import model as M
 from hopplan.io.output import atomic_path
-from hopplan.problem import Problem
+
+if TYPE_CHECKING:
+    import pinocchio as pin
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from hopplan.model import HopModel
 
 COLORS = {"L1": "tab:red", "L2": "tab:green", "L3": "tab:purple", "L4": "tab:blue"}
 LABELS = {"L1": "AB1 body", "L2": "AB1 arm", "L3": "AB2 arm", "L4": "AB2 body"}
+DPI = 110
+Poses = dict[str, tuple[float, float, float]]  # link -> (x [m], y [m], theta [rad]) of its CoM frame
 
 
-def pyplot():
-    """matplotlib.pyplot on the file-only Agg backend (imported here, so start-up stays fast)."""
-    import matplotlib
+def new_figure(width_in: float, height_in: float, *, dpi: float = DPI, left_in: float = 0.8,
+               right_in: float = 0.2, bottom_in: float = 0.6, top_in: float = 0.5,
+               hspace: float | None = None) -> Figure:
+    """An empty figure on the Agg canvas with fixed margins [in] around its subplots.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Fixed margins rather than a layout engine or a tight bounding box: those draw the
+    figure once more to measure it, which doubled the time of every figure.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    return plt
+    fig = Figure(figsize=(width_in, height_in), dpi=dpi)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=left_in / width_in, right=1 - right_in / width_in, bottom=bottom_in / height_in,
+                        top=1 - top_in / height_in, hspace=hspace)
+    return fig
 
 
-def save(fig, path: Path) -> None:
-    """Write a figure atomically and close it."""
+def save(fig: Figure, path: Path) -> None:
+    """Write a figure as PNG, atomically (a reader never sees half a file)."""
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-    pyplot().close(fig)
+        fig.savefig(tmp, dpi=fig.dpi, format="png")
 
 
 @functools.cache
-def _vehicle_chains(problem: Problem) -> tuple[tuple[M.Chain, pin.Data], tuple[M.Chain, pin.Data]]:
-    """AB1 (L1-L2 on q4) and AB2 (L3-L4 on q6) as chains, with their data; built once per problem."""
-    model = M.model_of(problem)
+def _data(chain: M.Chain) -> pin.Data:
+    """One Pinocchio workspace per chain (chains are kept by their model, so this is per model)."""
+    return chain.data()
+
+
+def link_poses_at(model: HopModel, cols: dict[str, np.ndarray], k: int) -> Poses:
+    """All four link poses at sample k, from the body poses and joint angles (the model's geometry)."""
     ab1 = model.chain(M.VEHICLES["AB1"], ("q4",))
     ab2 = model.chain(M.VEHICLES["AB2"], ("q6",))
-    return (ab1, ab1.data()), (ab2, ab2.data())
-
-
-def link_poses_at(problem: Problem, cols: dict[str, np.ndarray], k: int) -> dict[str, tuple[float, float, float]]:
-    """All four link poses at sample k, from the body poses and joint angles (the model's geometry)."""
-    (ab1, d1), (ab2, d2) = _vehicle_chains(problem)
     q4 = cols["q4"][k] if "q4" in cols and np.isfinite(cols["q4"][k]) else cols["q4_cmd"][k]
-    poses = M.link_poses(ab1, d1, M.configuration(cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k], [q4]))
-    q6 = cols["q6"][k] if "q6" in cols else problem.joints.q6.initial
+    poses = M.link_poses(ab1, _data(ab1),
+                         M.configuration(cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k], [q4]))
+    q6 = cols["q6"][k] if "q6" in cols else model.problem.joints.q6.initial
     # AB2's chain is rooted at L3: find the L3 pose that puts L4 where the recording has it.
-    rel = M.link_poses(ab2, d2, M.configuration(0.0, 0.0, 0.0, [q6]))["L4"]
+    rel = M.link_poses(ab2, _data(ab2), M.configuration(0.0, 0.0, 0.0, [q6]))["L4"]
     th3 = cols["ab2_theta"][k] - rel[2]
     c, s = math.cos(th3), math.sin(th3)
     x3 = cols["ab2_x"][k] - (c * rel[0] - s * rel[1])
     y3 = cols["ab2_y"][k] - (s * rel[0] + c * rel[1])
-    poses.update(M.link_poses(ab2, d2, M.configuration(x3, y3, th3, [q6])))
+    poses.update(M.link_poses(ab2, _data(ab2), M.configuration(x3, y3, th3, [q6])))
     return poses
 
 
-def draw_links(ax, problem: Problem, poses: dict, alpha: float, label: bool) -> None:
-    """Draw each link as its rectangle (and each body's bracket to its joint) at the given poses."""
-    from matplotlib.patches import Rectangle
-    from matplotlib.transforms import Affine2D
-
-    arms = M.model_of(problem).anchors
-    for name, (x, y, th) in poses.items():
-        spec = getattr(problem.links, name)
-        if name in M.BODY_LINK.values():  # the mounting bracket from the body to its joint
-            joint = next(a for a in arms[name] if a is not None)
-            c, s = math.cos(th), math.sin(th)
-            ax.plot([x, x + c * joint[0] - s * joint[1]], [y, y + s * joint[0] + c * joint[1]],
-                    color=COLORS[name], alpha=alpha, lw=1.0)
-        w = spec.width_m or spec.length_m
-        rect = Rectangle((-spec.length_m / 2, -w / 2), spec.length_m, w, fill=False,
-                         edgecolor=COLORS[name], alpha=alpha, lw=1.2,
-                         label=LABELS[name] if label else None)
-        rect.set_transform(Affine2D().rotate(th).translate(x, y) + ax.transData)
-        ax.add_patch(rect)
+def _in_table(pose: tuple[float, float, float], local_xy: np.ndarray) -> np.ndarray:
+    """Points given in a link's frame (rows of local_xy [m]) in the table frame [m]."""
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    return local_xy @ np.array([[c, s], [-s, c]]) + (x, y)
 
 
-def ghost_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str,
+class Links:
+    """Link outlines (each link's rectangle about its CoM) and the bodies' brackets to their joint.
+
+    Two collections on one axes, whatever the number of links and instants shown: the
+    ghost plot shows every ghost at once, an animation moves them with `show` each frame.
+    """
+
+    def __init__(self, ax: Axes, model: HopModel, *, animated: bool = False) -> None:
+        from matplotlib.collections import LineCollection, PolyCollection
+
+        self.model = model
+        self.outlines = PolyCollection([], closed=True, facecolors="none", linewidths=1.2, animated=animated)
+        self.brackets = LineCollection([], linewidths=1.0, animated=animated)
+        ax.add_collection(self.outlines, autolim=False)
+        ax.add_collection(self.brackets, autolim=False)
+        self._corners = {n: np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (model.length[n] / 2, model.width[n] / 2)
+                         for n in M.LINKS}
+        # Each body's joint, in its own frame: the end of the bracket drawn from its CoM.
+        self._joint = {body: next(a for a in model.anchors[body] if a is not None) for body in M.BODY_LINK.values()}
+
+    def show(self, frames: Sequence[tuple[Poses, float]]) -> None:
+        """Draw the links at each (poses, opacity) of `frames` (and nothing else)."""
+        from matplotlib.colors import to_rgba
+
+        outlines, outline_colors, brackets, bracket_colors = [], [], [], []
+        for poses, alpha in frames:
+            for name, pose in poses.items():
+                color = to_rgba(COLORS[name], alpha)
+                outlines.append(_in_table(pose, self._corners[name]))
+                outline_colors.append(color)
+                if name in self._joint:
+                    brackets.append(_in_table(pose, np.array([[0.0, 0.0], self._joint[name]])))
+                    bracket_colors.append(color)
+        self.outlines.set_verts(outlines)
+        self.outlines.set_edgecolor(outline_colors)
+        self.brackets.set_segments(brackets)
+        self.brackets.set_color(bracket_colors)
+
+    def extent(self) -> np.ndarray:
+        """Every drawn corner and bracket end [m], as rows (x, y): what the axis limits must hold."""
+        points = [p.vertices for p in self.outlines.get_paths()] + [s for s in self.brackets.get_segments()]
+        return np.concatenate(points) if points else np.empty((0, 2))
+
+    @staticmethod
+    def legend_handles(names: Sequence[str]) -> list:
+        """Legend entries for the named links (a collection carries no per-link label)."""
+        from matplotlib.patches import Patch
+
+        return [Patch(fill=False, edgecolor=COLORS[n], label=LABELS[n]) for n in names]
+
+
+def ghost_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, title: str,
                release_time_s: float | None = None, ghosts: int = 6) -> None:
     """Both vehicles drawn at intervals, body CoM paths dashed, the system CoM marked (Fig. 8)."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig = new_figure(7, 6, top_in=0.7)
+    ax = fig.add_subplot()
     t = cols["t"]
-    for i, k in enumerate(np.linspace(0, len(t) - 1, ghosts).round().astype(int)):
-        draw_links(ax, problem, link_poses_at(problem, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1)),
-                    label=i == 0)
+    instants = np.linspace(0, len(t) - 1, ghosts).round().astype(int)
+    frames = [(link_poses_at(model, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1))) for i, k in enumerate(instants)]
+    links = Links(ax, model)
+    links.show(frames)
+    ax.update_datalim(links.extent())
     ax.plot(cols["ab1_x"], cols["ab1_y"], "--", color=COLORS["L1"], lw=1, label="AB1 body CoM path")
     ax.plot(cols["ab2_x"], cols["ab2_y"], "--", color=COLORS["L4"], lw=1, label="AB2 body CoM path")
     if "com_x" in cols:
         ax.plot(cols["com_x"], cols["com_y"], "k-", lw=1, label="system CoM path")
         ax.plot(cols["com_x"][0], cols["com_y"][0], "kx", ms=10, mew=2, label="system CoM at start")
     if release_time_s is not None:
-        k = int(np.searchsorted(t, release_time_s))
-        k = min(k, len(t) - 1)
+        k = min(int(np.searchsorted(t, release_time_s)), len(t) - 1)
         ax.plot([cols["ab1_x"][k], cols["ab2_x"][k]], [cols["ab1_y"][k], cols["ab2_y"][k]], "o",
                 color="k", mfc="none", label=f"release, t = {release_time_s:.3f} s")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m] (table frame)")
     ax.set_ylabel("y [m] (table frame)")
     ax.set_title(f"{title}\nghosts every {t[-1] / max(ghosts - 1, 1):.2f} s")
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(handles=Links.legend_handles(list(frames[0][0])) + ax.get_legend_handles_labels()[0],
+              loc="best", fontsize=8)
     ax.grid(alpha=0.3)
     save(fig, path)
 
 
-def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
+def momentum_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
     """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
     from hopplan.results import link_momenta
 
-    plt = pyplot()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig = new_figure(7, 6, left_in=1.0, hspace=0.25)
+    a1, a2 = fig.subplots(2, 1, sharex=True)
     t = cols["t"]
-    px, py, lz = link_momenta(M.model_of(problem), cols)
+    px, py, lz = link_momenta(model, cols)
     for vehicle, links in M.VEHICLES.items():
         idx = [M.LINKS.index(n) for n in links]
         c = COLORS[M.BODY_LINK[vehicle]]
@@ -133,7 +191,7 @@ def momentum_plot(problem: Problem, cols: dict[str, np.ndarray], path: Path, *, 
     a2.set_ylabel("angular momentum about\nthe table origin [N m s]")
     a2.set_xlabel("time [s]")
     for ax in (a1, a2):
-        ax.legend(fontsize=8, ncol=3)
+        ax.legend(fontsize=8, ncol=3, loc="best")
         ax.grid(alpha=0.3)
     a1.set_title(title)
     save(fig, path)
@@ -147,8 +205,8 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
     `series` maps a label ("commanded", "simulated", ...) to columns t, q4, q4dot and
     optionally tau4 (radians inside, plotted in degrees).
     """
-    plt = pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    fig = new_figure(7, 7, hspace=0.15)
+    axes = fig.subplots(3, 1, sharex=True)
     for k, (label, s) in enumerate(series.items()):
         color = f"C{k}"  # one colour per series in all three panels
         axes[0].plot(s["t"], np.degrees(s["q4"]), color=color, label=label)
@@ -160,7 +218,7 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
             ax.axvline(release_time_s, color="k", ls=":", lw=1, label="release")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="best")
     axes[-1].set_xlabel("time [s]")
     if until_s is not None:
         axes[-1].set_xlim(left=0.0, right=until_s)

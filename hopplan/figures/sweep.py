@@ -36,7 +36,8 @@ def _no_rows_note(ax, rows: Sequence[SweepRow]) -> None:
 
 def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch speed and the relative speed [m/s] vs release angle [deg] (Fig. 11)."""
-    fig, ax = hop.pyplot().subplots(figsize=(7, 5))
+    fig = hop.new_figure(7, 5)
+    ax = fig.add_subplot()
     for k, (start, group) in enumerate(sorted(_by_start(rows).items())):
         group = sorted(group, key=lambda r: r.point.release_rad)
         ra = [math.degrees(r.point.release_rad) for r in group]
@@ -65,12 +66,16 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
 
 def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch velocity as an arrow from the origin, coloured by release angle (Fig. 13)."""
-    plt = hop.pyplot()
-    fig, ax = plt.subplots(figsize=(7, 6))
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    fig = hop.new_figure(7, 6, right_in=0.6)
+    ax = fig.add_subplot()
     done = [row for row in rows if row.ok]
     ras = [math.degrees(r.point.release_rad) for r in done]
-    norm = plt.Normalize(min(ras, default=0.0), max(ras, default=1.0) + (len(set(ras)) < 2))
-    cmap = plt.get_cmap("viridis")
+    norm = Normalize(min(ras, default=0.0), max(ras, default=1.0) + (len(set(ras)) < 2))
+    cmap = colormaps["viridis"]
     several_starts = len({r.point.start_rad for r in done}) > 1
     for row, ra in zip(done, ras, strict=True):
         color = cmap(norm(ra))
@@ -87,12 +92,14 @@ def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.plot([], [], "--", color="grey", label="AB2 launch velocity")
     ax.plot([0.0], [0.0], "k+", ms=10, label="origin (stack at rest)")
     if done:
-        fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="release angle RA [deg]")
+        fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, label="release angle RA [deg]")
     _no_rows_note(ax, rows)
-    ax.set_aspect("equal", adjustable="datalim")
+    if len(done) <= LABELLED_ARROWS:
+        ax.margins(x=0.4, y=0.1)  # room inside the axes for the labels right of the arrow heads
+    ax.set_aspect("equal", adjustable="box")  # the margins stay; the box takes the data's shape
     ax.set_xlabel("v_x [m/s] (table frame)")
     ax.set_ylabel("v_y [m/s] (table frame)")
-    ax.set_title(title)
+    fig.suptitle(title, fontsize=11)  # over the axes and the colour bar: a long title fits
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     hop.save(fig, path)
@@ -102,8 +109,7 @@ def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_ra
                title: str) -> None:
     """Polar plot of launch direction [deg] and speed [m/s]: every flown pair as a dot, and per
     vehicle the reachable set as wedges (up to the fastest pair of each direction sector)."""
-    plt = hop.pyplot()
-    fig = plt.figure(figsize=(7, 7.5))
+    fig = hop.new_figure(7, 7.5, left_in=0.5, right_in=0.5, top_in=0.8, bottom_in=1.2)
     ax = fig.add_subplot(projection="polar")
     done = [r for r in rows if r.ok]
     for vehicle in ("AB1", "AB2"):

@@ -9,6 +9,7 @@ from hopplan.commands import JointCommand
 from hopplan.figures.hop import ghost_plot, joint_plot, momentum_plot
 from hopplan.io.output import write_json
 from hopplan.io.recording import write_recording
+from hopplan.model import HopModel
 from hopplan.problem import Problem
 from hopplan.results import Hop
 
@@ -37,10 +38,11 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     title = title or (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
                       f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
     paths = [out / name for name in HOP_FILES]
+    model = HopModel(problem)
     write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
     write_json(paths[1], {"problem": problem.name, **hop.summary()})
-    ghost_plot(problem, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
-    momentum_plot(problem, hop.columns, paths[3], title=f"Momentum: {title}")
+    ghost_plot(model, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
+    momentum_plot(model, hop.columns, paths[3], title=f"Momentum: {title}")
     c = hop.columns
     joint_plot(
         {**(joint_series or {}),
@@ -51,6 +53,6 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     if animate:
         from hopplan.figures.animate import animate_hop
 
-        paths.append(animate_hop(problem, hop.columns, out / HOP_ANIMATION, title=title,
+        paths.append(animate_hop(model, hop.columns, out / HOP_ANIMATION, title=title,
                                  release_time_s=hop.release.time_s))
     return paths
