@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from hopplan.problem import load_problem
-from hopplan.sweep import RowMaker, grid, run_sweep
+from hopplan.sweep import PairFlyer, grid, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_S = 5.0  # for 200 release angles in servo mode
@@ -45,7 +45,7 @@ def main() -> None:
     args = ap.parse_args()
 
     problem = load_problem(args.problem)
-    maker = RowMaker(problem, args.mode)
+    flyer = PairFlyer(problem, args.mode)
     start = math.radians(args.start_angle)
     releases = [start - math.radians(5.0 + k * args.spacing) for k in range(args.angles)]
     points = grid([start], releases)
@@ -54,13 +54,13 @@ def main() -> None:
           f"{os.cpu_count()} cores")
 
     t0 = time.perf_counter()
-    serial = run_sweep(maker, points[:5], workers=1)
+    serial = run_sweep(flyer, points[:5], workers=1)
     per_toss = (time.perf_counter() - t0) / 5
     print(f"one row, serial:          {per_toss * 1e3:8.1f} ms")
 
     cpu0 = _cpu_s()
     t0 = time.perf_counter()
-    rows = run_sweep(maker, points, workers=args.workers)
+    rows = run_sweep(flyer, points, workers=args.workers)
     wall = time.perf_counter() - t0
     cpu = _cpu_s() - cpu0
     failed = sum(not r.ok for r in rows)
@@ -79,9 +79,9 @@ def main() -> None:
         from distributed import LocalCluster
 
         with LocalCluster(n_workers=args.workers, threads_per_worker=1, dashboard_address=None) as cluster:
-            run_sweep(maker, points[:args.workers], scheduler=cluster.scheduler_address)  # warm the workers
+            run_sweep(flyer, points[:args.workers], scheduler=cluster.scheduler_address)  # warm the workers
             t0 = time.perf_counter()
-            on_dask = run_sweep(maker, points, scheduler=cluster.scheduler_address)
+            on_dask = run_sweep(flyer, points, scheduler=cluster.scheduler_address)
             wall = time.perf_counter() - t0
         same = [r.columns() for r in on_dask] == [r.columns() for r in rows]
         print(f"dask, {args.workers} worker processes: {wall:8.2f} s  {len(rows) / wall:7.1f} rows/s  "

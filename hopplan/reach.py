@@ -21,7 +21,7 @@ import numpy as np
 
 from hopplan.errors import InputError
 from hopplan.problem import Problem
-from hopplan.sweep import RowMaker, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
+from hopplan.sweep import PairFlyer, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
 
 REACH_FILES = ("reach.csv", "reach.md", "reach_grid.csv", "reach.png")  # what write_reach writes
 
@@ -72,7 +72,7 @@ def _check_sector(sector_rad: float) -> None:
 
 
 def reachable_set(
-    maker: RowMaker,
+    flyer: PairFlyer,
     step_rad: float,
     sector_rad: float,
     *,
@@ -80,25 +80,25 @@ def reachable_set(
     scheduler: str | None = None,
     on_row: Callable[[SweepRow], None] | None = None,
 ) -> Reach:
-    """Fly the whole grid (start and release angles `step_rad` apart) with `maker` (its mode:
+    """Fly the whole grid (start and release angles `step_rad` apart) with `flyer` (its mode:
     `max` for what the servo limits allow) and reduce it to the envelope of `sector_rad` sectors."""
     _check_sector(sector_rad)
-    rows = run_sweep(maker, reach_points(maker.problem, step_rad), workers=workers,
+    rows = run_sweep(flyer, reach_points(flyer.problem, step_rad), workers=workers,
                      scheduler=scheduler, on_row=on_row)
     return Reach(tuple(rows), envelope(rows, sector_rad))
 
 
-def write_reach(reach: Reach, maker: RowMaker, out: Path, *, step_deg: float, sector_deg: float) -> list[Path]:
+def write_reach(reach: Reach, flyer: PairFlyer, out: Path, *, step_deg: float, sector_deg: float) -> list[Path]:
     """reach.csv / reach.md (the envelope), reach_grid.csv (every pair) and reach.png (polar plot)."""
     from hopplan.figures.sweep import reach_plot
 
-    problem = maker.problem
-    what = f"{maker.mode} mode, grid step {step_deg:g} deg"
+    problem = flyer.problem
+    what = f"{flyer.mode} mode, grid step {step_deg:g} deg"
     title = (f"{problem.name}: reachable set, {what}: fastest launch per {sector_deg:g} deg sector of "
              "AB1's launch direction")
     paths = [out / name for name in REACH_FILES]
     write_csv(reach.envelope, paths[0])
-    notes = [f"Problem file: {problem.label}.", maker.describe(), "", *summary_lines(reach)]
+    notes = [f"Problem file: {problem.label}.", flyer.describe(), "", *summary_lines(reach)]
     write_markdown(reach.envelope, paths[1], title=title, notes=notes)
     write_csv(reach.rows, paths[2])
     reach_plot(reach.rows, reach.envelope, math.radians(sector_deg), paths[3],

@@ -60,11 +60,6 @@ class SweepPoint:
     start_rad: float
     release_rad: float
 
-    @property
-    def sense(self) -> float:
-        """+1 where the toss increases q4, -1 where it decreases it."""
-        return 1.0 if self.release_rad > self.start_rad else -1.0
-
 
 @dataclass(frozen=True)
 class SweepRow:
@@ -110,8 +105,9 @@ class SweepRow:
 
 
 @dataclass(frozen=True)
-class RowMaker:
-    """Computes one row from a point: picklable, so any process or Dask worker can run it."""
+class PairFlyer:
+    """Flies one (start, release) pair in a mode and gives its row: picklable, so any process
+    or Dask worker can run it."""
 
     problem: Problem
     mode: Mode = "servo"
@@ -174,7 +170,7 @@ def grid(start_rads: Sequence[float], release_rads: Sequence[float]) -> list[Swe
 
 
 def run_sweep(
-    maker: RowMaker,
+    flyer: PairFlyer,
     points: Sequence[SweepPoint],
     *,
     workers: int | None = None,
@@ -187,19 +183,19 @@ def run_sweep(
     if scheduler is not None:
         if workers is not None:
             raise InputError("give --workers or --scheduler, not both (the cluster has its own workers)")
-        return _on_dask(maker, points, scheduler, on_row)
+        return _on_dask(flyer, points, scheduler, on_row)
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers < 1:
         raise InputError(f"--workers must be at least 1 (got {workers})")
     if workers == 1 or len(points) <= 1:
         rows = []
         for point in points:
-            rows.append(maker(point))
+            rows.append(flyer(point))
             on_row(rows[-1])
         return rows
     pool = ProcessPoolExecutor(max_workers=min(workers, len(points)))
     try:
-        futures = [pool.submit(maker, point) for point in points]
+        futures = [pool.submit(flyer, point) for point in points]
         for future in as_completed(futures):
             on_row(future.result())
         return [future.result() for future in futures]
@@ -207,7 +203,7 @@ def run_sweep(
         pool.shutdown(cancel_futures=True)
 
 
-def _on_dask(maker: RowMaker, points: Sequence[SweepPoint], address: str,
+def _on_dask(flyer: PairFlyer, points: Sequence[SweepPoint], address: str,
              on_row: Callable[[SweepRow], None]) -> list[SweepRow]:
     """The sweep on a Dask distributed cluster (its workers need hopplan installed)."""
     from distributed import Client
@@ -219,7 +215,7 @@ def _on_dask(maker: RowMaker, points: Sequence[SweepPoint], address: str,
         raise InputError(f"--scheduler {address}: cannot connect to a Dask scheduler: {exc}") from None
     with client:
         tag = uuid.uuid4().hex[:8]
-        futures = client.map(maker, points, key=[f"hopplan-sweep-{tag}-{i}" for i in range(len(points))])
+        futures = client.map(flyer, points, key=[f"hopplan-sweep-{tag}-{i}" for i in range(len(points))])
         for future in dask_completed(futures, loop=client.loop):
             on_row(future.result())
         return client.gather(futures)

@@ -14,7 +14,7 @@ from hopplan import reach as rc
 from hopplan.cli import build_app
 from hopplan.errors import InputError
 from hopplan.problem import load_problem
-from hopplan.sweep import RowMaker
+from hopplan.sweep import PairFlyer
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 AMES = PROBLEMS / "ames_irg_s3.toml"
@@ -29,7 +29,7 @@ def ames():
 
 @pytest.fixture(scope="module")
 def reach(ames):
-    return rc.reachable_set(RowMaker(ames, "max"), STEP, SECTOR, workers=2)
+    return rc.reachable_set(PairFlyer(ames, "max"), STEP, SECTOR, workers=2)
 
 
 def test_grid_spans_the_joint_limits(ames):
@@ -74,7 +74,7 @@ def test_envelope_rows_are_fastest_tosses_with_zero_momentum(ames, reach):
 
 
 def test_write_reach_files(ames, reach, tmp_path):
-    paths = rc.write_reach(reach, RowMaker(ames, "max"), tmp_path, step_deg=70.0, sector_deg=5.0)
+    paths = rc.write_reach(reach, PairFlyer(ames, "max"), tmp_path, step_deg=70.0, sector_deg=5.0)
     assert [p.name for p in paths] == ["reach.csv", "reach.md", "reach_grid.csv", "reach.png"]
     with paths[0].open() as f:
         assert len(list(csv.DictReader(f))) == len(reach.envelope)

@@ -32,11 +32,11 @@ def command(
     """The reachable set: launch directions and speeds over every start and release angle in the q4 limits."""
     from hopplan.problem import load_problem
     from hopplan.reach import REACH_FILES, reach_points, reachable_set, summary_lines, write_reach
-    from hopplan.sweep import RowMaker
+    from hopplan.sweep import PairFlyer
 
     folder = out_folder(out, "reach", REACH_FILES)
     prob = load_problem(problem)
-    maker = RowMaker(prob, mode)  # type: ignore[arg-type]
+    maker = PairFlyer(prob, mode)  # type: ignore[arg-type]
     total = len(reach_points(prob, math.radians(step)))
     with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
         reach = reachable_set(maker, math.radians(step), math.radians(sector), workers=workers,

@@ -17,7 +17,7 @@ from hopplan.io.hopfiles import HOP_FILES, write_hop
 from hopplan.io.output import write_json
 from hopplan.limits import torque_use
 from hopplan.model import model_of
-from hopplan.plan.planner import Plan
+from hopplan.plan.result import Plan
 from hopplan.results import Hop
 from hopplan.simulate import simulate
 

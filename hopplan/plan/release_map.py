@@ -75,7 +75,7 @@ def release_map(problem: Problem) -> ReleaseMap:
 
 
 @dataclass(frozen=True)
-class Candidates:
+class Pairs:
     """(start, release) index pairs with the direction and fastest speed each reaches."""
 
     start: np.ndarray  # (m,) grid index
@@ -86,7 +86,7 @@ class Candidates:
     binding: np.ndarray  # (m,) name of the limit on the rate
 
 
-def candidates(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Candidates:
+def pairs(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Pairs:
     """All (start, release) pairs on the grid; the start fixed where given."""
     n = len(rm.q)
     if start_rad is None:
@@ -109,23 +109,23 @@ def candidates(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Can
     v = sign[:, None] * np.column_stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]])
     gain = np.hypot(v[:, 0], v[:, 1])
     rate, binding = fastest_rate(problem, q_s, q_r)
-    return Candidates(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
+    return Pairs(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
 
 
 @functools.lru_cache(maxsize=32)
-def _cached_candidates(problem_json: str, start_rad: float | None) -> Candidates:
+def _cached_pairs(problem_json: str, start_rad: float | None) -> Pairs:
     problem = Problem.model_validate_json(problem_json)
-    return candidates(problem, _cached(problem_json), start_rad)
+    return pairs(problem, _cached(problem_json), start_rad)
 
 
-def cached_candidates(problem: Problem, start_rad: float | None) -> Candidates:
-    """`candidates(release_map(problem), start_rad)`, built once per problem and start."""
-    return _cached_candidates(problem.model_dump_json(), start_rad)
+def cached_pairs(problem: Problem, start_rad: float | None) -> Pairs:
+    """`pairs(problem, release_map(problem), start_rad)`, built once per problem and start."""
+    return _cached_pairs(problem.model_dump_json(), start_rad)
 
 
-def closest(cands: Candidates, target: np.ndarray) -> tuple[int, np.ndarray]:
+def closest(pairs: Pairs, target: np.ndarray) -> tuple[int, np.ndarray]:
     """Index of the pair whose reachable segment comes closest to `target`, and that point."""
-    along = np.clip(cands.unit @ target, 0.0, cands.max_speed)
-    points = along[:, None] * cands.unit
+    along = np.clip(pairs.unit @ target, 0.0, pairs.max_speed)
+    points = along[:, None] * pairs.unit
     k = int(np.argmin(np.hypot(*(points - target).T)))
     return k, points[k]

@@ -1,0 +1,71 @@
+"""The verification loop: fly the command through the servo model, correct the aim by the miss.
+
+A plan is accepted once the simulated launch is within the problem's tolerances
+([defaults.plan] speed_tolerance_frac, direction_tolerance_deg). Otherwise the aim moves by
+the miss and the toss is solved again from the last one, up to MAX_VERIFICATIONS simulator
+runs; then VerificationError (exit 4) with the best miss.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from hopplan.commands import JointCommand
+from hopplan.errors import VerificationError
+from hopplan.model import model_of
+from hopplan.plan.collocation import CollocationError, Solution
+from hopplan.plan.result import Plan
+from hopplan.plan.solve import TossSolver
+from hopplan.plan.target import Target, misses
+from hopplan.problem import Problem
+from hopplan.servo import ServoModel
+from hopplan.simulate import launch
+
+MAX_VERIFICATIONS = 5  # simulator runs per plan: the first aim and up to 4 corrections
+
+
+def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarray,
+           sol: Solution, cmd: JointCommand, started_s: float) -> Plan:
+    """The accepted plan for `target`, from the toss `sol` solved for `aim` [m/s] and its command.
+
+    `started_s` (a `time.perf_counter()` reading) is when planning began, for the total time.
+    """
+    problem, d = solver.problem, solver.problem.defaults.plan
+    tv = target.velocity
+    best = None
+    for k in range(1, MAX_VERIFICATIONS + 1):
+        t0 = time.perf_counter()
+        rel = launch(model_of(problem), cmd, servo=servo, release_time_s=cmd.release_time_s)
+        solver.timings_s["verify"] += time.perf_counter() - t0
+        v_sim = np.array(rel.ab1.velocity_m_s)
+        speed_err, dir_err = misses(target, v_sim)
+        score = max(abs(speed_err) / d.speed_tolerance_frac, abs(dir_err) / d.direction_tolerance_deg)
+        if best is None or score < best[2]:
+            best = (speed_err, dir_err, score)
+        if score <= 1.0:
+            solver.timings_s["total"] = time.perf_counter() - started_s
+            return Plan(problem, target, solver.start_rad is None, sol, cmd, rel, aim.copy(), servo, k,
+                        solver.iterations, solver.timings_s)
+        if k == MAX_VERIFICATIONS:
+            break
+        aim = aim + (tv - v_sim)  # move the aim by the miss and plan again from this toss
+        try:
+            sol, cmd = solver.solve(aim, sol.sign, sol.guess(), cmd.release_time_s if sol.toss_time_fixed else None)
+        except CollocationError as exc:
+            why = f"; the corrected aim cannot be planned ({exc})"
+            raise _missed(target, best, k, problem, servo.name, why) from None
+    raise _missed(target, best, MAX_VERIFICATIONS, problem, servo.name, "")
+
+
+def _missed(target: Target, best: tuple[float, float, float], runs: int, problem: Problem,
+            servo_name: str, why: str) -> VerificationError:
+    d = problem.defaults.plan
+    return VerificationError(
+        f"the plan for {target.speed_m_s:.4g} m/s toward {math.degrees(target.direction_rad):.2f} deg "
+        f"missed in the simulator ({servo_name} servo) after {runs} run(s): best miss "
+        f"{100 * best[0]:+.2f} % of speed (tolerance {100 * d.speed_tolerance_frac:g} %) and "
+        f"{best[1]:+.2f} deg of direction (tolerance {d.direction_tolerance_deg:g} deg){why}"
+    )
