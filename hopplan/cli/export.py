@@ -1,4 +1,4 @@
-"""Export the problem's chain in a standard format: a URDF of the four links and three joints."""
+"""Export the problem's chain in a standard format: a URDF of the four links and three joints, or MJCF."""
 
 from __future__ import annotations
 
@@ -13,17 +13,36 @@ from hopplan.cli.common import ProblemArg, user_errors
 @user_errors
 def command(
     problem: ProblemArg,
-    urdf: Annotated[Path, typer.Option("--urdf", help=(
+    urdf: Annotated[Path | None, typer.Option("--urdf", help=(
         "Write the chain as a URDF to this file (the planar root is left to the loader: "
-        "pin.buildModelFromUrdf(FILE, pin.JointModelPlanar())."))],
+        "pin.buildModelFromUrdf(FILE, pin.JointModelPlanar())."))] = None,
+    mjcf: Annotated[Path | None, typer.Option("--mjcf", help=(
+        "Write the hop as an MJCF model to this file: two free planar vehicles, the grasp a weld "
+        "(mujoco.MjModel.from_xml_path(FILE)); needs no MuJoCo to write."))] = None,
 ) -> None:
-    """Export the problem's chain in a standard format: a URDF of the four links and three joints."""
+    """Export the problem's chain in a standard format: a URDF of the four links and three joints, or MJCF."""
+    from hopplan.errors import InputError
     from hopplan.io.output import check_output
-    from hopplan.io.urdf import write_urdf
     from hopplan.problem import load_problem
 
-    check_output(urdf, "--urdf")
+    if urdf is None and mjcf is None:
+        raise InputError("give --urdf FILE or --mjcf FILE (or both)")
+    for path, option in ((urdf, "--urdf"), (mjcf, "--mjcf")):
+        if path is not None:
+            check_output(path, option)
+    if urdf is not None and mjcf is not None and urdf.resolve() == mjcf.resolve():
+        raise InputError(f"--urdf and --mjcf are the same file {urdf}")
     prob = load_problem(problem)
-    path = write_urdf(prob, urdf)
-    print(f"wrote {path} ({prob.name}: links L1..L4, revolute joints q4, q5, q6; load with "
-          "pinocchio.buildModelFromUrdf(path, pinocchio.JointModelPlanar()))")
+    if urdf is not None:
+        from hopplan.io.urdf import write_urdf
+
+        path = write_urdf(prob, urdf)
+        print(f"wrote {path} ({prob.name}: links L1..L4, revolute joints q4, q5, q6; load with "
+              "pinocchio.buildModelFromUrdf(path, pinocchio.JointModelPlanar()))")
+    if mjcf is not None:
+        from hopplan.io.mjcf import write_mjcf
+        from hopplan.model import HopModel
+
+        path = write_mjcf(HopModel(prob), mjcf)
+        print(f"wrote {path} ({prob.name}: AB1 = L1 + L2 on q4, AB2 = L4 + L3 on q6, the grasp the weld 'grasp'; "
+              "load with mujoco.MjModel.from_xml_path(path), keyframe 'start')")

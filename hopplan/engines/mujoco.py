@@ -1,0 +1,330 @@
+"""The hop flown in MuJoCo: an engine for validation that shares no code with hopplan's simulators.
+
+It shares only the geometry (the MJCF written from the HopModel, io/mjcf.py), the command
+(commands.JointCommand) and the servo's torque-speed line (servo.torque_limits, a fact of
+the hardware). Everything else is MuJoCo's: maximal coordinates, the grasp a weld that is
+switched off at separation, a 1 ms RK4 step, and AB1's servo a PD loop in Python (the
+torque held over each step, saturated by the torque-speed line).
+
+The run starts with the stack at rest for `rest_s`, then the command's toss (the toss
+clock is the recording clock minus `rest_s`). The gripper is commanded open when q4
+reaches the release angle (the step is cut to land on it), and the weld goes off then or
+`release_delay_s` later. Each effect of the diagnosis's library is physics here
+(`World`), acting from t = 0 (the rest segment included):
+
+- table_tilt: a gravity component (ax, ay) in the table plane on every body;
+- drag: F = -c m v at each vehicle's CoM, its own velocity, in the toss too (the two
+  vehicles' forces then sum to zero but make a small couple on the stack; the library's
+  effect has none there). Not on each link: that would also damp each vehicle's spin,
+  a torque the library leaves out;
+- mass_error: the body link's mass (a ballast at its CoM: its inertia is unchanged);
+- release_impulse: a force pair at J23 (+ on L2, - on L3) over IMPULSE_S after separation;
+- release_delay: the weld switched off late;
+- coupling_compliance: q6 a hinge spring-damper (q6_hold off);
+- time_offset: the joint columns q4, q4_cmd recorded late;
+- servo_gains (engine only): other PD gains than the problem's position_loop.
+
+A recording is then measured (`Measurement`): a sample clock of 50-120 Hz whose stamps
+jitter, dropped cells (a body's three columns together, q4 alone), mocap noise, and the
+encoder quantised at the problem's resolution; written in the recording format with the
+header a testbed would give (RECORDINGS.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from hopplan.commands import JointCommand, default_command
+from hopplan.errors import InputError
+from hopplan.io.mjcf import GRAVITY_M_S2, TIMESTEP_S, mjcf_xml
+from hopplan.model import BODY_LINK, HopModel
+from hopplan.limits import torque_limits
+
+REST_S = 1.0  # the stack at rest before the toss [s]
+IMPULSE_S = 0.004  # a release impulse acts as a constant force pair over this long after separation
+QPOS = ("ab1_x", "ab1_y", "ab1_theta", "q4", "ab2_x", "ab2_y", "ab2_theta", "q6")  # the MJCF's qpos order
+POSES = {"AB1": ("ab1_x", "ab1_y", "ab1_theta"), "AB2": ("ab2_x", "ab2_y", "ab2_theta")}
+ENGINE_ONLY = ("servo_gains",)
+NOT_HERE = {"servo_slowdown": "its servo is a PD loop; give other gains with servo_gains=kp:..,kd:..",
+            "grasp_compliance": "its grasp is MuJoCo's (soft) weld"}
+
+
+@dataclass(frozen=True)
+class World:
+    """What the engine's world has beyond the nominal model; the defaults are the nominal model."""
+
+    tilt_m_s2: tuple[float, float] = (0.0, 0.0)  # in-plane gravity component
+    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM
+    masses_kg: tuple[tuple[str, float], ...] = ()  # (link, mass) overrides
+    release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 (L2) at J23, the opposite on AB2 (L3)
+    release_delay_s: float = 0.0  # the weld goes off this long after the gripper is commanded open
+    q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: q6 held
+    gains: tuple[float, float] | None = None  # (kp [N m/rad], kd [N m s/rad]); None: the problem's
+    joint_delay_s: float = 0.0  # the joint columns are this late against the mocap clock
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """How a recording is measured: sample clock, stamp jitter, dropped cells, noise."""
+
+    rate_hz: float = 100.0
+    jitter_s: float = 0.0  # each stamp off its sample instant by U(-jitter, jitter)
+    drop_fraction: float = 0.0  # each body's sample (and each q4 cell) dropped with this probability
+    position_noise_m: float = 0.5e-3
+    angle_noise_rad: float = 0.003
+
+    def check(self) -> None:
+        if not 1.0 <= self.rate_hz <= 1000.0:
+            raise InputError(f"--measure rate_hz = {self.rate_hz:g}: give 1 to 1000 Hz")
+        if not 0.0 <= self.jitter_s < 0.4 / self.rate_hz:
+            raise InputError(f"--measure jitter_ms = {self.jitter_s * 1e3:g}: give 0 to below "
+                             f"{0.4e3 / self.rate_hz:.3g} ms (0.4 of the sample interval)")
+        if not 0.0 <= self.drop_fraction <= 0.1:
+            raise InputError(f"--measure drop = {self.drop_fraction:g}: give a fraction of 0 to 0.1")
+        if not (0.0 <= self.position_noise_m <= 0.05 and 0.0 <= self.angle_noise_rad <= 0.5):
+            raise InputError("--measure: position_mm must be 0 to 50 and angle_rad 0 to 0.5")
+
+
+MEASURE_KEYS = {"rate_hz": ("rate_hz", 1.0), "jitter_ms": ("jitter_s", 1e-3), "drop": ("drop_fraction", 1.0),
+                "position_mm": ("position_noise_m", 1e-3), "angle_rad": ("angle_noise_rad", 1.0)}
+
+
+def parse_measurement(spec: str | None) -> Measurement:
+    """'rate_hz:62.5,jitter_ms:1,drop:0.02,position_mm:1,angle_rad:0.005' (any of them; defaults otherwise)."""
+    values: dict[str, float] = {}
+    for item in (x.strip() for x in (spec or "").split(",")):
+        if not item:
+            continue
+        key, _, raw = item.partition(":")
+        if key not in MEASURE_KEYS:
+            raise InputError(f"--measure {spec!r}: unknown key {key!r}; keys are {', '.join(MEASURE_KEYS)}")
+        try:
+            x = float(raw)
+        except ValueError:
+            raise InputError(f"--measure {spec!r}: {key} = {raw!r} is not a number") from None
+        if not math.isfinite(x):
+            raise InputError(f"--measure {spec!r}: {key} = {raw!r} is not a finite number")
+        field, unit = MEASURE_KEYS[key]
+        values[field] = x * unit
+    m = Measurement(**values)
+    m.check()
+    return m
+
+
+def world_of(model: HopModel, effects: list) -> World:
+    """The World with these effects: (Effect, values) pairs of the diagnosis's library, or
+    ('servo_gains', {kp, kd}) for the engine's own."""
+    w = World()
+    for effect, v in effects:
+        name = effect if isinstance(effect, str) else effect.name
+        if name in NOT_HERE:
+            raise InputError(f"--effect {name}: the mujoco engine has no such effect ({NOT_HERE[name]})")
+        change = {
+            "table_tilt": lambda v: {"tilt_m_s2": (v["ax"], v["ay"])},
+            "drag": lambda v: {"drag_per_s": v["c"]},
+            "mass_error": lambda v, e=effect: {"masses_kg": (*w.masses_kg, (BODY_LINK[e.vehicle], v["mass_kg"]))},
+            "release_impulse": lambda v: {"release_impulse_n_s": (v["jx"], v["jy"])},
+            "release_delay": lambda v: {"release_delay_s": v["dt"]},
+            "coupling_compliance": lambda v: {"q6_spring": (v["k"], v["c"])},
+            "time_offset": lambda v: {"joint_delay_s": v["dt"]},
+            "servo_gains": lambda v: {"gains": (v["kp"], v["kd"])},
+        }[name](v)
+        w = dataclasses.replace(w, **change)
+    return w
+
+
+def parse_effect(spec: str, model: HopModel) -> tuple:
+    """An --effect spec for this engine: the library's (effects.parse) or 'servo_gains=kp:120,kd:6'."""
+    name, _, body = spec.partition("=")
+    if name.strip() != "servo_gains":
+        from hopplan.diagnose.effects import parse
+
+        return parse(spec, model.problem)
+    values: dict[str, float] = {}
+    for item in (x.strip() for x in body.split(",") if x.strip()):
+        key, _, raw = item.partition(":")
+        try:
+            values[key.strip()] = float(raw)
+        except ValueError:
+            raise InputError(f"--effect {spec!r}: {key} = {raw!r} is not a number") from None
+    if set(values) != {"kp", "kd"} or not all(0.0 < x < 1e5 for x in values.values()):
+        raise InputError(f"--effect {spec!r}: give servo_gains=kp:KP,kd:KD (0 < kp, kd < 1e5; N m/rad, N m s/rad)")
+    return "servo_gains", values
+
+
+@dataclass(frozen=True)
+class Launch:
+    """A vehicle at separation: its CoM velocity [m/s] and its body's spin [rad/s] (table frame)."""
+
+    velocity_m_s: tuple[float, float]
+    spin_rad_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class Flight:
+    """One run: every step's time [s] (recording clock), qpos (QPOS order) and qvel, and the release."""
+
+    t: np.ndarray
+    qpos: np.ndarray
+    qvel: np.ndarray
+    rest_s: float
+    release_time_s: float  # the gripper commanded open: q4 at the release angle
+    separation_time_s: float  # the weld switched off
+    ab1: Launch
+    ab2: Launch
+    mj_model: mujoco.MjModel
+
+    def column(self, name: str, t: np.ndarray) -> np.ndarray:
+        """A qpos column (QPOS names) at times t [s], interpolated between steps."""
+        return np.interp(t, self.t, self.qpos[:, QPOS.index(name)])
+
+    def momentum(self) -> np.ndarray:
+        """(N, 3): the system's linear momentum (x, y) [N s] and angular momentum about its CoM [N m s]."""
+        m, d = self.mj_model, mujoco.MjData(self.mj_model)
+        total = float(m.body_subtreemass[0])
+        out = np.empty((self.t.size, 3))
+        for k in range(self.t.size):
+            d.qpos[:], d.qvel[:] = self.qpos[k], self.qvel[k]
+            mujoco.mj_forward(m, d)
+            mujoco.mj_subtreeVel(m, d)
+            out[k] = (total * d.subtree_linvel[0][0], total * d.subtree_linvel[0][1], d.subtree_angmom[0][2])
+        return out
+
+
+def build(model: HopModel, world: World, start_rad: float) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The MuJoCo model of the set-up with the world's physics, and its data at the stack's rest."""
+    m = mujoco.MjModel.from_xml_string(mjcf_xml(model, start_rad))
+    ax, ay = world.tilt_m_s2
+    m.opt.gravity[:] = (ax, ay, -math.sqrt(max(GRAVITY_M_S2**2 - ax * ax - ay * ay, 0.0)))
+    for link, kg in world.masses_kg:
+        m.body_mass[m.body(link).id] = kg
+    if world.q6_spring is not None:
+        k, c = world.q6_spring
+        m.eq_active0[m.equality("q6_hold").id] = 0
+        m.jnt_stiffness[m.joint("q6").id] = k
+        m.dof_damping[m.joint("q6").dofadr[0]] = c
+    d = mujoco.MjData(m)
+    mujoco.mj_setConst(m, d)  # masses changed: the derived constants (subtree masses, weights) too
+    mujoco.mj_resetDataKeyframe(m, d, m.key("start").id)
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def fly(model: HopModel, command: JointCommand, world: World = World(), *, rest_s: float = REST_S,
+        duration_s: float | None = None, timestep_s: float = TIMESTEP_S) -> Flight:
+    """Rest `rest_s`, fly `command` through the PD servo, release at the release angle, coast to
+    `rest_s + duration_s` (default the problem's [defaults.simulate] duration)."""
+    if duration_s is None:
+        duration_s = model.problem.defaults.simulate.duration_s
+    m, d = build(model, world, command.start_rad)
+    m.opt.timestep = timestep_s
+    p = model.problem
+    kp, kd = world.gains or (p.servo.position_loop.kp_n_m_rad, p.servo.position_loop.kd_n_m_s_rad)
+    spec = p.servo
+    iq, iv = int(m.joint("q4").qposadr[0]), int(m.joint("q4").dofadr[0])
+    grasp = m.equality("grasp").id
+    l2, l3, l1, l4 = (m.body(n).id for n in ("L2", "L3", "L1", "L4"))
+    j23_on_l2 = np.array([*model.anchors["L2"][1], 0.0])
+    j23_on_l3 = np.array([*model.anchors["L3"][0], 0.0])
+    drag = [(b, world.drag_per_s * float(m.body_subtreemass[b])) for b in (l1, l4)]  # each vehicle's tree
+    force = np.array([*world.release_impulse_n_s, 0.0]) / IMPULSE_S
+    impulse = bool(np.any(force))
+    sign, target = command.direction, command.release_rad
+    t_end = rest_s + duration_s
+    t_rel = t_sep = math.inf
+    launch: dict[str, Launch] = {}
+    times, qpos, qvel = [d.time], [d.qpos.copy()], [d.qvel.copy()]
+    while d.time < t_end - 1e-9:
+        h = min(timestep_s, t_end - d.time)
+        q, qd = d.qpos[iq], d.qvel[iv]
+        if t_rel == math.inf and d.time >= rest_s and qd * sign > 0:
+            gap = (target - q) * sign  # the step is cut to land on the release angle
+            if gap <= qd * sign * h:
+                h = max(gap / (qd * sign), 1e-9)
+        if t_sep > d.time + 1e-12:
+            h = min(h, t_sep - d.time)
+        elif impulse and d.time < t_sep + IMPULSE_S - 1e-12:
+            h = min(h, t_sep + IMPULSE_S - d.time)
+        q_cmd, qd_cmd, _ = command.at(d.time - rest_s)
+        lo, hi = torque_limits(spec, qd)
+        d.ctrl[0] = min(max(kp * (q_cmd - q) + kd * (qd_cmd - qd), lo), hi)
+        d.qfrc_applied[:] = 0.0
+        if world.drag_per_s:
+            mujoco.mj_subtreeVel(m, d)
+            for body, cm in drag:  # at the vehicle's CoM, a point carried by its body link
+                mujoco.mj_applyFT(m, d, -cm * d.subtree_linvel[body], np.zeros(3), d.subtree_com[body], body,
+                                  d.qfrc_applied)
+        if impulse and t_sep <= d.time + 1e-12 < t_sep + IMPULSE_S:
+            mujoco.mj_applyFT(m, d, force, np.zeros(3), d.xpos[l2] + d.xmat[l2].reshape(3, 3) @ j23_on_l2,
+                              l2, d.qfrc_applied)
+            mujoco.mj_applyFT(m, d, -force, np.zeros(3), d.xpos[l3] + d.xmat[l3].reshape(3, 3) @ j23_on_l3,
+                              l3, d.qfrc_applied)
+        m.opt.timestep = h
+        mujoco.mj_step(m, d)
+        times.append(d.time)
+        qpos.append(d.qpos.copy())
+        qvel.append(d.qvel.copy())
+        if t_rel == math.inf and d.time >= rest_s and (d.qpos[iq] - target) * sign >= -1e-9:
+            t_rel, t_sep = d.time, d.time + world.release_delay_s
+        if d.eq_active[grasp] and d.time >= t_sep - 1e-12:
+            d.eq_active[grasp] = 0
+            mujoco.mj_forward(m, d)
+            mujoco.mj_subtreeVel(m, d)
+            launch = {v: Launch(tuple(d.subtree_linvel[b][:2]), float(d.qvel[k]))
+                      for v, b, k in (("AB1", l1, 2), ("AB2", l4, 6))}
+    m.opt.timestep = timestep_s
+    if t_rel == math.inf:
+        raise InputError(f"the mujoco engine's q4 never reached the release angle {math.degrees(target):.4g} deg "
+                         f"within {duration_s:g} s")
+    return Flight(np.array(times), np.array(qpos), np.array(qvel), rest_s, t_rel, t_sep,
+                  launch["AB1"], launch["AB2"], m)
+
+
+def measure(model: HopModel, command: JointCommand, flight: Flight, world: World, measurement: Measurement,
+            seed: int) -> dict[str, np.ndarray]:
+    """Recording columns of a flight: t, poses, q4 (encoder), q4_cmd, measured per `measurement`."""
+    rng = np.random.default_rng(seed)
+    mm = measurement
+    instants = np.arange(0.0, flight.t[-1] + 1e-9, 1.0 / mm.rate_hz)
+    cols: dict[str, np.ndarray] = {"t": instants + rng.uniform(-mm.jitter_s, mm.jitter_s, instants.size)}
+    cols["t"][0] = max(cols["t"][0], 0.0)
+    for names in POSES.values():
+        dropped = rng.random(instants.size) < mm.drop_fraction
+        for name, noise in zip(names, (mm.position_noise_m, mm.position_noise_m, mm.angle_noise_rad)):
+            x = flight.column(name, instants) + rng.normal(0.0, noise, instants.size)
+            cols[name] = np.where(dropped, np.nan, x)
+    late = np.clip(instants - world.joint_delay_s, 0.0, flight.t[-1])
+    res = math.radians(model.problem.servo.encoder_resolution_deg)
+    q4 = np.round(flight.column("q4", late) / res) * res
+    cols["q4"] = np.where(rng.random(instants.size) < mm.drop_fraction, np.nan, q4)
+    cols["q4_cmd"] = np.array([command.at(x - flight.rest_s)[0] for x in late])
+    return cols
+
+
+def synthesize(model: HopModel, effects: list, seed: int, *, duration_s: float | None = None,
+               measurement: Measurement = Measurement(), rest_s: float = REST_S) -> tuple[dict, dict]:
+    """Recording columns and header of one run in MuJoCo with `effects` (see `world_of`)."""
+    d = model.problem.defaults.simulate
+    command = default_command(model.problem)
+    world = world_of(model, effects)
+    measurement.check()
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise InputError(f"duration {duration_s:g} s: not a positive number of seconds")
+    flight = fly(model, command, world, rest_s=rest_s, duration_s=duration_s)
+    if flight.release_time_s + 1.0 / measurement.rate_hz > flight.t[-1]:
+        raise InputError(f"duration: the recording would end before the release ({flight.release_time_s:.3f} s); "
+                         "give a longer --duration")
+    cols = measure(model, command, flight, world, measurement, seed)
+    meta = {
+        "problem": model.problem.name,
+        "start_angle_deg": f"{d.start_angle_deg:g}",
+        "release_angle_deg": f"{d.release_angle_deg:g}",
+        "release_time": f"{flight.release_time_s:.4f}",
+        "source": f"hopplan synth --engine mujoco (seed {seed})",
+    }
+    return cols, meta
