@@ -35,8 +35,8 @@ def command(
     """Write a synthetic recording: the simulator with concealed effects, mocap noise, a quantised encoder."""
     from hopplan.errors import InputError
     from hopplan.io.output import check_output
-    from hopplan.problem import load_problem
     from hopplan.io.recording import write_recording
+    from hopplan.problem import load_problem
 
     if engine not in ENGINES:
         raise InputError(f"--engine {engine!r}: choose one of {', '.join(ENGINES)}")

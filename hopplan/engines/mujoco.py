@@ -3,7 +3,7 @@
 It shares only the geometry (the MJCF written from the HopModel, io/mjcf.py), the command
 (commands.JointCommand) and the servo's torque-speed line (servo.torque_limits, a fact of
 the hardware). Everything else is MuJoCo's: maximal coordinates, the grasp a weld that is
-switched off at separation, a 1 ms RK4 step, and AB1's servo a PD loop in Python (the
+switched off at separation, a 0.25 ms RK4 step, and AB1's servo a PD loop in Python (the
 torque held over each step, saturated by the torque-speed line).
 
 The run starts with the stack at rest for `rest_s`, then the command's toss (the toss
@@ -41,11 +41,14 @@ import numpy as np
 
 from hopplan.commands import JointCommand, default_command
 from hopplan.errors import InputError
-from hopplan.io.mjcf import GRAVITY_M_S2, TIMESTEP_S, mjcf_xml
+from hopplan.io.mjcf import GRAVITY_M_S2, mjcf_xml
 from hopplan.model import BODY_LINK, HopModel
 from hopplan.limits import torque_limits
 
 REST_S = 1.0  # the stack at rest before the toss [s]
+# The engine's step (and its servo loop's period). At the MJCF's 1 ms an explicit PD loop on AB1's
+# light arm after release is at the edge of stability (kd dt / I = 1.9 for Ames' 0.5 kg arm: it rings).
+TIMESTEP_S = 2.5e-4
 IMPULSE_S = 0.004  # a release impulse acts as a constant force pair over this long after separation
 QPOS = ("ab1_x", "ab1_y", "ab1_theta", "q4", "ab2_x", "ab2_y", "ab2_theta", "q6")  # the MJCF's qpos order
 POSES = {"AB1": ("ab1_x", "ab1_y", "ab1_theta"), "AB2": ("ab2_x", "ab2_y", "ab2_theta")}
@@ -116,25 +119,30 @@ def parse_measurement(spec: str | None) -> Measurement:
     return m
 
 
-def world_of(model: HopModel, effects: list) -> World:
+def _change(world: World, name: str, v: dict[str, float], vehicle: str | None) -> dict:
+    """The World fields that effect `name` with values `v` sets."""
+    if name == "mass_error":
+        return {"masses_kg": (*world.masses_kg, (BODY_LINK[vehicle], v["mass_kg"]))}
+    return {
+        "table_tilt": lambda: {"tilt_m_s2": (v["ax"], v["ay"])},
+        "drag": lambda: {"drag_per_s": v["c"]},
+        "release_impulse": lambda: {"release_impulse_n_s": (v["jx"], v["jy"])},
+        "release_delay": lambda: {"release_delay_s": v["dt"]},
+        "coupling_compliance": lambda: {"q6_spring": (v["k"], v["c"])},
+        "time_offset": lambda: {"joint_delay_s": v["dt"]},
+        "servo_gains": lambda: {"gains": (v["kp"], v["kd"])},
+    }[name]()
+
+
+def world_of(effects: list) -> World:
     """The World with these effects: (Effect, values) pairs of the diagnosis's library, or
-    ('servo_gains', {kp, kd}) for the engine's own."""
+    ('servo_gains', {kp, kd}) for the engine's own (`parse_effect` gives either)."""
     w = World()
-    for effect, v in effects:
+    for effect, values in effects:
         name = effect if isinstance(effect, str) else effect.name
         if name in NOT_HERE:
             raise InputError(f"--effect {name}: the mujoco engine has no such effect ({NOT_HERE[name]})")
-        change = {
-            "table_tilt": lambda v: {"tilt_m_s2": (v["ax"], v["ay"])},
-            "drag": lambda v: {"drag_per_s": v["c"]},
-            "mass_error": lambda v, e=effect: {"masses_kg": (*w.masses_kg, (BODY_LINK[e.vehicle], v["mass_kg"]))},
-            "release_impulse": lambda v: {"release_impulse_n_s": (v["jx"], v["jy"])},
-            "release_delay": lambda v: {"release_delay_s": v["dt"]},
-            "coupling_compliance": lambda v: {"q6_spring": (v["k"], v["c"])},
-            "time_offset": lambda v: {"joint_delay_s": v["dt"]},
-            "servo_gains": lambda v: {"gains": (v["kp"], v["kd"])},
-        }[name](v)
-        w = dataclasses.replace(w, **change)
+        w = dataclasses.replace(w, **_change(w, name, values, getattr(effect, "vehicle", None)))
     return w
 
 
@@ -311,7 +319,7 @@ def synthesize(model: HopModel, effects: list, seed: int, *, duration_s: float |
     """Recording columns and header of one run in MuJoCo with `effects` (see `world_of`)."""
     d = model.problem.defaults.simulate
     command = default_command(model.problem)
-    world = world_of(model, effects)
+    world = world_of(effects)
     measurement.check()
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
         raise InputError(f"duration {duration_s:g} s: not a positive number of seconds")

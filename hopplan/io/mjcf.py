@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.model import HopModel
 from hopplan.io.output import atomic_path
+from hopplan.model import HopModel
 
 TIMESTEP_S = 1e-3
 GRAVITY_M_S2 = 9.81

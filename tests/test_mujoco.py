@@ -1,0 +1,263 @@
+"""The MuJoCo engine and `export --mjcf`: the same hop as the reference simulator, effects as physics,
+recordings that `hopplan diagnose` reads."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+mujoco = pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip install 'hopplan[validation]')")
+
+from hopplan.cli import build_app  # noqa: E402
+from hopplan.commands import default_command  # noqa: E402
+from hopplan.engines import mujoco as engine  # noqa: E402
+from hopplan.io.recording import read_recording  # noqa: E402
+from hopplan.model import LINKS, HopModel, configuration, link_poses  # noqa: E402
+from hopplan.problem import load_problem  # noqa: E402
+from hopplan.simulate import simulate  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS = sorted(ROOT.glob("problems/*.toml"))
+NPS = ROOT / "problems" / "nps_fss_s3.toml"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module", params=PROBLEMS, ids=lambda p: p.stem)
+def exported(request, tmp_path_factory) -> tuple[HopModel, mujoco.MjModel]:
+    path = tmp_path_factory.mktemp("mjcf") / f"{request.param.stem}.xml"
+    r = runner.invoke(build_app(), ["export", str(request.param), "--mjcf", str(path)])
+    assert r.exit_code == 0, r.output
+    assert str(path) in r.output
+    return HopModel(load_problem(request.param)), mujoco.MjModel.from_xml_path(str(path))
+
+
+def test_mjcf_masses_inertias_joints_from_the_model(exported) -> None:
+    model, m = exported
+    for link in LINKS:
+        b = m.body(link)
+        assert b.mass[0] == model.mass[link]
+        np.testing.assert_array_equal(b.inertia, [model.inertia[link]] * 3)
+        np.testing.assert_array_equal(b.ipos, 0.0)  # the body frame is the link's CoM frame
+    assert [m.joint(k).name for k in range(m.njnt)] == ["x1", "y1", "th1", "q4", "x4", "y4", "th4", "q6"]
+    q4 = model.problem.joints.q4
+    assert m.jnt_limited[m.joint("q4").id] and tuple(m.jnt_range[m.joint("q4").id]) == (q4.lower, q4.upper)
+    assert m.eq_active0[m.equality("grasp").id] and m.eq_active0[m.equality("q6_hold").id]
+    assert m.actuator("q4_servo").ctrlrange[1] == model.problem.servo.stall_torque_n_m
+
+
+def test_mjcf_start_keyframe_is_the_stack_hopplan_builds(exported) -> None:
+    """At the keyframe every body sits where hopplan's chain puts that link's CoM, and the weld holds."""
+    model, m = exported
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("start").id)
+    mujoco.mj_forward(m, d)
+    p, j = model.problem, model.problem.joints
+    ch = model.chain(LINKS, free=("q4", "q5", "q6"))
+    poses = link_poses(ch, ch.data(), configuration(p.initial_pose.x_m, p.initial_pose.y_m,
+                                                    math.radians(p.initial_pose.theta_deg),
+                                                    [j.q4.initial, j.q5.initial, j.q6.initial]))
+    for link in LINKS:
+        x, y, th = poses[link]
+        np.testing.assert_allclose(d.body(link).xipos[:2], (x, y), atol=1e-12)
+        xmat = d.body(link).xmat.reshape(3, 3)
+        assert math.atan2(xmat[1, 0], xmat[0, 0]) == pytest.approx(th, abs=1e-12)
+    assert np.abs(d.efc_pos).max() < 1e-12  # the weld and the q6 hold are satisfied
+
+
+def test_mjcf_is_a_free_floating_hop(exported) -> None:
+    """Loaded as written, a constant servo torque turns the stack about its CoM and the CoM stays put."""
+    _, m = exported
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key("start").id)
+    mujoco.mj_forward(m, d)
+    com0 = d.subtree_com[0].copy()
+    d.ctrl[0] = 1.0
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    assert abs(d.qvel[2]) > 1e-3  # it moves
+    np.testing.assert_allclose(d.subtree_com[0], com0, atol=1e-9)
+
+
+def test_export_needs_a_format(tmp_path: Path) -> None:
+    r = runner.invoke(build_app(), ["export", str(NPS)])
+    assert r.exit_code == 2 and "--mjcf" in r.output
+
+
+@pytest.fixture(scope="module", params=PROBLEMS, ids=lambda p: p.stem)
+def nominal(request) -> tuple[HopModel, object, engine.Flight]:
+    model = HopModel(load_problem(request.param))
+    command = default_command(model.problem)
+    ref = simulate(model.problem, command, duration_s=6.0)
+    return model, ref, engine.fly(model, command, rest_s=0.0, duration_s=6.0)
+
+
+def test_engine_conserves_momentum(nominal) -> None:
+    """No external force: the engine's linear and angular momentum stay zero (measured ~1e-10 of the peak)."""
+    model, _, flight = nominal
+    h = flight.momentum()
+    peak_p = max(model.vehicle_mass(v) * np.hypot(*getattr(flight, v.lower()).velocity_m_s) for v in ("AB1", "AB2"))
+    assert np.abs(h[:, :2]).max() < 1e-6 * peak_p
+    assert np.abs(h[:, 2]).max() < 1e-6 * abs(h[:, 2]).max(initial=1.0)
+
+
+def test_engine_launches_as_the_reference_simulator(nominal) -> None:
+    """Same PD servo, same release angle: launch velocities agree within 1e-4 (measured 1.4e-6 NPS,
+    8e-6 Ames), spins within 1e-4 of AB1's, poses over 6 s within 0.05 mm and 0.5 mrad."""
+    _, ref, flight = nominal
+    r = ref.release
+    assert flight.release_time_s == pytest.approx(r.time_s, abs=1e-6)
+    for ours, theirs in ((flight.ab1, r.ab1), (flight.ab2, r.ab2)):
+        err = np.hypot(*np.subtract(ours.velocity_m_s, theirs.velocity_m_s))
+        assert err < 1e-4 * theirs.speed_m_s
+        assert ours.spin_rad_s == pytest.approx(theirs.spin_rad_s, abs=1e-4 * abs(r.ab1.spin_rad_s))
+    c = ref.columns
+    for name in ("ab1_x", "ab1_y", "ab2_x", "ab2_y"):
+        assert np.abs(flight.column(name, c["t"]) - c[name]).max() < 5e-5, name
+    for name in ("ab1_theta", "ab2_theta", "q4"):
+        assert np.abs(flight.column(name, c["t"]) - c[name]).max() < 5e-4, name
+
+
+@pytest.fixture(scope="module")
+def nps() -> tuple[HopModel, object]:
+    model = HopModel(load_problem(NPS))
+    return model, default_command(model.problem)
+
+
+def _effect(model: HopModel, *specs: str) -> engine.World:
+    return engine.world_of([engine.parse_effect(s, model) for s in specs])
+
+
+def _com(flight: engine.Flight, k: int, body: str = "world") -> tuple[np.ndarray, np.ndarray]:
+    """CoM position and velocity (x, y) of a vehicle's tree (body L1 or L4) or of all, at step k."""
+    m, d = flight.mj_model, mujoco.MjData(flight.mj_model)
+    d.qpos[:], d.qvel[:] = flight.qpos[k], flight.qvel[k]
+    mujoco.mj_forward(m, d)
+    mujoco.mj_subtreeVel(m, d)
+    b = m.body(body).id
+    return d.subtree_com[b][:2].copy(), d.subtree_linvel[b][:2].copy()
+
+
+def test_tilt_acts_from_the_start(nps) -> None:
+    """The stack slides on the tilted table in the rest segment too: the system CoM goes as a t^2 / 2."""
+    model, command = nps
+    tilted = engine.fly(model, command, _effect(model, "table_tilt=ax:0.002,ay:-0.001"), duration_s=3.0)
+    level = engine.fly(model, command, duration_s=3.0)
+    assert tilted.t[-1] == pytest.approx(4.0)
+    for k in (1000, len(tilted.t) - 1):  # the end of the rest, the end of the run
+        np.testing.assert_allclose(_com(tilted, k)[0] - _com(level, k)[0],
+                                   0.5 * np.array([0.002, -0.001]) * tilted.t[k] ** 2, rtol=1e-6)
+
+
+def test_release_effects_in_the_engine(nps) -> None:
+    """A late weld separates later; an impulse changes each vehicle's momentum by J; drag slows a vehicle."""
+    model, command = nps
+    base = engine.fly(model, command, duration_s=2.0)
+    late = engine.fly(model, command, _effect(model, "release_delay=dt:0.05"), duration_s=2.0)
+    assert late.separation_time_s - late.release_time_s == pytest.approx(0.05, abs=1e-9)
+    assert late.release_time_s == pytest.approx(base.release_time_s, abs=1e-9)
+    kicked = engine.fly(model, command, _effect(model, "release_impulse=jx:0.01,jy:-0.02"), duration_s=2.0)
+    after = int(np.flatnonzero(kicked.t > kicked.separation_time_s + 0.1)[0])
+    for body, vehicle, sign in (("L1", "AB1", 1.0), ("L4", "AB2", -1.0)):
+        dp = model.vehicle_mass(vehicle) * (_com(kicked, after, body)[1] - _com(base, after, body)[1])
+        np.testing.assert_allclose(dp, sign * np.array([0.01, -0.02]), atol=2e-5)
+    dragged = engine.fly(model, command, _effect(model, "drag=c:0.2"), duration_s=2.0)
+    end = len(dragged.t) - 1
+    for body in ("L1", "L4"):
+        v0, v1 = (np.hypot(*_com(dragged, k, body)[1]) for k in (after, end))
+        assert v1 / v0 == pytest.approx(math.exp(-0.2 * (dragged.t[end] - dragged.t[after])), rel=1e-4)
+
+
+def test_mass_and_compliance_change_the_engine(nps) -> None:
+    model, command = nps
+    m, _ = engine.build(model, _effect(model, "mass_error=vehicle:AB2,mass_kg:11.5"), command.start_rad)
+    assert m.body("L4").mass[0] == 11.5 and m.body("L4").inertia[2] == model.inertia["L4"]
+    soft = engine.fly(model, command, _effect(model, "coupling_compliance=k:20,c:0.1"), rest_s=0.0, duration_s=2.0)
+    rigid = engine.fly(model, command, rest_s=0.0, duration_s=2.0)
+    assert np.ptp(soft.qpos[:, 7]) > 1e-3 and np.ptp(rigid.qpos[:, 7]) < 1e-4  # rings; held (softly: 7e-6)
+
+
+def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:
+    out = tmp_path / "mj.csv"
+    r = runner.invoke(build_app(), ["synth", str(NPS), "--engine", "mujoco", "--effect", "time_offset=dt:0.05",
+                                    "--seed", "4", "--out", str(out), "--duration", "3",
+                                    "--measure", "rate_hz:62.5,jitter_ms:1,drop:0.05,position_mm:2,angle_rad:0.01"])
+    assert r.exit_code == 0, r.output
+    rec = read_recording(out)
+    t = rec.t
+    assert rec.meta["problem"] == "nps_fss_s3" and "time_offset" not in out.read_text()
+    assert 1.0 < float(rec.meta["release_time"]) < t[-1]
+    dt = np.diff(t)
+    assert np.all(np.abs(dt - 0.016) <= 0.002 + 1e-9) and np.std(dt) > 2e-4  # 62.5 Hz, stamps jitter
+    for name in ("ab1_x", "ab2_theta", "q4"):
+        assert 0.01 < np.mean(np.isnan(rec.columns[name])) < 0.1, name
+    rest = t < 0.95
+    assert np.nanstd(rec.columns["ab1_x"][rest]) == pytest.approx(2e-3, rel=0.25)
+    assert np.nanstd(rec.columns["ab1_theta"][rest]) == pytest.approx(0.01, rel=0.25)
+    k = rec.columns["q4"][np.isfinite(rec.columns["q4"])] / math.radians(0.088)
+    np.testing.assert_allclose(k, np.round(k), atol=1e-6)
+    # The joint columns are 50 ms late: the command starts to move 50 ms after the toss start.
+    moving = t[np.abs(rec.columns["q4_cmd"] - rec.columns["q4_cmd"][0]) > 1e-9][0]
+    assert 1.05 <= moving <= 1.05 + 0.016 + 0.002
+
+
+@pytest.mark.parametrize(("args", "words"), [
+    (["--engine", "mujo"], "choose one of hopplan, mujoco"),
+    (["--engine", "mujoco", "--effect", "servo_slowdown=gain:3,max_rate:1"], "no such effect"),
+    (["--engine", "mujoco", "--effect", "servo_gains=kp:1"], "servo_gains=kp:KP,kd:KD"),
+    (["--engine", "mujoco", "--measure", "rate_hz:5000"], "1 to 1000 Hz"),
+    (["--engine", "mujoco", "--measure", "speed:3"], "unknown key"),
+    (["--measure", "rate_hz:50"], "--measure is for --engine mujoco"),
+])
+def test_synth_engine_bad_options_exit_2(tmp_path: Path, args: list[str], words: str) -> None:
+    out = tmp_path / "x.csv"
+    r = runner.invoke(build_app(), ["synth", str(NPS), "--out", str(out), *args])
+    assert r.exit_code == 2, r.output
+    assert words in r.output
+    assert not out.exists()
+
+
+def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None) -> dict:
+    """`hopplan synth --engine mujoco` (8 s after the rest) then `hopplan diagnose --json`, as a user would."""
+    rec, js = folder / "rec.csv", folder / "d.json"
+    args = ["synth", str(NPS), "--engine", "mujoco", "--seed", str(seed), "--out", str(rec), "--duration", "8"]
+    args += [x for e in effects for x in ("--effect", e)] + (["--measure", measure] if measure else [])
+    r = runner.invoke(build_app(), args)
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(folder / "o"), "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    return json.loads(js.read_text())
+
+
+@pytest.mark.parametrize("measure", [None, "rate_hz:62.5,jitter_ms:1,drop:0.02,position_mm:1"])
+def test_a_nominal_mujoco_recording_names_nothing(tmp_path: Path, measure: str | None) -> None:
+    d = _diagnose(tmp_path, seed=21, measure=measure)
+    assert d["effects"] == [], d["verdict"]
+
+
+TILT = (0.001, -0.0007)  # [m/s^2]
+
+
+@pytest.fixture(scope="module")
+def tilt_fit(tmp_path_factory) -> dict[str, float]:
+    d = _diagnose(tmp_path_factory.mktemp("tilt"), f"table_tilt=ax:{TILT[0]},ay:{TILT[1]}", seed=22)
+    named = {e["name"]: e["params"] for e in d["effects"]}
+    assert "table_tilt" in named, d["verdict"]
+    return named["table_tilt"]
+
+
+def test_a_mujoco_tilt_is_named_in_its_direction(tilt_fit: dict[str, float]) -> None:
+    """The tilt is named, its direction right within 2 deg (its magnitude: see the next test)."""
+    error = math.atan2(tilt_fit["ay"], tilt_fit["ax"]) - math.atan2(TILT[1], TILT[0])
+    assert abs(math.degrees(error)) < 2.0
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10: the diagnosis starts the stack at rest at the toss start, but "
+                   "on a tilted table it already slides in the rest segment; the tilt comes out ~33 % too high")
+def test_a_mujoco_tilt_magnitude_within_15_percent(tilt_fit: dict[str, float]) -> None:
+    assert math.hypot(tilt_fit["ax"], tilt_fit["ay"]) == pytest.approx(math.hypot(*TILT), rel=0.15)
