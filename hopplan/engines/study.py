@@ -1,0 +1,154 @@
+"""The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
+
+`python -m hopplan.engines.study results/mujoco [--per-effect N] [--duration S] [--seed K]`
+flies each class in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
+(diagnose study `draw`: each effect clearly present), measures it with random testbed
+artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, mocap noise
+0.5-2 mm and 0.003-0.01 rad, the quantised encoder), diagnoses it as `hopplan diagnose`
+does, and writes confusion.csv, params.csv and summary.md. Two classes must name nothing:
+nominal runs, and runs whose servo has other PD gains (q4 is recorded, so the joint's
+replay absorbs them). servo_slowdown is not studied: the engine's servo is a PD loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from hopplan.diagnose_study import PROBLEM, draw
+from hopplan.engines.mujoco import Measurement, synthesize
+from hopplan.model import HopModel
+from hopplan.problem import load_problem
+
+CLASSES = ("nominal", "servo_gains", "table_tilt", "drag", "release_impulse", "release_delay", "mass_error",
+           "coupling_compliance", "time_offset")
+NOTHING = ("nominal", "servo_gains")
+
+
+def expected(name: str) -> str:
+    return "nothing" if name in NOTHING else name
+
+
+def draw_measurement(rng: np.random.Generator) -> Measurement:
+    """A testbed's artefacts, drawn across the ranges issue 10 names."""
+    return Measurement(rate_hz=float(rng.uniform(50.0, 120.0)), jitter_s=float(rng.uniform(0.0, 1e-3)),
+                       drop_fraction=float(rng.uniform(0.0, 0.03)), position_noise_m=float(rng.uniform(0.5e-3, 2e-3)),
+                       angle_noise_rad=float(rng.uniform(0.003, 0.01)))
+
+
+def draw_effects(name: str, rng: np.random.Generator, model: HopModel) -> list:
+    """The class's effects: the diagnosis study's draw, or other servo gains (the engine's own)."""
+    if name == "servo_gains":
+        return [("servo_gains", {"kp": float(rng.uniform(100.0, 220.0)), "kd": float(rng.uniform(5.0, 12.0))})]
+    return draw(name, rng, model.problem)
+
+
+def run_one(name: str, seed: int, duration_s: float) -> dict:
+    """Fly one recording of class `name` in MuJoCo, diagnose it blind, score it."""
+    from hopplan.diagnose import diagnose
+    from hopplan.io.recording import read_recording, write_recording
+
+    model = HopModel(load_problem(PROBLEM))
+    rng = np.random.default_rng(seed)
+    effects = draw_effects(name, rng, model)
+    measurement = draw_measurement(rng)
+    cols, meta = synthesize(model, effects, seed, duration_s=duration_s, measurement=measurement)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
+        write_recording(path, cols, meta)
+        d = diagnose(read_recording(path), model.problem)
+    row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
+           "alternatives": [x.split("(")[0] for x in d.alternatives], "params": [],
+           "rate_hz": measurement.rate_hz, "position_mm": measurement.position_noise_m * 1e3,
+           "reduced_chi2": d.nominal.chi2 / d.nominal.n}
+    truth = effects[0] if effects and name not in NOTHING else None
+    label = truth and truth[0].label
+    if label in d.chosen.values:
+        for p, v in truth[1].items():
+            est = d.chosen.values[label][p]
+            lo, hi = d.chosen.ci95[label][p]
+            row["params"].append({"param": f"{label}.{p}", "true": v, "estimate": est, "lo": lo, "hi": hi,
+                                  "inside": bool(lo <= v <= hi)})
+    return row
+
+
+def _table(rows: list[dict]) -> list[str]:
+    named = sorted({r["named"] for r in rows} | {"nothing"})
+    out = ["| concealed | " + " | ".join(named) + " |", "|---|" + "---|" * len(named)]
+    for name in CLASSES:
+        counts = [sum(r["true"] == name and r["named"] == n for r in rows) for n in named]
+        out.append(f"| {name} | " + " | ".join(str(c) if c else "." for c in counts) + " |")
+    return out
+
+
+def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int) -> list[str]:
+    """summary.md's lines: the counts, the confusion table, the parameter errors."""
+    right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
+    exact = sum(r["named"] == expected(r["true"]) for r in rows)
+    nothing = [r for r in rows if r["true"] in NOTHING]
+    params = [p for r in rows for p in r["params"]]
+    err: dict[str, list[float]] = {}
+    for p in params:
+        key = p["param"].split("(")[0] + "." + p["param"].split(".")[-1] if "(" in p["param"] else p["param"]
+        err.setdefault(key, []).append((p["estimate"] - p["true"]) / abs(p["true"]))
+    lines = [f"# Diagnosis study on the MuJoCo engine: {len(rows)} recordings ({duration_s:g} s after a 1 s rest, "
+             f"nps_fss_s3, seeds from {seed})", "",
+             f"- exactly right (the true effect, nothing more): {exact}/{len(rows)}; first named right: "
+             f"{right}/{len(rows)}",
+             f"- nothing named where nothing was concealed: "
+             f"{sum(r['named'] == 'nothing' for r in nothing)}/{len(nothing)}",
+             f"- true parameter inside its 95 % interval: {sum(p['inside'] for p in params)}/{len(params)}; "
+             f"within 15 %: {sum(abs(e) <= 0.15 for v in err.values() for e in v)}/{len(params)}",
+             "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
+             "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg", "",
+             "Confusion (rows: concealed; columns: named):", "", *_table(rows), "",
+             "| parameter | signed relative errors |", "|---|---|"]
+    lines += [f"| {k} | {', '.join(f'{e:+.1%}' for e in v)} |" for k, v in sorted(err.items())]
+    lines += ["", "| class | seed | named | alternatives | nominal chi2/N |", "|---|---|---|---|---|"]
+    lines += [f"| {r['true']} | {r['seed']} | {r['named']} | {', '.join(r['alternatives']) or '-'} | "
+              f"{r['reduced_chi2']:.3g} |" for r in rows]
+    lines += ["", f"Regenerate: {argv_line}"]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--per-effect", type=int, default=2)
+    ap.add_argument("--duration", type=float, default=10.0, help="run length after the rest segment [s]")
+    ap.add_argument("--seed", type=int, default=5000)
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args(argv)
+    jobs = [(name, a.seed + 100 * i + k, a.duration) for i, name in enumerate(CLASSES) for k in range(a.per_effect)]
+    with ProcessPoolExecutor(a.workers) as pool:
+        rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
+    a.out.mkdir(parents=True, exist_ok=True)
+    named = sorted({r["named"] for r in rows} | {"nothing"})
+    with (a.out / "confusion.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["true \\ named", *named])
+        for name in CLASSES:
+            w.writerow([name, *(sum(r["true"] == name and r["named"] == n for r in rows) for n in named)])
+    with (a.out / "params.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["true_effect", "seed", "named", "param", "true", "estimate", "ci95_lo", "ci95_hi", "rel_error",
+                    "inside_ci95"])
+        for r in rows:
+            for p in r["params"]:
+                w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
+                            f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
+                            p["inside"]])
+    line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --duration {a.duration:g} "
+            f"--seed {a.seed}")
+    lines = summary(rows, line, a.duration, a.seed)
+    (a.out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
