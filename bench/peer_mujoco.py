@@ -31,8 +31,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hopplan.commands import default_command  # noqa: E402
+from hopplan.limits import torque_limits  # noqa: E402
 from hopplan.problem import load_problem  # noqa: E402
-from hopplan.servo import torque_limits  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -93,7 +93,7 @@ def test_export_needs_a_format(tmp_path: Path) -> None:
 def nominal(request) -> tuple[HopModel, object, engine.Flight]:
     model = HopModel(load_problem(request.param))
     command = default_command(model.problem)
-    ref = simulate(model.problem, command, duration_s=6.0)
+    ref = simulate(model, command, duration_s=6.0)
     return model, ref, engine.fly(model, command, rest_s=0.0, duration_s=6.0)
 
 

@@ -1,7 +1,7 @@
 """The hop flown in MuJoCo: an engine for validation that shares no code with hopplan's simulators.
 
 It shares only the geometry (the MJCF written from the HopModel, io/mjcf.py), the command
-(commands.JointCommand) and the servo's torque-speed line (servo.torque_limits, a fact of
+(commands.JointCommand) and the servo's torque-speed line (limits.torque_limits, a fact of
 the hardware). Everything else is MuJoCo's: maximal coordinates, the grasp a weld that is
 switched off at separation, a 0.25 ms RK4 step, and AB1's servo a PD loop in Python (the
 torque held over each step, saturated by the torque-speed line).
@@ -42,8 +42,8 @@ import numpy as np
 from hopplan.commands import JointCommand, default_command
 from hopplan.errors import InputError
 from hopplan.io.mjcf import GRAVITY_M_S2, mjcf_xml
-from hopplan.model import BODY_LINK, HopModel
 from hopplan.limits import torque_limits
+from hopplan.model import BODY_LINK, HopModel
 
 REST_S = 1.0  # the stack at rest before the toss [s]
 # The engine's step (and its servo loop's period). At the MJCF's 1 ms an explicit PD loop on AB1's

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.diagnose_study import PROBLEM, draw
+from hopplan.diagnose.study import PROBLEM, draw
 from hopplan.engines.mujoco import Measurement, synthesize
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
