@@ -180,10 +180,12 @@ class VehicleTracking(_Spec):
 class Tracking(_Spec):
     """What `hopplan import` needs to turn testbed data (bags, motion capture) into a recording."""
 
-    ab1: VehicleTracking = VehicleTracking()
-    ab2: VehicleTracking = VehicleTracking()
+    # Each vehicle's tracked frame; left out: the importer's (an Astrobee's body frame for bags,
+    # the axis the bodies turn about for motion capture).
+    ab1: VehicleTracking | None = None
+    ab2: VehicleTracking | None = None
     proximal_joint: str = "top_aft_arm_proximal_joint"  # AB1's q4 in /joint_states and /joint_goals
-    gripper_joint: str = "top_aft_gripper_left_proximal_joint"  # AB1's gripper in /joint_goals
+    gripper_joint: str = "top_aft_gripper_joint"  # AB1's gripper in /joint_goals (the arm behaviour's name)
     joint_sign: Literal[-1, 1] = 1  # q4 = joint_sign * telemetry angle + joint_offset_deg
     joint_offset_deg: float = 0.0
 

@@ -233,8 +233,8 @@ def test_one_bag_with_robot_namespaces(bags, problem_file, tmp_path) -> None:
 
 
 @pytest.mark.parametrize(("sources", "extra", "message"), [
-    (("ab1", "bare"), (), "bare.bag: no AB2 localization (/loc/pose or /gnc/ekf) topic; the bag has: "
-                          "/joint_states"),
+    (("ab1", "bare"), (), "bare.bag: no AB2 localization (/loc/truth/pose or /loc/pose or /gnc/ekf) topic; "
+                          "the bag has: /joint_states"),
     (("ab1", "late"), (), "the clocks do not overlap"),
     (("ab1",), (), "1 bag(s) given: give two bags"),
     (("ab1", "ab2"), ("--pose-topic", "/loc/truth/pose"), "no AB1 localization (/loc/truth/pose)"),

@@ -42,10 +42,6 @@ def command(
                               start_angle_rad=deg_opt(start_angle), release_angle_rad=deg_opt(release_angle),
                               release_time_s=release_time)
     imported.write(out)
-    m, t = imported.meta, imported.columns["t"]
-    joint = [c for c in ("q4", "q4_cmd") if c in imported.columns]
-    print(f"{len(t)} samples over {t[-1]:.3f} s; joint columns: {', '.join(joint) or 'none'}; "
-          f"release at {m['release_time'] + ' s' if 'release_time' in m else 'unknown'}")
-    print(f"out of plane: AB1 {float(m['out_of_plane_ab1_m']) * 1e3:.1f} mm, tilt {m['tilt_ab1_deg']} deg; "
-          f"AB2 {float(m['out_of_plane_ab2_m']) * 1e3:.1f} mm, tilt {m['tilt_ab2_deg']} deg")
+    for line in imported.summary:
+        print(line)
     print(f"wrote {out}")
