@@ -24,9 +24,9 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
+from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording
 from hopplan.problem import load_problem
-from hopplan.synth import synthesize
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/ames_irg_s3.toml"
