@@ -15,6 +15,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hopplan.errors import InputError
+from hopplan.io.output import check_input
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -245,6 +246,7 @@ def _field(loc: tuple) -> str:
 def load_problem(path: str | Path) -> Problem:
     """Read and validate a problem file; any fault is one InputError naming file and field."""
     path = Path(path)
+    check_input(path, "problem file")
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

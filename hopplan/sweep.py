@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import uuid
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -193,7 +194,7 @@ def run_sweep(
             rows.append(flyer(point))
             on_row(rows[-1])
         return rows
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)))
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=_leave_interrupts_to_parent)
     try:
         futures = [pool.submit(flyer, point) for point in points]
         for future in as_completed(futures):
@@ -201,6 +202,12 @@ def run_sweep(
         return [future.result() for future in futures]
     finally:  # on an interrupt, drop the rows not started yet instead of waiting for them
         pool.shutdown(cancel_futures=True)
+
+
+def _leave_interrupts_to_parent() -> None:
+    """In a worker: ignore Ctrl-C, which the terminal sends to the whole process group; the parent
+    stops the pool and reports the interrupt once (a worker would print a traceback each)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _on_dask(flyer: PairFlyer, points: Sequence[SweepPoint], address: str,

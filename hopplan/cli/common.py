@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from hopplan.errors import HopplanError
-from hopplan.io.output import check_output
+from hopplan.io.output import check_output, command_outputs
 
 ProblemArg = Annotated[Path, typer.Argument(help="Problem file (TOML), e.g. problems/nps_fss_s3.toml.")]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (default: out/<command>).")]
@@ -26,14 +26,18 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 
 
 def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn a HopplanError into one line on stderr and its exit code (never a traceback)."""
+    """Run a subcommand as one command run (io.output: outputs claimed, then written together or not at
+    all); a HopplanError is one line on stderr and its exit code, Ctrl-C one line and 130 (never a traceback)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
-            return fn(*args, **kwargs)
+            with command_outputs():
+                return fn(*args, **kwargs)
         except HopplanError as exc:
             raise fail(str(exc), exc.exit_code) from None
+        except KeyboardInterrupt:
+            raise fail("interrupted; the outputs were left as they were", 130) from None
 
     return wrapper
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.errors import InputError
-from hopplan.io.output import atomic_path
+from hopplan.io.output import atomic_path, check_input
 
 FORMAT_VERSION = "1"
 POSE_COLUMNS = ("ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")  # each vehicle body's pose
@@ -99,6 +99,7 @@ def read_recording(path: str | Path) -> Recording:
     """Read and check a recording; the first fault is one InputError naming row or column."""
     path = Path(path)
     label = str(path)
+    check_input(path, "recording")
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

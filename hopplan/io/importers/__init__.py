@@ -12,6 +12,7 @@ from pathlib import Path
 
 from hopplan.errors import InputError
 from hopplan.io.importers.common import Imported, assemble
+from hopplan.io.output import check_input
 from hopplan.problem import Problem
 
 
@@ -19,6 +20,7 @@ def layout(path: Path) -> str:
     """'bag', 'motive' or 'vicon'; an InputError naming the file for anything else."""
     from hopplan.io.importers import mocap, rosbag
 
+    check_input(path, "source")
     if path.is_dir():
         raise InputError(f"{path}: is a folder (a ROS2 bag?): hopplan reads ROS1 bags and CSV exports")
     if not path.is_file():
