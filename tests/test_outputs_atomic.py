@@ -19,10 +19,10 @@ import pytest
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
+from hopplan.diagnose.synth import synthesize
 from hopplan.io.output import atomic_path, check_output, command_outputs
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.problem import load_problem
-from hopplan.synth import synthesize
 
 from .conftest import NPS, ROOT
 
@@ -114,7 +114,7 @@ def _interrupt_in(monkeypatch, target: str, error: type[BaseException] = Keyboar
     monkeypatch.setattr(target, stop)
 
 
-@pytest.mark.parametrize("where", ["hopplan.plots.momentum_plot", "hopplan.plots.joint_plot"])
+@pytest.mark.parametrize("where", ["hopplan.io.hopfiles.momentum_plot", "hopplan.io.hopfiles.joint_plot"])
 def test_ctrl_c_while_writing_a_folder_leaves_the_previous_set(tmp_path, monkeypatch, where):
     out = tmp_path / "sim"
     assert run(*SIMULATE, "--out", out).exit_code == 0
@@ -125,7 +125,7 @@ def test_ctrl_c_while_writing_a_folder_leaves_the_previous_set(tmp_path, monkeyp
 
 
 def test_ctrl_c_while_writing_a_new_folder_leaves_nothing(tmp_path, monkeypatch):
-    _interrupt_in(monkeypatch, "hopplan.plots.momentum_plot")
+    _interrupt_in(monkeypatch, "hopplan.io.hopfiles.momentum_plot")
     one_line(run(*SIMULATE, "--out", tmp_path / "a" / "sim"), 130, "interrupted")
     assert tree(tmp_path) == {}
 
@@ -134,7 +134,7 @@ def test_a_plan_interrupted_after_commands_csv_keeps_the_older_plan(tmp_path, mo
     out = tmp_path / "plan"
     assert run("plan", NPS, "--direction", 120, "--speed", 0.1, "--out", out).exit_code == 0
     before = tree(tmp_path)
-    _interrupt_in(monkeypatch, "hopplan.planfiles.write_hop")
+    _interrupt_in(monkeypatch, "hopplan.plan.files.write_hop")
     one_line(run("plan", NPS, "--direction", 110, "--speed", 0.1, "--out", out), 130, "interrupted")
     assert tree(tmp_path) == before
 
@@ -144,7 +144,7 @@ def test_a_failure_while_writing_leaves_the_previous_set(tmp_path, monkeypatch):
     args = ["sweep", NPS, "--release-angles", "45,30", "--workers", 1, "--out", out]
     assert run(*args).exit_code == 0
     before = tree(tmp_path)
-    _interrupt_in(monkeypatch, "hopplan.sweep_plots.direction_plot", MemoryError)
+    _interrupt_in(monkeypatch, "hopplan.figures.sweep.direction_plot", MemoryError)
     assert isinstance(run(*args[:3], "50,30", *args[4:]).exception, MemoryError)
     assert tree(tmp_path) == before
 
