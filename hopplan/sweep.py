@@ -196,7 +196,11 @@ def run_sweep(
         return rows
     pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=_leave_interrupts_to_parent)
     try:
-        futures = [pool.submit(flyer, point) for point in points]
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers start in submit:
+        try:  # they inherit Ctrl-C held off until they ignore it
+            futures = [pool.submit(flyer, point) for point in points]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         for future in as_completed(futures):
             on_row(future.result())
         return [future.result() for future in futures]
@@ -208,6 +212,7 @@ def _leave_interrupts_to_parent() -> None:
     """In a worker: ignore Ctrl-C, which the terminal sends to the whole process group; the parent
     stops the pool and reports the interrupt once (a worker would print a traceback each)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _on_dask(flyer: PairFlyer, points: Sequence[SweepPoint], address: str,
