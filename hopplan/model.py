@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 from collections import OrderedDict
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, TypeVar
@@ -74,9 +74,11 @@ class Chain:
 
     @property
     def nj(self) -> int:
+        """Number of free joints."""
         return len(self.joints)
 
     def data(self) -> pin.Data:
+        """Fresh Pinocchio data (work space) for this chain's model."""
         return self.model.createData()
 
     def joint_index(self, name: str) -> int:
@@ -93,10 +95,7 @@ def _build_chain(
     """Build the chain of `links` (contiguous, in L1..L4 order) with only `free` joints moving."""
     problem = model.problem
     links = tuple(links)
-    first = LINKS.index(links[0])
-    if links != LINKS[first : first + len(links)]:
-        raise ValueError(f"links {links} are not a contiguous run of {LINKS}")
-    joint_names = JOINTS[first : first + len(links) - 1]
+    joint_names = inner_joints(links)
     unknown = set(free) - set(joint_names)
     if unknown:
         raise ValueError(f"free joints {sorted(unknown)} are not inside {links}")
@@ -196,40 +195,43 @@ def link_angles(ch: Chain, theta_root: float, joints: Sequence[float]) -> dict[s
 
 @dataclass(frozen=True)
 class VehicleMomentum:
-    """A vehicle's momentum when the grippers part: what its coast starts from."""
+    """A vehicle's momentum when the grippers part: what its coast starts from (table frame)."""
 
-    com: np.ndarray  # CoM position (2) [m], table frame
-    velocity: np.ndarray  # CoM velocity (2) [m/s]
-    spin_momentum: float  # angular momentum about its CoM [N m s]
+    com: tuple  # CoM position (x, y) [m]
+    velocity: tuple  # CoM velocity (vx, vy) [m/s]
+    spin_momentum: object  # angular momentum about its CoM [N m s]
 
 
-def handoff(model: HopModel, links: dict[str, Sequence[float]],
-            impulse_n_s: Sequence[float] = (0.0, 0.0)) -> dict[str, VehicleMomentum]:
-    """The release hand-off, written once: each vehicle keeps the momentum its links have at the
-    separation instant, plus the release impulse [N s] on AB1 at the grasp and the opposite on AB2.
+def handoff(model: HopModel, links: Mapping[str, Sequence], impulse_n_s: Sequence | None = None,
+            grasp: Sequence | None = None) -> dict[str, VehicleMomentum]:
+    """The release hand-off, written once for every path that needs it: each vehicle keeps the
+    momentum its links have at the separation instant, plus the release impulse [N s] on AB1 at
+    the grasp point (x, y) [m] and the opposite one on AB2.
 
-    `links`: each link's (x, y, theta, vx, vy, w) in the table frame at that instant (from any
-    simulator's state). The grasp is the joint J23 at L2's outbound anchor."""
-    state = {n: np.asarray(links[n], dtype=float) for n in LINKS}
-    th2 = state["L2"][2]
-    arm = model.anchors["L2"][1]
-    grasp = state["L2"][:2] + np.array([np.cos(th2) * arm[0] - np.sin(th2) * arm[1],
-                                        np.sin(th2) * arm[0] + np.cos(th2) * arm[1]])
-    j = np.asarray(impulse_n_s, dtype=float)
+    `links`: each link's (x, y, theta, vx, vy, w) in the table frame then. Plain arithmetic, so the
+    entries may be numbers (the simulators) or CasADi expressions (`symbolic.TossMaps.launch`)."""
     out = {}
     for vehicle, sign in (("AB1", 1.0), ("AB2", -1.0)):
         names = VEHICLES[vehicle]
         m = model.vehicle_mass(vehicle)
-        com = sum(model.mass[n] * state[n][:2] for n in names) / m
-        vel = sum(model.mass[n] * state[n][3:5] for n in names) / m
-        spin = sum(model.mass[n] * _cross(state[n][:2] - com, state[n][3:5] - vel) + model.inertia[n] * state[n][5]
-                   for n in names)
-        out[vehicle] = VehicleMomentum(com, vel + sign * j / m, float(spin + _cross(grasp - com, sign * j)))
+        cx, cy, vx, vy = (sum(model.mass[n] * links[n][k] for n in names) / m for k in (0, 1, 3, 4))
+        spin = sum(model.mass[n] * ((links[n][0] - cx) * (links[n][4] - vy) - (links[n][1] - cy) * (links[n][3] - vx))
+                   + model.inertia[n] * links[n][5] for n in names)
+        if impulse_n_s is not None:
+            jx, jy = sign * impulse_n_s[0], sign * impulse_n_s[1]
+            vx, vy = vx + jx / m, vy + jy / m
+            spin = spin + (grasp[0] - cx) * jy - (grasp[1] - cy) * jx
+        out[vehicle] = VehicleMomentum((cx, cy), (vx, vy), spin)
     return out
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> float:
-    return a[0] * b[1] - a[1] * b[0]
+def inner_joints(links: Sequence[str]) -> tuple[str, ...]:
+    """The joints between a contiguous run of links (L1..L4 order), e.g. (q4,) for AB1."""
+    links = tuple(links)
+    first = LINKS.index(links[0])
+    if links != LINKS[first : first + len(links)]:
+        raise ValueError(f"links {links} are not a contiguous run of {LINKS}")
+    return JOINTS[first : first + len(links) - 1]
 
 
 @dataclass(frozen=True, eq=False)

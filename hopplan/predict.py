@@ -52,69 +52,39 @@ def _perp(v: np.ndarray) -> np.ndarray:
     return np.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
 @dataclass(frozen=True, eq=False)
 class Shape:
-    """A set of links seen from their common CoM, as functions of the joints (arrays over N samples).
+    """A chain of links seen from its CoM, its root link at the origin at angle zero, over N samples
+    (`symbolic.shape_function`, generated from the Pinocchio model): vectors in the root frame."""
 
-    Vectors are in the L1 frame; d4, d6 are derivatives by q4 and q6."""
-
-    com: np.ndarray  # (N, 2) subsystem CoM
-    rel: dict[str, np.ndarray]  # link CoM from the subsystem CoM, (N, 2)
-    d4: dict[str, np.ndarray]  # d rel / d q4
-    d6: dict[str, np.ndarray]  # d rel / d q6
-    joints: dict[str, np.ndarray]  # J12, J23, J34 (N, 2)
-    inertia: np.ndarray  # I about the CoM [kg m^2]
-    coupling: np.ndarray  # J4 [kg m^2]
-    coupling6: np.ndarray  # J6 [kg m^2]
+    rel: dict[str, np.ndarray]  # link -> its CoM from the chain's CoM (N, 2) [m]
+    d: dict[str, dict[str, np.ndarray]]  # joint (q4, q6) -> link -> d rel / d joint (N, 2) [m/rad]
+    com: np.ndarray  # the chain's CoM (N, 2) [m]
+    inertia: np.ndarray  # I about the CoM (N,) [kg m^2]
+    coupling: dict[str, np.ndarray]  # joint (q4, q6) -> J, its share of L_G per unit rate (N,) [kg m^2]
 
 
-def _links(model: HopModel, q4: np.ndarray, q5: float, q6: np.ndarray) -> tuple[dict, dict]:
-    """Link CoMs and joints J12, J23, J34 (N, 2) in the L1 frame."""
-    a = model.anchors
-    q4 = np.asarray(q4, dtype=float)
-    q6 = np.broadcast_to(np.asarray(q6, dtype=float), q4.shape)
-    phi = {"L2": q4, "L3": q4 + q5, "L4": q4 + q5 + q6}
-    shape = (*q4.shape, 2)
-    j12 = np.broadcast_to(a["L1"][1], shape)
-    p2 = j12 - rotate(phi["L2"], np.broadcast_to(a["L2"][0], shape))
-    j23 = p2 + rotate(phi["L2"], np.broadcast_to(a["L2"][1], shape))
-    p3 = j23 - rotate(phi["L3"], np.broadcast_to(a["L3"][0], shape))
-    j34 = p3 + rotate(phi["L3"], np.broadcast_to(a["L3"][1], shape))
-    p4 = j34 - rotate(phi["L4"], np.broadcast_to(a["L4"][0], shape))
-    return {"L1": np.zeros(shape), "L2": p2, "L3": p3, "L4": p4}, {"J12": j12, "J23": j23, "J34": j34}
+def shape(model: HopModel, links: Sequence[str], *joints: np.ndarray | float, cached: bool = True) -> Shape:
+    """The chain `links` at the angles of its joints (one array or number each, in chain order:
+    q4, q5, q6 for the stack, q4 for AB1, q6 for AB2); kept on the model (an LRU) if `cached`."""
+    links = tuple(links)
+    x = np.vstack([np.atleast_1d(a) for a in np.broadcast_arrays(*[np.asarray(j, dtype=float) for j in joints])])
+    if not cached:
+        return _shape(model, links, x)
+    return model.cached(("predict.shape", links, x.shape, x.tobytes()), lambda: _shape(model, links, x), CACHE_SIZE)
 
 
-def shape(model: HopModel, links: Sequence[str], q4: np.ndarray, q5: float, q6: float | np.ndarray,
-          *, cached: bool = True) -> Shape:
-    """The subsystem `links` at joint angles q4 (N,), q5, q6 (a number or (N,)); kept on the model."""
-    q4 = np.ascontiguousarray(q4, dtype=float)
-    if not cached or np.ndim(q6):
-        return _shape(model, tuple(links), q4, q5, q6)
-    key = ("predict.shape", tuple(links), float(q5), float(q6), q4.shape, q4.tobytes())
-    return model.cached(key, lambda: _shape(model, tuple(links), q4, q5, q6), CACHE_SIZE)
-
-
-def _shape(model: HopModel, links: tuple[str, ...], q4: np.ndarray, q5: float, q6: float | np.ndarray) -> Shape:
-    pos, joints = _links(model, q4, q5, q6)
-    m = {n: model.mass[n] for n in links}
-    mass = sum(m.values())
-    zero = np.zeros_like(pos["L1"])
-    d4 = {n: zero if n == "L1" else _perp(pos[n] - joints["J12"]) for n in links}
-    d6 = {n: _perp(pos[n] - joints["J34"]) if n == "L4" else zero for n in links}
-    com = sum(m[n] * pos[n] for n in links) / mass
-    c4 = sum(m[n] * d4[n] for n in links) / mass
-    c6 = sum(m[n] * d6[n] for n in links) / mass
-    rel = {n: pos[n] - com for n in links}
-    d4 = {n: d4[n] - c4 for n in links}
-    d6 = {n: d6[n] - c6 for n in links}
-    inertia = sum(m[n] * np.sum(rel[n] ** 2, axis=-1) + model.inertia[n] for n in links)
-    coupling = sum(m[n] * _cross(rel[n], d4[n]) + (0.0 if n == "L1" else model.inertia[n]) for n in links)
-    coupling6 = sum(m[n] * _cross(rel[n], d6[n]) + (model.inertia[n] if n == "L4" else 0.0) for n in links)
-    return Shape(com, rel, d4, d6, joints, inertia, coupling, coupling6)
+def _shape(model: HopModel, links: tuple[str, ...], x: np.ndarray) -> Shape:
+    out = symbolic.shape_function(model, links)(x)
+    n = len(links)
+    moving = [j for j in hm.inner_joints(links) if j in symbolic.SHAPE_JOINTS]
+    rel = {name: out[2 * k:2 * k + 2].T for k, name in enumerate(links)}
+    d, k0 = {}, 2 * n
+    for j in moving:
+        d[j] = {name: out[k0 + 2 * k:k0 + 2 * k + 2].T for k, name in enumerate(links)}
+        k0 += 2 * n
+    coupling = {j: out[k0 + 3 + i] for i, j in enumerate(moving)}
+    return Shape(rel, d, out[k0:k0 + 2].T, out[k0 + 2], coupling)
 
 
 def _memo(profile: VectorProfile, key: tuple, make):
@@ -221,7 +191,7 @@ def predict(
     if np.any(toss):
         n = int(np.sum(toss))
         q6 = path.q6[:n] if physics.q6_spring else stack.q6_rad
-        sh = shape(model, hm.LINKS, path.q4[:n], q5, q6)
+        sh = shape(model, hm.LINKS, path.q4[:n], q5, q6, cached=physics.q6_spring is None)
         th = path.theta[:n]
         x1 = path.com[:n] + rotate(th, sh.rel["L1"])
         x4 = path.com[:n] + rotate(th, sh.rel["L4"])
@@ -233,19 +203,19 @@ def predict(
 
     sep = _separate(model, path, t_sep, q5, rate_offset_rad_s, physics)
     tc = t[coast]
-    x1, th1 = _coast_ab1(model, profile, sep, tc, q5, physics)
+    x1, th1 = _coast_ab1(model, profile, sep, tc, physics)
     out["ab1_x"][coast], out["ab1_y"][coast], out["ab1_theta"][coast] = x1[:, 0], x1[:, 1], th1
-    # AB2: L3's angle and q6 along the coast (q4, q5 stay as they were at separation).
+    # AB2 (L3 + L4): L3's angle and q6 along the coast.
     ab2 = hm.VEHICLES["AB2"]
     if physics.q6_spring:
         q6c, th3 = _compliant_coast_ab2(model, sep, tc, q5, stack.q6_rad, physics, ringing_offset)
-        sh2 = shape(model, ab2, np.full(tc.shape, sep.q4), q5, q6c)
+        sh2 = shape(model, ab2, q6c, cached=False)
     else:
-        sh2 = shape(model, ab2, np.array([sep.q4]), q5, sep.q6)
+        sh2 = shape(model, ab2, sep.q6)
         w2 = sep.ab2.spin_momentum / float(sh2.inertia[0])
         q6c, th3 = np.full(tc.shape, sep.q6), sep.theta1 + sep.q4 + q5 + w2 * (tc - t_sep)
-    cc, _ = translate(sep.ab2.com, sep.ab2.velocity, tc - t_sep, physics)
-    x4 = cc + rotate(th3 - sep.q4 - q5, sh2.rel["L4"])
+    cc, _ = translate(sep.ab2.com, sep.ab2.velocity, tc - t_sep, physics, "AB2")
+    x4 = cc + rotate(th3, sh2.rel["L4"])
     out["ab2_x"][coast], out["ab2_y"][coast] = x4[:, 0], x4[:, 1]
     out["ab2_theta"][coast] = th3 + q6c
     return out
@@ -258,9 +228,9 @@ def _rigid_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: 
     grid = _grid(0.0, t_sep)
     qg, qdg = _values(profile, grid)
     sg = shape(model, hm.LINKS, qg, q5, q6)
-    dth = cumulative_simpson(-sg.coupling / sg.inertia * qdg, x=grid, initial=0.0)
+    dth = cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, x=grid, initial=0.0)
     q4, q4d = _values(profile, tout)
-    c, cd = translate(c0, np.zeros(2), tout, physics)
+    c, cd = translate(c0, np.zeros(2), tout, physics, "stack")
     return _Toss(q4, q4d, np.full(tout.shape, q6), np.zeros(tout.shape), stack.theta_rad + np.interp(tout, grid, dth),
                  c, cd)
 
@@ -271,33 +241,34 @@ def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset
     the hand-off (`model.handoff`)."""
     q4, q4d, q6, q6d = float(path.q4[-1]), float(path.q4d[-1]) + rate_offset, float(path.q6[-1]), float(path.q6d[-1])
     th, c, cd = float(path.theta[-1]), path.com[-1], path.com_velocity[-1]
-    sh = shape(model, hm.LINKS, np.array([q4]), q5, np.array([q6]), cached=False)
-    thd = -(float(sh.coupling[0]) * q4d + float(sh.coupling6[0]) * q6d) / float(sh.inertia[0])
+    sh = shape(model, hm.LINKS, q4, q5, q6, cached=False)
+    thd = -(float(sh.coupling["q4"][0]) * q4d + float(sh.coupling["q6"][0]) * q6d) / float(sh.inertia[0])
     phi = {"L1": 0.0, "L2": q4, "L3": q4 + q5, "L4": q4 + q5 + q6}
     rates = {"L1": 0.0, "L2": q4d, "L3": q4d, "L4": q4d + q6d}
     links = {}
     for n in hm.LINKS:
         r = rotate(np.array(th), sh.rel[n][0])
-        v = cd + thd * _perp(r) + rotate(np.array(th), sh.d4[n][0] * q4d + sh.d6[n][0] * q6d)
+        v = cd + thd * _perp(r) + rotate(np.array(th), sh.d["q4"][n][0] * q4d + sh.d["q6"][n][0] * q6d)
         links[n] = (*(c + r), th + phi[n], *v, thd + rates[n])
-    momenta = hm.handoff(model, links, physics.release_impulse_n_s)
+    grasp = np.array(links["L2"][:2]) + rotate(np.array(links["L2"][2]), model.anchors["L2"][1])
+    momenta = hm.handoff(model, links, physics.release_impulse_n_s, grasp)
     return Separation(t_sep, momenta["AB1"], momenta["AB2"], th, q4, q6, q6d)
 
 
-def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.ndarray, q5: float,
+def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.ndarray,
                physics: Physics) -> tuple[np.ndarray, np.ndarray]:
     """AB1 (L1 + L2) after separation, q4 replayed, its angular momentum about its CoM constant:
     L1's position (N, 2) and angle (N,) at times tc."""
     ab1 = hm.VEHICLES["AB1"]
     tg = _grid(sep.time_s, float(tc[-1]))
     qg, qdg = _values(profile, tg)
-    sh1 = shape(model, ab1, qg, q5, 0.0)
-    th1 = sep.theta1 + cumulative_simpson((sep.ab1.spin_momentum - sh1.coupling * qdg) / sh1.inertia, x=tg,
+    sh1 = shape(model, ab1, qg)
+    th1 = sep.theta1 + cumulative_simpson((sep.ab1.spin_momentum - sh1.coupling["q4"] * qdg) / sh1.inertia, x=tg,
                                           initial=0.0)
     qc, _ = _values(profile, tc)
-    shc = shape(model, ab1, qc, q5, 0.0)
+    shc = shape(model, ab1, qc)
     thc = np.interp(tc, tg, th1)
-    cc, _ = translate(sep.ab1.com, sep.ab1.velocity, tc - sep.time_s, physics)
+    cc, _ = translate(sep.ab1.com, sep.ab1.velocity, tc - sep.time_s, physics, "AB1")
     return cc + rotate(thc, shc.rel["L1"]), thc
 
 
@@ -315,17 +286,9 @@ def _dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function]:
 
 def _make_dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function]:
     q4, q4d, q4dd, q6, q6d, l2, tau6 = (ca.SX.sym(n) for n in ("q4", "q4d", "q4dd", "q6", "q6d", "l2", "tau6"))
-    vb = ca.SX.sym("vb", 3)
-
-    def root_velocity(chain: symbolic.ChainSymbolic, q: ca.SX, rates: ca.SX, spin_momentum: ca.SX) -> ca.SX:
-        """The root velocity giving zero linear momentum and angular momentum `spin_momentum`."""
-        p, L = chain.momentum(q, ca.vertcat(vb, rates))
-        h = ca.vertcat(p, L - spin_momentum)  # linear in vb
-        return -ca.solve(ca.jacobian(h, vb), ca.substitute(h, vb, ca.SX.zeros(3)))
-
     stack = symbolic.symbolic(model, hm.LINKS, ("q4", "q6"), {"q5": q5})
     q = ca.vertcat(0, 0, 0, q4, q6)  # the dynamics do not depend on the root's pose
-    v = ca.vertcat(root_velocity(stack, q, ca.vertcat(q4d, q6d), 0), q4d, q6d)
+    v = ca.vertcat(symbolic.root_velocity(stack, q, ca.vertcat(q4d, q6d)), q4d, q6d)
     Mq, nle = stack.mass_matrix(q), stack.nle(q, v)
     free = [0, 1, 2, 4]  # root and q6 rows; q4's torque is whatever the prescribed q4'' takes
     a = ca.solve(Mq[free, free], ca.vertcat(0, 0, 0, tau6) - nle[free] - Mq[free, 3] * q4dd)
@@ -333,7 +296,7 @@ def _make_dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function
 
     ab2 = symbolic.symbolic(model, hm.VEHICLES["AB2"], ("q6",))
     q = ca.vertcat(0, 0, 0, q6)
-    v = ca.vertcat(root_velocity(ab2, q, q6d, l2), q6d)
+    v = ca.vertcat(symbolic.root_velocity(ab2, q, q6d, l2), q6d)
     a = ab2.aba(q, v, ca.vertcat(0, 0, 0, tau6))
     coast = ca.Function("coast", [q6, q6d, l2, tau6], [a[3], v[2]])
     return toss, coast
@@ -380,7 +343,7 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
     q6, q6d, th = _memo(profile, ("predict.toss.y", *key, q6_rest, stack.theta_rad, k, c),
                         lambda: _run(run, [q6_rest, 0.0, stack.theta_rad], [k, c, q6_rest]))
     q4, q4d = profile.values(tout)
-    com, cd = translate(c0, np.zeros(2), tout, physics)
+    com, cd = translate(c0, np.zeros(2), tout, physics, "stack")
     return _Toss(q4, q4d, q6, q6d, th, com, cd)
 
 

@@ -1,16 +1,19 @@
 """What a run adds to the nominal model: the physics beyond it, the stack's start, the joint's motion.
 
 `Physics` holds every effect the simulators know beyond the nominal model (docs/physics.md); its
-defaults are the nominal model. A new physical effect is one field here, read in exactly two
-places, one per simulator:
+defaults are the nominal model. A new physical effect is one field here, read in one place per
+simulator, and one `Effect` in the diagnosis's library (hopplan.diagnose.effects) that sets it:
 
-- `hopplan.simulate` (the reference): `_Phase.ambient` (a force on a chain's CoM), `_Phase.torque`
-  (a torque on a joint) or `_handoff` (what happens at separation);
-- `hopplan.predict` (the fast predictor): `_ambient` (a force on each CoM, with its closed form
-  `translate`), or `_separate` (at separation); a field it cannot model goes into `_refuse`, so
-  that it fails with a clear error instead of being silently ignored.
+- a force on a CoM (a field, a drag; per body: "stack" in the toss, "AB1", "AB2" in the coast):
+  `Physics.ambient` (the ODE of the reference `hopplan.simulate`) and `translate` (the closed
+  form both simulators use where nothing else moves the CoM), both here;
+- a torque on a joint: `simulate._Phase.torque`; the fast predictor replays q4 and models q6
+  only (`predict._compliant_toss`, `predict._compliant_coast_ab2`);
+- at separation: `simulate._handoff` and `predict._separate` (the momenta themselves are
+  `model.handoff`, shared).
 
-The diagnosis's effect library (hopplan.diagnose.effects) then adds one `Effect` that sets the field.
+A field the fast predictor cannot model goes into `predict._refuse`, so that it fails with a
+clear error instead of being silently ignored (as `grasp_spring` does).
 """
 
 from __future__ import annotations
@@ -40,8 +43,9 @@ class Physics:
         """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""
         return {"q5": self.grasp_spring, "q6": self.q6_spring}[joint]
 
-    def ambient(self, velocity: np.ndarray) -> np.ndarray:
-        """Acceleration [m/s^2] of a CoM moving at `velocity` [m/s] (..., 2): the field and the drag."""
+    def ambient(self, velocity: np.ndarray, body: str) -> np.ndarray:
+        """Acceleration [m/s^2] of `body`'s CoM ("stack", "AB1", "AB2") moving at `velocity` [m/s]
+        (..., 2): the uniform field and the drag (`translate` is its closed form)."""
         return np.asarray(self.accel_m_s2) - self.drag_per_s * np.asarray(velocity)
 
 
@@ -69,22 +73,28 @@ class Stack:
 class Profile(Protocol):
     """A prescribed joint motion: angle [rad], rate [rad/s], acceleration [rad/s^2] at t [s]."""
 
-    def at(self, t: float) -> tuple[float, float, float]: ...
+    def at(self, t: float) -> tuple[float, float, float]:
+        """(angle, rate, acceleration) at time t [s]."""
+        ...
 
 
 class VectorProfile(Protocol):
     """A joint motion that can be evaluated on arrays of times: (q [rad], qd [rad/s])."""
 
-    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(angle, rate) at times t [s] (arrays)."""
+        ...
 
 
-def translate(x0: np.ndarray, v0: np.ndarray, tau: np.ndarray, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
-    """CoM position and velocity tau [s] (N,) after (x0, v0) under `Physics.ambient` (closed form).
+def translate(x0: np.ndarray, v0: np.ndarray, tau: np.ndarray, physics: Physics,
+              body: str) -> tuple[np.ndarray, np.ndarray]:
+    """`body`'s CoM position and velocity tau [s] (N,) after (x0, v0) under `Physics.ambient`.
 
     x'' = a - c x' with a the uniform field and c the drag; written with expm1 and a series for
     a small c tau so that c -> 0 joins the drag-free parabola smoothly (one formula for both
     simulators)."""
     tau = np.asarray(tau, dtype=float)[:, None]
+    x0, v0 = np.asarray(x0, dtype=float), np.asarray(v0, dtype=float)
     a, k = np.asarray(physics.accel_m_s2, dtype=float), physics.drag_per_s
     if k * max(float(np.max(tau, initial=0.0)), 1e-12) < 1e-6:
         e1 = tau - k * tau**2 / 2  # (1 - exp(-k tau)) / k

@@ -69,10 +69,12 @@ class _Phase:
     q0: dict[str, float]  # spring rest angles
     data: pin.Data = field(init=False)
     integrated: tuple[str, ...] = field(init=False)  # joints carried in y, in chain order
+    body: str = field(init=False)  # for what acts on the CoM: "stack" (the toss), "AB1" or "AB2"
 
     def __post_init__(self) -> None:
         ch = self.chain
         self.data = ch.data()
+        self.body = next((v for v, links in hm.VEHICLES.items() if links == ch.links), "stack")
         if self.profile is None and self.servo.prescribes and "q4" in ch.joints:
             self.profile = self.command
         self.integrated = tuple(j for j in ch.joints if not (j == "q4" and self.profile is not None))
@@ -83,6 +85,7 @@ class _Phase:
 
     @property
     def n(self) -> int:
+        """Number of joints integrated in the state y."""
         return len(self.integrated)
 
     @property
@@ -134,6 +137,7 @@ class _Phase:
         return a, tau
 
     def torque(self, t: float, name: str, q: float, qd: float) -> float:
+        """Torque [N m] on a free joint: the servo on q4, a passive joint's spring-damper."""
         if name == "q4":
             return self.servo.torque(t, q, qd, self.command, self.released)
         k, c = self.physics.spring(name)
@@ -148,10 +152,11 @@ class _Phase:
         return q, v, a, tau
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt of the phase state (see the module docstring)."""
         q, v, qddj = self.velocity(t, y)
         dy = np.empty_like(y)
         dy[0:2] = y[2:4]
-        dy[2:4] = self.ambient(y[2:4])
+        dy[2:4] = self.physics.ambient(y[2:4], self.body)
         dy[4] = 0.0
         dy[5] = v[2]
         if self.n:
@@ -162,9 +167,6 @@ class _Phase:
                 dy[6 + self.n + i] = a[k]
         return dy
 
-    def ambient(self, vc: np.ndarray) -> np.ndarray:
-        """CoM acceleration [m/s^2] from what acts on the chain's CoM (`Physics.ambient`)."""
-        return self.physics.ambient(vc)
 
     def initial(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Phase state y from a Pinocchio (q, v) of this chain."""
@@ -225,7 +227,7 @@ class _Segment:
         ph, ch = self.phase, self.phase.chain
         spin = ph.velocity(self.t0, self.y0)[1][2]
         base = _sample(ph, self.t0, self.y0)
-        c, vc = translate(self.y0[0:2], self.y0[2:4], t - self.t0, ph.physics)
+        c, vc = translate(self.y0[0:2], self.y0[2:4], t - self.t0, ph.physics, ph.body)
         theta = self.y0[5] + spin * (t - self.t0)
         out = {}
         for name in ch.links:
@@ -363,7 +365,8 @@ def _handoff(model: HopModel, toss: _Phase, ab1: _Phase, ab2: _Phase, t: float,
     links = _sample(toss, t, y)
     q, v, _ = toss.velocity(t, y)
     joints = {j: (q[toss.chain.joint_index(j) + 1], v[toss.chain.joint_index(j)]) for j in toss.chain.joints}
-    momenta = hm.handoff(model, links, toss.physics.release_impulse_n_s)
+    grasp = hm.point(toss.chain, toss.data, "L2", model.anchors["L2"][1])  # the frames are placed by _sample
+    momenta = hm.handoff(model, links, toss.physics.release_impulse_n_s, grasp)
     return (ab1.start(momenta["AB1"], links["L1"][2], joints),
             ab2.start(momenta["AB2"], links["L3"][2], joints), links)
 

@@ -68,6 +68,7 @@ class ChainSymbolic:
 
     @property
     def nv(self) -> int:
+        """Number of velocities: 3 of the root, then one per free joint."""
         return self.chain.model.nv
 
 
@@ -157,8 +158,8 @@ class TossMaps:
       forward(q4, q4dot, tau) -> q4ddot [rad/s^2]      (servo torque tau [N m] on q4)
       inverse(q4, q4dot, q4ddot) -> tau [N m]          (the torque that motion takes)
       launch(q4, q4dot, theta1) -> (v_ab1 (2) [m/s], spin_ab1 [rad/s], v_ab2 (2), spin_ab2)
-          each vehicle right after a release at this state, table frame; theta1 is
-          AB1 body's angle then. AB2's velocity follows from the zero total momentum.
+          each vehicle right after a release at this state, table frame (`model.handoff` on
+          the toss's link states); theta1 is AB1 body's angle then.
     """
 
     toss: ChainSymbolic
@@ -167,6 +168,90 @@ class TossMaps:
     forward: ca.Function
     inverse: ca.Function
     launch: ca.Function
+
+
+def root_velocity(chain: ChainSymbolic, q: ca.SX, rates: ca.SX, spin_momentum: ca.SX | float = 0.0) -> ca.SX:
+    """The root velocity (Pinocchio's, in the root frame) at which the chain at `q` with joint
+    `rates` has zero linear momentum and angular momentum `spin_momentum` about its CoM.
+
+    The momentum is linear in the root velocity vb (h = A vb + b), so vb = -A^-1 b."""
+    vb = ca.SX.sym("vb", 3)
+    p, L = chain.momentum(q, ca.vertcat(vb, rates))
+    h = ca.vertcat(p, L - spin_momentum)
+    return -ca.solve(ca.jacobian(h, vb), ca.substitute(h, vb, ca.SX.zeros(3)))
+
+
+def shape_function(model: HopModel, links: Sequence[str]) -> OnArrays:
+    """The chain of `links` (all its joints free) seen from its CoM, its root link at the origin
+    at angle zero, as one CasADi Function of its joints q (nj), kept on the model.
+
+    Output (dense column, per sample): for each link, its CoM from the chain's CoM (x, y) [m];
+    then for each of its joints among q4, q6 (`SHAPE_JOINTS`), each link's d/dq of that; the
+    chain's CoM in the root frame (x, y); its inertia I about the CoM [kg m^2]; and for each
+    joint among q4, q6 the coupling J = dL_G/dqdot [kg m^2]. Evaluated on arrays (`OnArrays`):
+    the fast predictor's kinematics."""
+    def make() -> OnArrays:
+        ch = model.chain(links, free=chains.inner_joints(links))
+        sym = symbolic(model, ch.links, ch.joints)
+        nj = ch.nj
+        qj = ca.SX.sym("q", nj)
+        q = ca.vertcat(0, 0, 0, qj)
+        com = sym.com(q)
+        rows = sym.frame(q, ca.SX.zeros(3 + nj))
+        out = [rows[k, :2].T - com for k in range(len(ch.links))]
+        moving = [j for j in ch.joints if j in SHAPE_JOINTS]
+        unit = {j: ca.DM.zeros(3 + nj) for j in moving}
+        for j in moving:
+            unit[j][ch.joint_index(j)] = 1.0
+            rows_j = sym.frame(q, unit[j])
+            out += [rows_j[k, 3:5].T - sym.com_velocity(q, unit[j]) for k in range(len(ch.links))]
+        out += [com, sym.momentum(q, ca.DM([0, 0, 1] + [0] * nj))[1]]
+        out += [sym.momentum(q, unit[j])[1] for j in moving]
+        return OnArrays(ca.Function("shape", [qj], [ca.densify(ca.cse(ca.vertcat(*out)))]))
+
+    return model.cached(("symbolic.shape", tuple(links)), make)
+
+
+SHAPE_JOINTS = ("q4", "q6")  # the joints that move in a toss or a coast (q5, the grasp, is held)
+
+
+class OnArrays:
+    """A CasADi Function of one column (n) with one dense column output (m), evaluated at N points
+    at once: x (n, N) -> (m, N). Through `map` of a few fixed sizes (making a map costs more
+    than evaluating it) and buffers on numpy memory (converting a large DM to numpy costs more
+    than the evaluation)."""
+
+    SIZES = (1, 8, 64, 512)
+
+    def __init__(self, f: ca.Function) -> None:
+        self.function = f
+        self.n_in, self.n_out = f.size1_in(0), f.size1_out(0)
+        self._maps: dict[int, tuple] = {}
+
+    def _map(self, size: int) -> tuple:
+        if size not in self._maps:
+            buf, run = self.function.map(size).buffer()
+            arg, res = np.zeros(size * self.n_in), np.empty(size * self.n_out)
+            buf.set_arg(0, memoryview(arg))
+            buf.set_res(0, memoryview(res))
+            self._maps[size] = (buf, run, arg, res)  # buf holds the memory views run() uses
+        return self._maps[size]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        n = x.shape[1]
+        out = np.empty((n, self.n_out))
+        start = 0
+        while start < n:
+            k = min(n - start, self.SIZES[-1])
+            size = next(s for s in self.SIZES if s >= k)
+            _, run, arg, res = self._map(size)
+            arg[: k * self.n_in] = x[:, start:start + k].T.ravel()  # column-major (n, k)
+            arg[k * self.n_in:] = 0.0
+            run()
+            out[start:start + k] = res[: k * self.n_out].reshape(k, self.n_out)
+            start += k
+        return out.T
 
 
 def symbolic(model: HopModel, links: Sequence[str] = chains.LINKS, free: Sequence[str] = ("q4",),
@@ -182,14 +267,8 @@ def toss_maps(model: HopModel) -> TossMaps:
     ab1 = symbolic(model, chains.VEHICLES["AB1"], ("q4",))
     q4, q4d, q4dd, tau, th1 = (ca.SX.sym(n) for n in ("q4", "q4dot", "q4ddot", "tau", "theta1"))
 
-    # Zero momentum: the centroidal map's root columns fix the root velocity, A_b v_b = -A_j q4dot.
     qz = ca.vertcat(0, 0, 0, q4)  # translation and rotation do not change the local dynamics
-    vb = ca.SX.sym("vb", 3)
-    p, L_G = toss.momentum(qz, ca.vertcat(vb, q4d))
-    h = ca.vertcat(p, L_G)
-    A = ca.jacobian(h, vb)
-    b = ca.substitute(h, vb, ca.SX.zeros(3))  # h is linear in vb: h = A vb + b
-    v_root = -ca.solve(A, b)
+    v_root = root_velocity(toss, qz, q4d)
     v = ca.vertcat(v_root, q4d)
 
     Mq, nle = toss.mass_matrix(qz), toss.nle(qz, v)
@@ -198,20 +277,18 @@ def toss_maps(model: HopModel) -> TossMaps:
     ab = ca.solve(Mq[:3, :3], -(Mq[:3, 3] * q4dd + nle[:3]))
     tau_needed = ca.mtimes(Mq[3, :3], ab) + Mq[3, 3] * q4dd + nle[3]
 
-    q1 = ca.vertcat(0, 0, th1, q4)
-    v1 = ca.vertcat(v_root, q4d)
-    v_ab1 = ab1.com_velocity(q1, v1)
-    m1 = ab1.chain.mass_kg
-    m2 = toss.chain.mass_kg - m1
     frames = toss.frame(ca.vertcat(0, 0, th1, q4), v)
-    spin_ab2 = frames[toss.chain.links.index(chains.BODY_LINK["AB2"]), 5]
+    links = {n: frames[k, :] for k, n in enumerate(toss.chain.links)}
+    momenta = chains.handoff(model, links)  # no impulse: the nominal release
+    v_ab1, v_ab2 = (ca.vertcat(*momenta[vh].velocity) for vh in ("AB1", "AB2"))
+    spin_ab2 = links[chains.BODY_LINK["AB2"]][5]
     return TossMaps(
         toss=toss,
         ab1=ab1,
         root_rate=ca.Function("root_rate", [q4, q4d], [v_root]),
         forward=ca.Function("forward", [q4, q4d, tau], [a[3]]),
         inverse=ca.Function("inverse", [q4, q4d, q4dd], [tau_needed]),
-        launch=ca.Function("launch", [q4, q4d, th1], [v_ab1, v_root[2], -m1 / m2 * v_ab1, spin_ab2]),
+        launch=ca.Function("launch", [q4, q4d, th1], [v_ab1, v_root[2], v_ab2, spin_ab2]),
     )
 
 

@@ -726,16 +726,16 @@ def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
 
 
 def vehicle_coms(prep: Prepared, poses: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Each vehicle's CoM (N, 2) from body poses, the replayed q4 and the rest's q5, q6."""
+    """Each vehicle's CoM (N, 2) from body poses, the replayed q4 and the rest's q6."""
     model = _model(prep, Scenario())
     q4 = prep.joint.values(prep.t)[0]
-    q5, q6 = prep.stack.q5_rad, prep.stack.q6_rad
-    s1 = predictor.shape(model, ("L1", "L2"), q4, q5, q6)
-    s2 = predictor.shape(model, ("L3", "L4"), q4, q5, q6)
+    q6 = prep.stack.q6_rad
+    s1 = predictor.shape(model, ("L1", "L2"), q4)
+    s2 = predictor.shape(model, ("L3", "L4"), q6)  # in L3's frame
     p1 = np.column_stack([poses["ab1_x"], poses["ab1_y"]])
     p4 = np.column_stack([poses["ab2_x"], poses["ab2_y"]])
     c1 = p1 - predictor.rotate(poses["ab1_theta"], s1.rel["L1"])
-    c2 = p4 - predictor.rotate(poses["ab2_theta"] - (q4 + q5 + q6), s2.rel["L4"])
+    c2 = p4 - predictor.rotate(poses["ab2_theta"] - q6, s2.rel["L4"])
     return c1, c2
 
 
