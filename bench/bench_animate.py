@@ -46,6 +46,7 @@ def motive_export(path: Path, cols: dict[str, np.ndarray]) -> None:
 
 
 def main() -> None:
+    """Time animate_hop and animate_compare on a simulated hop, and hopplan import on a Motive export."""
     problem = load_problem(ROOT / "problems/nps_fss_s3.toml")
     cmd = default_command(problem)
     model = HopModel(problem)

@@ -75,10 +75,12 @@ def imports(argv: list[str], top: int = 8) -> str:
 
 
 def line(label: str, wall: float, cpu: float, verdict: str) -> str:
+    """One row of the table: the command, its best wall and CPU seconds, the verdict on its target."""
     return f"{label:<46} {wall:7.3f} s wall {cpu:7.3f} s cpu   {verdict}"
 
 
 def main() -> None:
+    """Time each command (and the peer) and print the table, and with --imports the slowest imports."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="runs per command; the best counts (default 5)")
     ap.add_argument("--imports", action="store_true", help="also show where the import time goes")

@@ -32,6 +32,7 @@ def cpu_seconds(fn) -> float:
 
 
 def main() -> None:
+    """Print the CPU time of a 20 s hop and of the launch alone, per problem and servo model."""
     print(f"{'problem':<12} {'servo':<14} {'simulate 20 s @ 100 Hz':>24} {'launch only':>12}")
     for name in ("nps_fss_s3", "ames_irg_s3"):
         problem = load_problem(ROOT / "problems" / f"{name}.toml")

@@ -23,11 +23,11 @@ def command(
     = None,
     pose_topic: Annotated[str | None, typer.Option("--pose-topic", help="Bags: localization topic to read "
                                                    "(default: /loc/pose, else /gnc/ekf).")] = None,
-    start_angle: Annotated[float | None, typer.Option("--start-angle", help="Commanded q4 start angle [deg] "
+    start_angle_deg: Annotated[float | None, typer.Option("--start-angle", help="Commanded q4 start angle [deg] "
                                                       "(default: from the joint data).")] = None,
-    release_angle: Annotated[float | None, typer.Option("--release-angle", help="Commanded q4 release angle "
+    release_angle_deg: Annotated[float | None, typer.Option("--release-angle", help="Commanded q4 release angle "
                                                         "[deg] (default: from the joint data).")] = None,
-    release_time: Annotated[float | None, typer.Option("--release-time", help="Release time [s] from the "
+    release_time_s: Annotated[float | None, typer.Option("--release-time", help="Release time [s] from the "
                                                        "recording's start (default: the gripper command).")]
     = None,
 ) -> None:
@@ -39,8 +39,8 @@ def command(
     check_output(out, "--out")
     prob = load_problem(problem)
     imported = import_sources(sources, prob, ab1=ab1, ab2=ab2, pose_topic=pose_topic,
-                              start_angle_rad=deg_opt(start_angle), release_angle_rad=deg_opt(release_angle),
-                              release_time_s=release_time)
+                              start_angle_rad=deg_opt(start_angle_deg), release_angle_rad=deg_opt(release_angle_deg),
+                              release_time_s=release_time_s)
     imported.write(out)
     for line in imported.summary:
         print(line)

@@ -13,9 +13,9 @@ from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir,
 @user_errors
 def command(
     problem: ProblemArg,
-    direction: Annotated[float, typer.Option("--direction", help="AB1 launch direction, CCW from table x [deg].")],
-    speed: Annotated[float, typer.Option("--speed", help="AB1 launch speed [m/s].")],
-    start_angle: Annotated[float | None, typer.Option(
+    direction_deg: Annotated[float, typer.Option("--direction", help="AB1 launch direction, CCW from table x [deg].")],
+    speed_m_s: Annotated[float, typer.Option("--speed", help="AB1 launch speed [m/s].")],
+    start_angle_deg: Annotated[float | None, typer.Option(
         "--start-angle", help="q4 at rest before the toss [deg] (default: the planner chooses it).")] = None,
     out: OutOpt = None,
     animate: AnimateOpt = False,
@@ -28,7 +28,7 @@ def command(
 
     folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)
     prob = load_problem(problem)
-    result = plan(prob, Target.from_degrees(direction, speed), start_rad=deg_opt(start_angle))
+    result = plan(prob, Target.from_degrees(direction_deg, speed_m_s), start_rad=deg_opt(start_angle_deg))
     written = write_plan(result, out_dir(folder), animate=animate)
     _print(result.to_json(), written)
 

@@ -23,8 +23,8 @@ SectorOpt = Annotated[float, typer.Option(
 def command(
     problem: ProblemArg,
     mode: ModeOpt = "max",
-    step: StepOpt = DEFAULT_STEP_DEG,
-    sector: SectorOpt = DEFAULT_SECTOR_DEG,
+    step_deg: StepOpt = DEFAULT_STEP_DEG,
+    sector_deg: SectorOpt = DEFAULT_SECTOR_DEG,
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
     out: OutOpt = None,
@@ -37,11 +37,11 @@ def command(
     folder = out_folder(out, "reach", REACH_FILES)
     prob = load_problem(problem)
     maker = PairFlyer(prob, mode)  # type: ignore[arg-type]
-    total = len(reach_points(prob, math.radians(step)))
+    total = len(reach_points(prob, math.radians(step_deg)))
     with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
-        reach = reachable_set(maker, math.radians(step), math.radians(sector), workers=workers,
+        reach = reachable_set(maker, math.radians(step_deg), math.radians(sector_deg), workers=workers,
                               scheduler=scheduler, on_row=advance)
-    paths = write_reach(reach, maker, out_dir(folder), step_deg=step, sector_deg=sector)
+    paths = write_reach(reach, maker, out_dir(folder), step_deg=step_deg, sector_deg=sector_deg)
     for line in summary_lines(reach):
         print(line)
     report_failures(reach.rows, print)

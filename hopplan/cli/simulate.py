@@ -13,14 +13,17 @@ from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir,
 @user_errors
 def command(
     problem: ProblemArg,
-    start_angle: Annotated[float | None, typer.Option(help="q4 at rest before the toss [deg].")] = None,
-    release_angle: Annotated[float | None, typer.Option(help="q4 at release [deg].")] = None,
-    release_rate: Annotated[float | None, typer.Option(help="Commanded q4 rate at release [deg/s].")] = None,
+    start_angle_deg: Annotated[float | None, typer.Option(
+        "--start-angle", help="q4 at rest before the toss [deg].")] = None,
+    release_angle_deg: Annotated[float | None, typer.Option("--release-angle", help="q4 at release [deg].")] = None,
+    release_rate_deg_s: Annotated[float | None, typer.Option(
+        "--release-rate", help="Commanded q4 rate at release [deg/s].")] = None,
     servo: Annotated[str | None, typer.Option(
-        help="Servo model: ideal, rate_loop or position_loop (default: the problem file's).")] = None,
-    duration: Annotated[float | None, typer.Option(help="Length of the run [s].")] = None,
-    release_time: Annotated[float | None, typer.Option(
-        help="Release at this time [s] instead of at the release angle.")] = None,
+        "--servo", metavar="NAME",
+        help="Servo model by name (default: the problem file's; an unknown name lists the models).")] = None,
+    duration_s: Annotated[float | None, typer.Option("--duration", help="Length of the run [s].")] = None,
+    release_time_s: Annotated[float | None, typer.Option(
+        "--release-time", help="Release at this time [s] instead of at the release angle.")] = None,
     out: OutOpt = None,
     animate: AnimateOpt = False,
 ) -> None:
@@ -34,8 +37,9 @@ def command(
 
     folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
     prob = load_problem(problem)
-    cmd = default_command(prob, deg_opt(start_angle), deg_opt(release_angle), deg_opt(release_rate))
-    hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration, release_time_s=release_time)
+    cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg), deg_opt(release_rate_deg_s))
+    hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration_s,
+                   release_time_s=release_time_s)
     written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
     _print(hop.summary(), written)
 

@@ -31,7 +31,8 @@ ReleasesOpt = Annotated[str | None, typer.Option(
 RangeOpt = Annotated[str | None, typer.Option(
     "--release-range", help="Release angles FROM:TO:STEP [deg], TO included, e.g. 60:30:-15.")]
 ServoOpt = Annotated[str | None, typer.Option(
-    "--servo", help="--mode servo: servo model ideal, rate_loop or position_loop (default: the problem's).")]
+    "--servo", metavar="NAME",
+    help="--mode servo: servo model by name (default: the problem's; an unknown name lists the models).")]
 RateOpt = Annotated[float | None, typer.Option(
     "--release-rate", help="--mode servo: commanded q4 rate at release [deg/s] (default: the problem's).")]
 
@@ -39,13 +40,13 @@ RateOpt = Annotated[float | None, typer.Option(
 @user_errors
 def command(
     problem: ProblemArg,
-    start_angle: StartOpt = None,
+    start_angle_deg: StartOpt = None,
     start_angles: StartsOpt = None,
     release_angles: ReleasesOpt = None,
     release_range: RangeOpt = None,
     mode: ModeOpt = "servo",
     servo: ServoOpt = None,
-    release_rate: RateOpt = None,
+    release_rate_deg_s: RateOpt = None,
     workers: WorkersOpt = None,
     scheduler: SchedulerOpt = None,
     out: OutOpt = None,
@@ -58,11 +59,11 @@ def command(
     folder = out_folder(out, "sweep", SWEEP_FILES)
     prob = load_problem(problem)
     d = prob.defaults.simulate
-    starts = one_of(("--start-angle", None if start_angle is None else repr(start_angle)),
+    starts = one_of(("--start-angle", None if start_angle_deg is None else repr(start_angle_deg)),
                     ("--start-angles", start_angles), (degrees_list, degrees_list), d.start_angle_deg)
     releases = one_of(("--release-angles", release_angles), ("--release-range", release_range),
                       (degrees_list, degrees_range), d.release_angle_deg)
-    maker = PairFlyer(prob, mode, servo, deg_opt(release_rate))  # type: ignore[arg-type]
+    maker = PairFlyer(prob, mode, servo, deg_opt(release_rate_deg_s))  # type: ignore[arg-type]
     points = grid(starts, releases)
     with progress_bar(len(points), f"sweep {prob.name} ({mode} mode)") as advance:
         rows = run_sweep(maker, points, workers=workers, scheduler=scheduler, on_row=advance)

@@ -16,13 +16,13 @@ ENGINES = ("hopplan", "mujoco")
 def command(
     problem: ProblemArg,
     effect: Annotated[list[str] | None, typer.Option(
-        "--effect", help="NAME=PARAMS, e.g. table_tilt=ax:0.002,ay:-0.001 or "
+        "--effect", metavar="NAME=PARAMS", help="NAME=PARAMS, e.g. table_tilt=ax:0.002,ay:-0.001 or "
                          "mass_error=vehicle:AB2,mass_kg:10.5 (repeat for several); also an engine's "
                          "imperfection the diagnosis must not name: grasp_compliance=k:2000,c:5 (hopplan), "
                          "servo_gains=kp:120,kd:6 (mujoco).")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the measurement noise.")] = 0,
     out: Annotated[Path, typer.Option("--out", help="Recording file to write (CSV).")] = Path("out/synth.csv"),
-    duration: Annotated[float | None, typer.Option(
+    duration_s: Annotated[float | None, typer.Option(
         "--duration", help="Length of the run after the rest segment [s].")] = None,
     engine: Annotated[str, typer.Option(
         "--engine", help="hopplan (its own simulator) or mujoco (an independent engine; the validation "
@@ -53,11 +53,11 @@ def command(
 
         model = HopModel(prob)
         columns, meta = engine_.synthesize(model, [engine_.parse_effect(s, model) for s in effect or []], seed,
-                                           duration_s=duration, measurement=engine_.parse_measurement(measure))
+                                           duration_s=duration_s, measurement=engine_.parse_measurement(measure))
     else:
         from hopplan.diagnose.effects import parse
         from hopplan.diagnose.synth import synthesize
 
-        columns, meta = synthesize(prob, [parse(spec, prob) for spec in effect or []], seed, duration_s=duration)
+        columns, meta = synthesize(prob, [parse(spec, prob) for spec in effect or []], seed, duration_s=duration_s)
     write_recording(out, columns, meta)
     print(f"wrote {out} ({columns['t'].size} samples, {columns['t'][-1]:.2f} s)")
