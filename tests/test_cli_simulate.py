@@ -81,3 +81,16 @@ def test_usage_lines_read_plainly():
     shown = subprocess.run([sys.executable, "-m", "hopplan", "simulate", "--help"], capture_output=True, text=True,
                            check=True)
     assert shown.stdout.startswith("Usage: hopplan simulate [OPTIONS] PROBLEM\n")
+
+
+def test_help_and_version_import_no_heavy_library():
+    """`hopplan --help` answers before numpy, matplotlib, CasADi, Pinocchio, SciPy or Dask load."""
+    heavy = ("numpy", "matplotlib", "casadi", "pinocchio", "scipy", "dask", "rosbags", "pydantic", "mujoco")
+    probe = ("import runpy, sys\n"
+             "sys.argv = ['hopplan', sys.argv[1]]\n"
+             "try:\n    runpy.run_module('hopplan', run_name='__main__')\n"
+             "except SystemExit:\n    pass\n"
+             f"print(sorted(m for m in {heavy!r} if m in sys.modules))")
+    for flag in ("--help", "--version"):
+        shown = subprocess.run([sys.executable, "-c", probe, flag], capture_output=True, text=True, check=True)
+        assert shown.stdout.strip().splitlines()[-1] == "[]", (flag, shown.stdout)
