@@ -164,7 +164,7 @@ class VehicleTracking(_Spec):
     """
 
     com_offset_m: Vec3 = (0.0, 0.0, 0.0)  # tracked-frame origin -> body link CoM
-    link_x_axis: Vec3 = (1.0, 0.0, 0.0)  # the body link's x axis (PHYSICS.md link frame)
+    link_x_axis: Vec3 = (1.0, 0.0, 0.0)  # the body link's x axis (docs/physics.md link frame)
     proximal_axis: Vec3 = (0.0, 0.0, 1.0)  # the vehicle's proximal joint axis (right-hand positive)
 
     @model_validator(mode="after")

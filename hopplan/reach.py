@@ -3,7 +3,7 @@
 A sweep over every (start, release) pair of a grid across the q4 joint limits. Because the
 stack is at rest before the toss and only q4 moves, the configuration at release is set by
 the start and release angles alone, and each vehicle's launch velocity is that
-configuration's map times the joint rate (PHYSICS.md): a pair fixes the launch direction and
+configuration's map times the joint rate (docs/physics.md): a pair fixes the launch direction and
 its fastest toss the top speed; any slower launch in that direction is reachable too, with
 a slower toss. The envelope keeps, per sector of AB1's launch direction, the pair that
 launches fastest; the angles it needs are in its row. AB2 leaves the opposite way (the

@@ -51,7 +51,7 @@ def hop() -> tuple[dict[str, np.ndarray], dict[str, object]]:
 
 
 # The table frame of the recording in the granite world (z down): AB1's joint axis (body -y)
-# points up, so the planar x is world x and the planar y is world -y (PHYSICS.md: z up).
+# points up, so the planar x is world x and the planar y is world -y (docs/physics.md: z up).
 E1, E2, N = np.array([1.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, -1.0])
 
 

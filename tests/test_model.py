@@ -1,4 +1,4 @@
-"""The chain built from the problem file reproduces PHYSICS.md's check values."""
+"""The chain built from the problem file reproduces docs/physics.md's check values."""
 
 from __future__ import annotations
 

@@ -97,7 +97,7 @@ def test_toss_maps_zero_momentum_and_dynamics(problem):
 
 
 def test_launch_map_matches_the_simulator(problem):
-    """PHYSICS.md: the launch is the configuration map at q4 times the rate (ideal servo)."""
+    """docs/physics.md: the launch is the configuration map at q4 times the rate (ideal servo)."""
     maps = symbolic.toss_maps(chains.HopModel(problem))
     d = problem.defaults.simulate
     start, release = math.radians(d.start_angle_deg), math.radians(d.release_angle_deg)

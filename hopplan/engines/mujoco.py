@@ -27,7 +27,7 @@ reaches the release angle (the step is cut to land on it), and the weld goes off
 A recording is then measured (`Measurement`): a sample clock of 50-120 Hz whose stamps
 jitter, dropped cells (a body's three columns together, q4 alone), mocap noise, and the
 encoder quantised at the problem's resolution; written in the recording format with the
-header a testbed would give (RECORDINGS.md).
+header a testbed would give (docs/recordings.md).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ HOP_ANIMATION = "hop.gif"  # with animate=True
 
 
 def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> dict[str, object]:
-    """Recording metadata for a simulated hop (RECORDINGS.md keys)."""
+    """Recording metadata for a simulated hop (docs/recordings.md keys)."""
     return {
         "problem": problem.name,
         "start_angle_deg": f"{math.degrees(command.start_rad):.6g}",

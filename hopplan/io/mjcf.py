@@ -5,9 +5,9 @@ Each vehicle is a free planar tree on the table (x-y plane, gravity along -z):
     AB1: body L1 (slide x1, slide y1, hinge th1 at its CoM) -> L2 on hinge q4 at J12
     AB2: body L4 (slide x4, slide y4, hinge th4 at its CoM) -> L3 on hinge q6 at J34
 
-Every body frame sits at its link's CoM with the link's axes (PHYSICS.md), so a body's
+Every body frame sits at its link's CoM with the link's axes (docs/physics.md), so a body's
 position and angle are what a recording holds. q6 is written with its axis along -z so
-that its angle is PHYSICS.md's q6 (th4 = th3 + q6) although the tree runs L4 -> L3.
+that its angle is docs/physics.md's q6 (th4 = th3 + q6) although the tree runs L4 -> L3.
 
 The grasp q5 is a weld equality `grasp` (L2's tip J23 to L3's tip, at the problem's
 q5), switched off at separation: `data.eq_active[model.equality('grasp').id] = 0`.

@@ -1,4 +1,4 @@
-"""The recording format (hopplan-recording v1, ../shared/docs/RECORDINGS.md): read, check, write.
+"""The recording format (hopplan-recording v1, docs/recordings.md): read, check, write.
 
 A testbed's recording and the simulator's output are the same kind of file, so
 everything downstream reads one format. Reading checks what a run needs and

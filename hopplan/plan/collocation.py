@@ -7,7 +7,7 @@ where the user leaves it free. The dynamics are the zero-momentum toss
 last node, so the release angle and rate are decisions as well. AB1's body angle
 at release, which sets the launch direction, is not integrated on the mesh: at
 zero momentum it is theta0 + Theta(q_release) - Theta(q_start) whatever the path
-(PHYSICS.md), with Theta the release map's turn (the symbolic spin integrated on
+(docs/physics.md), with Theta the release map's turn (the symbolic spin integrated on
 a fine q4 grid, as a cubic B-spline), so the direction is exact to ~1e-9 rad.
 
 One `TossProblem` is built per problem and start mode and re-solved with new

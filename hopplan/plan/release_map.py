@@ -1,6 +1,6 @@
 """The launch velocities a toss can give AB1, over all start and release angles.
 
-At zero momentum with only q4 moving (PHYSICS.md), AB1's launch velocity is
+At zero momentum with only q4 moving (docs/physics.md), AB1's launch velocity is
 
     v_ab1 = s * rate * R(theta1_0 + Theta(q_r) - Theta(q_s)) u(q_r),
 

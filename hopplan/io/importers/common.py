@@ -4,12 +4,12 @@ Readers (rosbag.py, mocap.py) hand over a `Tracks`: each vehicle's tracked
 frame (a bag's localization pose, a rigid body of a motion-capture system) as
 positions and quaternions on the source's clock, and where the source has them
 the proximal joint's telemetry, its setpoints and the gripper's goals and state.
-`assemble` turns that into recording columns (RECORDINGS.md):
+`assemble` turns that into recording columns (docs/recordings.md):
 
 - body CoM: each tracked frame carries the problem's [tracking] offsets (else the
   reader's defaults, e.g. an Astrobee's body frame, else the axes found from the
   motion, see `detect_up`): the CoM at `com_offset_m`, the body link's x axis
-  along `link_x_axis`, the joint axis along `proximal_axis` (PHYSICS.md).
+  along `link_x_axis`, the joint axis along `proximal_axis` (docs/physics.md).
 - plane: the normal is AB1's proximal joint axis at the first sample; in-plane
   axes are the source's x axis (or y, if x is near the normal) made normal to it,
   and n x e1. What leaves that plane (CoM height change, tilt of each vehicle's
