@@ -11,3 +11,4 @@ bash results/make_plans.sh           # plan/: planned, commanded and verified ho
 bash results/make_sweeps.sh          # sweep/, reach/: release angle vs launch tables, the reachable sets
 bash results/make_export_animate.sh  # export/, animate/: URDFs of both chains, animated hops
 bash results/make_diagnose.sh        # diagnose/: blind study of the diagnosis (confusion matrix, parameter errors)
+bash results/make_mujoco_study.sh    # mujoco/: the diagnosis on recordings from the independent MuJoCo engine

@@ -98,7 +98,7 @@ def nominal(request) -> tuple[HopModel, object, engine.Flight]:
 
 
 def test_engine_conserves_momentum(nominal) -> None:
-    """No external force: the engine's linear and angular momentum stay zero (measured ~1e-10 of the peak)."""
+    """No external force: the engine's linear and angular momentum stay zero (measured 1e-8 of the peak)."""
     model, _, flight = nominal
     h = flight.momentum()
     peak_p = max(model.vehicle_mass(v) * np.hypot(*getattr(flight, v.lower()).velocity_m_s) for v in ("AB1", "AB2"))
@@ -107,8 +107,9 @@ def test_engine_conserves_momentum(nominal) -> None:
 
 
 def test_engine_launches_as_the_reference_simulator(nominal) -> None:
-    """Same PD servo, same release angle: launch velocities agree within 1e-4 (measured 1.4e-6 NPS,
-    8e-6 Ames), spins within 1e-4 of AB1's, poses over 6 s within 0.05 mm and 0.5 mrad."""
+    """Same PD servo, same release angle: launch velocities agree within 1e-4 (measured 4e-7 NPS,
+    7e-8 Ames), spins within 1e-4 of AB1's, poses over 6 s within 0.05 mm and 0.5 mrad (measured 4 um,
+    2.5e-5 rad over 20 s)."""
     _, ref, flight = nominal
     r = ref.release
     assert flight.release_time_s == pytest.approx(r.time_s, abs=1e-6)
@@ -213,6 +214,9 @@ def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:
     (["--engine", "mujoco", "--measure", "rate_hz:5000"], "1 to 1000 Hz"),
     (["--engine", "mujoco", "--measure", "speed:3"], "unknown key"),
     (["--measure", "rate_hz:50"], "--measure is for --engine mujoco"),
+    (["--engine", "mujoco", "--duration", "1e9"], "at most 600 s"),
+    (["--engine", "mujoco", "--duration", "0.2"], "never reached the release angle"),
+    (["--engine", "mujoco", "--seed", "-1"], "a seed of 0 or more"),
 ])
 def test_synth_engine_bad_options_exit_2(tmp_path: Path, args: list[str], words: str) -> None:
     out = tmp_path / "x.csv"
@@ -261,3 +265,21 @@ def test_a_mujoco_tilt_is_named_in_its_direction(tilt_fit: dict[str, float]) -> 
                    "on a tilted table it already slides in the rest segment; the tilt comes out ~33 % too high")
 def test_a_mujoco_tilt_magnitude_within_15_percent(tilt_fit: dict[str, float]) -> None:
     assert math.hypot(tilt_fit["ax"], tilt_fit["ay"]) == pytest.approx(math.hypot(*TILT), rel=0.15)
+
+
+def test_study_draws_scale_toward_no_effect_and_measure_in_range(nps) -> None:
+    from hopplan.engines.study import CLASSES, draw_effects, draw_measurement
+
+    model, _ = nps
+    for name in CLASSES:
+        full, subtle = (draw_effects(name, np.random.default_rng(7), model, s) for s in (1.0, 0.1))
+        for (effect, v_full), (_, v_subtle) in zip(full, subtle, strict=True):
+            params = {p.name: p for p in getattr(effect, "params", ())}
+            for key, x in v_full.items():
+                null = params[key].null if key in params else None
+                expect = x if null is None else null + 0.1 * (x - null)
+                assert v_subtle[key] == pytest.approx(expect), (name, key)
+    for seed in range(20):
+        m = draw_measurement(np.random.default_rng(seed))
+        m.check()
+        assert 50.0 <= m.rate_hz <= 120.0 and 0.5e-3 <= m.position_noise_m <= 2e-3

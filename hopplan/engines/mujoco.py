@@ -49,6 +49,7 @@ REST_S = 1.0  # the stack at rest before the toss [s]
 # The engine's step (and its servo loop's period). At the MJCF's 1 ms an explicit PD loop on AB1's
 # light arm after release is at the edge of stability (kd dt / I = 1.9 for Ames' 0.5 kg arm: it rings).
 TIMESTEP_S = 2.5e-4
+MAX_DURATION_S = 600.0  # a longer run is refused (memory: every step's state is kept)
 IMPULSE_S = 0.004  # a release impulse acts as a constant force pair over this long after separation
 QPOS = ("ab1_x", "ab1_y", "ab1_theta", "q4", "ab2_x", "ab2_y", "ab2_theta", "q6")  # the MJCF's qpos order
 POSES = {"AB1": ("ab1_x", "ab1_y", "ab1_theta"), "AB2": ("ab2_x", "ab2_y", "ab2_theta")}
@@ -321,8 +322,11 @@ def synthesize(model: HopModel, effects: list, seed: int, *, duration_s: float |
     command = default_command(model.problem)
     world = world_of(effects)
     measurement.check()
-    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
-        raise InputError(f"duration {duration_s:g} s: not a positive number of seconds")
+    if duration_s is not None and not (math.isfinite(duration_s) and 0.0 < duration_s <= MAX_DURATION_S):
+        raise InputError(f"duration {duration_s:g} s: give a positive number of seconds, at most "
+                         f"{MAX_DURATION_S:g} s")
+    if seed < 0:
+        raise InputError(f"--seed {seed}: give a seed of 0 or more")
     flight = fly(model, command, world, rest_s=rest_s, duration_s=duration_s)
     if flight.release_time_s + 1.0 / measurement.rate_hz > flight.t[-1]:
         raise InputError(f"duration: the recording would end before the release ({flight.release_time_s:.3f} s); "

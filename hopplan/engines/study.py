@@ -1,6 +1,6 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
-`python -m hopplan.engines.study results/mujoco [--per-effect N] [--duration S] [--seed K]`
+`python -m hopplan.engines.study results/mujoco [--per-effect N] [--duration S] [--seed K] [--scale F]`
 flies each class in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
 (diagnose study `draw`: each effect clearly present), measures it with random testbed
 artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, mocap noise
@@ -13,7 +13,9 @@ replay absorbs them). servo_slowdown is not studied: the engine's servo is a PD 
 from __future__ import annotations
 
 import argparse
+import cmath
 import csv
+import math
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -41,21 +43,29 @@ def draw_measurement(rng: np.random.Generator) -> Measurement:
                        angle_noise_rad=float(rng.uniform(0.003, 0.01)))
 
 
-def draw_effects(name: str, rng: np.random.Generator, model: HopModel) -> list:
-    """The class's effects: the diagnosis study's draw, or other servo gains (the engine's own)."""
+def draw_effects(name: str, rng: np.random.Generator, model: HopModel, scale: float = 1.0) -> list:
+    """The class's effects: the diagnosis study's draw, or other servo gains (the engine's own).
+
+    `scale` shrinks each drawn effect toward its "no effect" value (not a spring's: a stiffer
+    spring is the subtler one, and it has no finite such value)."""
     if name == "servo_gains":
         return [("servo_gains", {"kp": float(rng.uniform(100.0, 220.0)), "kd": float(rng.uniform(5.0, 12.0))})]
-    return draw(name, rng, model.problem)
+    out = []
+    for effect, values in draw(name, rng, model.problem):
+        if all(p.null is not None for p in effect.params):
+            values = {p.name: p.null + scale * (values[p.name] - p.null) for p in effect.params}
+        out.append((effect, values))
+    return out
 
 
-def run_one(name: str, seed: int, duration_s: float) -> dict:
-    """Fly one recording of class `name` in MuJoCo, diagnose it blind, score it."""
+def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict:
+    """Fly one recording of class `name` in MuJoCo (effects at `scale`), diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
     model = HopModel(load_problem(PROBLEM))
     rng = np.random.default_rng(seed)
-    effects = draw_effects(name, rng, model)
+    effects = draw_effects(name, rng, model, scale)
     measurement = draw_measurement(rng)
     cols, meta = synthesize(model, effects, seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
@@ -86,7 +96,7 @@ def _table(rows: list[dict]) -> list[str]:
     return out
 
 
-def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int) -> list[str]:
+def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scale: float) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
     right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
     exact = sum(r["named"] == expected(r["true"]) for r in rows)
@@ -95,9 +105,9 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int) -> l
     err: dict[str, list[float]] = {}
     for p in params:
         key = p["param"].split("(")[0] + "." + p["param"].split(".")[-1] if "(" in p["param"] else p["param"]
-        err.setdefault(key, []).append((p["estimate"] - p["true"]) / abs(p["true"]))
+        err.setdefault(key, []).append(p["estimate"] / p["true"] - 1.0)  # > 0: too large in magnitude
     lines = [f"# Diagnosis study on the MuJoCo engine: {len(rows)} recordings ({duration_s:g} s after a 1 s rest, "
-             f"nps_fss_s3, seeds from {seed})", "",
+             f"nps_fss_s3, seeds from {seed}, effects at {scale:g} x the diagnosis study's draws)", "",
              f"- exactly right (the true effect, nothing more): {exact}/{len(rows)}; first named right: "
              f"{right}/{len(rows)}",
              f"- nothing named where nothing was concealed: "
@@ -107,8 +117,16 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int) -> l
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
              "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg", "",
              "Confusion (rows: concealed; columns: named):", "", *_table(rows), "",
-             "| parameter | signed relative errors |", "|---|---|"]
+             "| parameter | relative errors (estimate / true - 1) |", "|---|---|"]
     lines += [f"| {k} | {', '.join(f'{e:+.1%}' for e in v)} |" for k, v in sorted(err.items())]
+    lines += ["", "| vector | magnitude (estimate / true - 1) | direction error [deg] |", "|---|---|---|"]
+    for name, (a, b) in (("table_tilt", ("ax", "ay")), ("release_impulse", ("jx", "jy"))):
+        for r in rows:
+            v = {p["param"].split(".")[1]: p for p in r["params"] if p["param"].startswith(name)}
+            if len(v) == 2:
+                true, est = (complex(v[a][k], v[b][k]) for k in ("true", "estimate"))
+                turn = math.degrees(cmath.phase(est / true))
+                lines.append(f"| {name} (seed {r['seed']}) | {abs(est) / abs(true) - 1:+.1%} | {turn:+.2f} |")
     lines += ["", "| class | seed | named | alternatives | nominal chi2/N |", "|---|---|---|---|---|"]
     lines += [f"| {r['true']} | {r['seed']} | {r['named']} | {', '.join(r['alternatives']) or '-'} | "
               f"{r['reduced_chi2']:.3g} |" for r in rows]
@@ -122,9 +140,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--per-effect", type=int, default=2)
     ap.add_argument("--duration", type=float, default=10.0, help="run length after the rest segment [s]")
     ap.add_argument("--seed", type=int, default=5000)
+    ap.add_argument("--scale", type=float, default=1.0,
+                    help="each effect this fraction of its draw (toward no effect; 0.1: subtle ones)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
-    jobs = [(name, a.seed + 100 * i + k, a.duration) for i, name in enumerate(CLASSES) for k in range(a.per_effect)]
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.scale) for i, name in enumerate(CLASSES)
+            for k in range(a.per_effect)]
     with ProcessPoolExecutor(a.workers) as pool:
         rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
     a.out.mkdir(parents=True, exist_ok=True)
@@ -144,8 +165,8 @@ def main(argv: list[str] | None = None) -> None:
                             f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
                             p["inside"]])
     line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --duration {a.duration:g} "
-            f"--seed {a.seed}")
-    lines = summary(rows, line, a.duration, a.seed)
+            f"--seed {a.seed} --scale {a.scale:g}")
+    lines = summary(rows, line, a.duration, a.seed, a.scale)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
