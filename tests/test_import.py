@@ -301,12 +301,16 @@ def motive_file(path: Path, *, euler: bool, mm: bool) -> Path:
     return path
 
 
-def vicon_file(path: Path, *, quat: bool) -> Path:
+def vicon_file(path: Path, *, rotation: str, sep: str = ",") -> Path:
+    """A Vicon Tracker Objects export; `rotation` 'quaternion', 'euler' (XYZ) or 'helical' (the rotation
+    vector); `sep` ';' writes a semicolon locale's export (decimal commas)."""
     rate = 120.0
+    quat = rotation == "quaternion"
     names, axes, units, cols = ["", ""], ["Frame", "Sub Frame"], ["", ""], []
     for vehicle, body in (("ab1", "Bumble"), ("ab2", "Queen")):
         pos, rot = tracked(TM, vehicle)
-        r = rot.as_quat() if quat else rot.as_euler("XYZ", degrees=True)
+        r = {"quaternion": rot.as_quat, "euler": lambda rot=rot: rot.as_euler("XYZ", degrees=True),
+             "helical": lambda rot=rot: rot.as_rotvec(degrees=True)}[rotation]()
         rl = ["RX", "RY", "RZ", "RW"] if quat else ["RX", "RY", "RZ"]
         names += [f"Global Angle {body}:{body}"] + [""] * (len(rl) + 2)
         axes += [*rl, "TX", "TY", "TZ"]
@@ -316,9 +320,13 @@ def vicon_file(path: Path, *, quat: bool) -> Path:
             data[DROPPED, :] = np.nan
         cols.append(data)
     data = np.column_stack([np.arange(len(TM)) + 1, np.zeros(len(TM)), *cols])
-    lines = ["Objects", f"{rate:g}", ",".join(names), ",".join(axes), ",".join(units)]
-    lines += [",".join("" if not np.isfinite(x) else f"{x:.10g}" for x in row) for row in data]
-    lines += ["", "Trajectories", "120", "ignored,section"]
+
+    def cell(x: float) -> str:
+        return "" if not np.isfinite(x) else f"{x:.10g}".replace(".", "," if sep == ";" else ".")
+
+    lines = ["Objects", f"{rate:g}", sep.join(names), sep.join(axes), sep.join(units)]
+    lines += [sep.join(cell(x) for x in row) for row in data]
+    lines += ["", "Trajectories", "120", sep.join(["ignored", "section"])]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -326,8 +334,10 @@ def vicon_file(path: Path, *, quat: bool) -> Path:
 MOCAP = {
     "motive-quaternion-m": lambda p: motive_file(p, euler=False, mm=False),
     "motive-euler-mm": lambda p: motive_file(p, euler=True, mm=True),
-    "vicon-euler-mm": lambda p: vicon_file(p, quat=False),
-    "vicon-quaternion-mm": lambda p: vicon_file(p, quat=True),
+    "vicon-euler-mm": lambda p: vicon_file(p, rotation="euler"),
+    "vicon-quaternion-mm": lambda p: vicon_file(p, rotation="quaternion"),
+    "vicon-helical-mm": lambda p: vicon_file(p, rotation="helical"),
+    "vicon-helical-semicolons": lambda p: vicon_file(p, rotation="helical", sep=";"),
 }
 
 
@@ -351,6 +361,10 @@ def test_mocap_round_trip(kind, problem_file, tmp_path) -> None:
     assert "q4" not in rec.columns
     assert rec.release_time_s == 1.0
     assert float(rec.meta["start_angle_deg"]) == 68.75
+    if kind.startswith("vicon-helical"):
+        assert rec.meta["rotation"].startswith("helical (the reading whose bodies turn about one axis")
+    if kind == "vicon-euler-mm":
+        assert rec.meta["rotation"].startswith("Euler XYZ")
 
 
 @pytest.mark.parametrize(("content", "args", "message"), [
@@ -376,7 +390,7 @@ def test_bad_mocap_exit_2_naming_what_is_missing(problem_file, tmp_path, content
 
 
 def test_vicon_object_missing_is_named(problem_file, tmp_path) -> None:
-    src = vicon_file(tmp_path / "take.csv", quat=False)
+    src = vicon_file(tmp_path / "take.csv", rotation="euler")
     result = run(src, "--problem", problem_file, "--out", tmp_path / "r.csv", "--ab1", "Bumble", "--ab2", "FSS2",
                  "--start-angle", "1", "--release-angle", "0")
     assert result.exit_code == 2

@@ -249,12 +249,30 @@ def _detected_frame(track: PoseTrack, up: np.ndarray) -> tuple[VehicleTracking, 
     k = int(np.argmax(np.abs(local)))
     if abs(local[k]) > math.cos(math.radians(10.0)):
         local = np.sign(local[k]) * np.eye(3)[k]
-        said = f"body {'+-'[local[k] < 0]}{'XYZ'[k]}"
+        said = f"body {'-' if local[k] < 0 else '+'}{'XYZ'[k]}"
     else:
         said = "(" + ", ".join(f"{x:.3f}" for x in local) + ")"
     x = next(e for e in np.eye(3) if abs(e @ local) < 0.9)
     x = x - (x @ local) * local
     return VehicleTracking(link_x_axis=tuple(_unit(x)), proximal_axis=tuple(local)), said
+
+
+def _up(turning: np.ndarray | None, convention: str | None) -> tuple[np.ndarray | None, str]:
+    """The table's up direction: the axis the bodies turn about, pointing up as the export's frame
+    has it (`convention`: 'y' for Y-up, 'z' for Z-up) where that axis is near it, else along the
+    positive source axis nearest to it; without a turn, the convention's axis."""
+    if turning is None:
+        if convention is None:
+            return None, ""
+        return np.eye(3)["xyz".index(convention)], f"the export's {convention.upper()}-up frame (no body turns)"
+    ref = np.eye(3)["xyz".index(convention)] if convention else None
+    if ref is not None and abs(turning @ ref) >= 0.5:
+        how = f"the axis the bodies turn about (the export's {convention.upper()}-up frame)"
+    else:
+        k = int(np.argmax(np.abs(turning)))
+        ref = np.eye(3)[k]
+        how = f"the axis the bodies turn about, up along +{'XYZ'[k]}"
+    return (turning if turning @ ref >= 0 else -turning), how
 
 
 def _frames(problem: Problem, tracks: Tracks) -> tuple[VehicleTracking, VehicleTracking, np.ndarray | None,
@@ -276,14 +294,10 @@ def _frames(problem: Problem, tracks: Tracks) -> tuple[VehicleTracking, VehicleT
             out.append(default)
             meta[f"tracking_{name}"] = tracks.frames_label
         else:
-            axis = up
-            how = "the axis the bodies turn about"
+            axis, how = _up(up, tracks.up_axis)
             if axis is None:
-                if tracks.up_axis is None:
-                    raise InputError(f"{track.label}: the bodies barely turn, so their up axis is unknown: give "
-                                     f"[tracking.{name}] proximal_axis in {problem.label}")
-                axis = np.eye(3)["xyz".index(tracks.up_axis)]
-                how = f"the export's {tracks.up_axis.upper()}-up frame"
+                raise InputError(f"{track.label}: the bodies barely turn, so their up axis is unknown: give "
+                                 f"[tracking.{name}] proximal_axis in {problem.label}")
             spec, said = _detected_frame(track, axis)
             out.append(spec)
             meta[f"tracking_{name}"] = f"joint axis {said} from {how}, link x axis {spec.link_x_axis}"
@@ -567,6 +581,9 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
                      "release_angle_deg: no release time in the data (no gripper command); give "
                      "--release-angle [deg] (and --release-time [s])")
     _check_joint(problem, columns, start, release)
+    pose_note = None
+    if "q4" not in columns and "q4_cmd" not in columns and release_time_s is not None:
+        columns["q4_pose"], pose_note = _q4_from_poses(columns, start, release_time_s)
     head = {
         "problem": problem.name,
         "start_angle_deg": _fmt(math.degrees(start)),
@@ -580,6 +597,8 @@ def assemble(problem: Problem, tracks: Tracks, *, start_angle_rad: float | None 
     head["plane_normal"] = " ".join(_fmt(x) for x in n)
     if cmd_note:
         head["q4_cmd_rest"] = cmd_note
+    if pose_note:
+        head["q4_pose"] = pose_note
     meta = {**head, **meta, **tracks.extra_meta}
     summary = _summary(columns, meta, tracks, ab1, ab2, q4s, cmds, problem, notes, (lo, hi))
     return Imported(columns, meta, tuple(summary))
@@ -602,6 +621,24 @@ def _release_source(tracks: Tracks, t0: float) -> str:
         if series is not None and series.t.size and (found := find(series, t0)) is not None:
             return f"{found[1]} ({series.label})"
     raise AssertionError("unreachable: called only where a release was found")
+
+
+def _q4_from_poses(columns: dict[str, np.ndarray], start: float, release_s: float) -> tuple[np.ndarray, str]:
+    """AB1's q4 from the bodies' headings where no joint is recorded: while both grip the handrail,
+    AB2's heading - AB1's = q4 + q5 + q6 with q5 + q6 held, so q4 is the start angle plus that
+    difference's change since the rest (the samples before it first leaves its start by 5 noise
+    levels, at least 0.5 deg). Up to the release only: past it the difference says nothing of q4."""
+    t = columns["t"]
+    rel = columns["ab2_theta"] - columns["ab1_theta"]
+    ok = np.isfinite(rel)
+    moved = np.abs(rel - np.nanmedian(rel[ok][:10])) > max(5.0 * _noise(rel[ok]), math.radians(0.5))
+    rest = ok & (np.cumsum(moved) == 0)
+    if rest.sum() < 3:
+        rest = ok & (np.arange(t.size) < 10)
+    q = start + rel - float(np.mean(rel[rest]))
+    q[t > release_s] = np.nan
+    return q, (f"not measured: AB1's q4 from the bodies' headings, the start angle plus the change of ab2_theta - "
+               f"ab1_theta since the rest (t < {t[rest][-1]:.3f} s), q5 and q6 held; up to the release only")
 
 
 def _held_command(cmds: Series, q4s: Series | None, times: np.ndarray,
@@ -629,6 +666,12 @@ def _held_command(cmds: Series, q4s: Series | None, times: np.ndarray,
 def _check_geometry(problem: Problem, geometry: dict, up: np.ndarray | None, n: np.ndarray,
                     spec1: VehicleTracking) -> None:
     """Refuse what cannot be two vehicles gripping one handrail on a table."""
+    if up is not None:
+        off = math.degrees(math.acos(min(1.0, abs(float(up @ n)))))
+        if off > MAX_TILT_DEG:
+            raise InputError(f"AB1's joint axis is {off:.0f} deg from the axis the bodies turn about: the plane "
+                             f"comes out wrong (tracking.ab1.proximal_axis of {problem.label}, or the export's "
+                             "up axis)")
     for name, (height, tilt, _) in geometry.items():
         key = f"tracking.{name}.proximal_axis"
         if tilt > MAX_TILT_DEG:
@@ -638,12 +681,6 @@ def _check_geometry(problem: Problem, geometry: dict, up: np.ndarray | None, n: 
         if height > MAX_OUT_OF_PLANE_M:
             raise InputError(f"{name.upper()} moves {height:.3g} m out of the plane of AB1's joint (at most "
                              f"{MAX_OUT_OF_PLANE_M:g} m on a table): wrong tracked axes ({key}) or not on the table")
-    if up is not None:
-        off = math.degrees(math.acos(min(1.0, abs(float(up @ n)))))
-        if off > MAX_TILT_DEG:
-            raise InputError(f"AB1's joint axis is {off:.0f} deg from the axis the bodies turn about: the plane "
-                             f"comes out wrong (tracking.ab1.proximal_axis of {problem.label}, or the export's "
-                             "up axis)")
     apart = float(np.linalg.norm(geometry["ab1"][2] - geometry["ab2"][2]))
     reach = _reach_m(problem)
     if apart > 1.2 * reach + 0.05:
@@ -685,7 +722,7 @@ def _summary(columns: dict[str, np.ndarray], meta: dict[str, str], tracks: Track
         if s is not None:
             streams.append(rate(name, s.t))
     lines = [f"{t.size} samples over {t[-1]:.3f} s; streams: {', '.join(streams)}"]
-    lines.append(f"plane: tilt AB1 {float(meta['tilt_ab1_deg']):.3g} deg, AB2 {float(meta['tilt_ab2_deg']):.3g} "
+    lines.append(f"plane: tilt AB1 {float(meta['tilt_ab1_deg']):.2f} deg, AB2 {float(meta['tilt_ab2_deg']):.2f} "
                  f"deg; out of plane AB1 {float(meta['out_of_plane_ab1_m']) * 1e3:.1f} mm, AB2 "
                  f"{float(meta['out_of_plane_ab2_m']) * 1e3:.1f} mm")
     if "release_time" in meta:
@@ -694,12 +731,14 @@ def _summary(columns: dict[str, np.ndarray], meta: dict[str, str], tracks: Track
     else:
         lines.append(f"release: unknown; start angle {meta['start_angle_deg']} deg, release angle "
                      f"{meta['release_angle_deg']} deg")
-    joint = [c for c in ("q4", "q4_cmd") if c in columns]
+    joint = [c for c in ("q4", "q4_cmd", "q4_pose") if c in columns]
     if joint:
         spans = ", ".join(f"{c} {math.degrees(np.nanmin(columns[c])):.1f} to "
                           f"{math.degrees(np.nanmax(columns[c])):.1f} deg" for c in joint)
         q = problem.joints.q4
-        lines.append(f"joint: {spans} (limits {q.lower_deg:g} to {q.upper_deg:g} deg)")
+        lines.append(f"joint: {spans} (limits {q.lower_deg:g} to {q.upper_deg:g} deg)"
+                     + ("; q4_pose is not measured: from the bodies' headings, up to the release" if joint == [
+                         "q4_pose"] else ""))
     else:
         lines.append("joint: none recorded")
     lines += notes

@@ -3,48 +3,67 @@
 Motive (CSV export 1.2x): a first row of `key,value` pairs (`Rotation Type`:
 `Quaternion` or an Euler order such as `XYZ`, in degrees; `Length Units`), then
 rows `Type`, `Name`, `ID`, a row naming `Rotation`/`Position` per column, and the
-header `Frame,Time (Seconds),X,Y,Z,...`.
+header `Frame,Time (Seconds),X,Y,Z,...`. Motive's frame is Y-up.
 
 Vicon Tracker (Objects export): `Objects`, the frame rate [Hz], a row with each
 object's name over its first column, the header `Frame,Sub Frame,RX,RY,RZ[,RW],TX,TY,TZ`
 and a units row (`deg`/`rad`, `mm`/`m`). Four rotation columns are a quaternion;
-three are Euler angles.
+three are helical angles (the rotation vector) or Euler angles, which the export
+does not say: they are read the way that makes both objects turn about one fixed
+axis, as bodies on a table do (`_vicon_angles`). Vicon's frame is Z-up.
 
-Euler angles are read as intrinsic rotations in the order the columns or the
-`Rotation Type` name (scipy's upper-case convention); where only one axis turns,
-as on a table, every convention agrees. Empty cells are occluded frames and
-stay dropped samples.
+Motive's Euler angles are intrinsic rotations in the `Rotation Type` order (scipy's
+upper-case convention). Empty cells are occluded frames and stay dropped samples.
+An export whose first line has more semicolons than commas is semicolon-separated,
+its decimal commas read as points. Without a [tracking] table the rigid bodies' up
+axis comes from the motion (importers.common), the export's up axis its sign.
 """
 
 from __future__ import annotations
 
 import csv
+import io
+import re
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hopplan.errors import InputError
-from hopplan.io.importers.common import PoseTrack, Tracks
+from hopplan.io.importers.common import PoseTrack, Tracks, turning_axis
 
 LENGTH_UNITS = {"meters": 1.0, "m": 1.0, "centimeters": 0.01, "cm": 0.01, "millimeters": 0.001, "mm": 0.001}
 ANGLE_UNITS = {"deg": True, "degrees": True, "rad": False, "radians": False}
+HEADER_LINES = 5  # the delimiter is told from these (data rows may hold decimal commas)
+DECIMAL_COMMA = re.compile(r"^[+-]?\d*,\d+([eE][+-]?\d+)?$")
+
+
+def _delimiter(head: str) -> str:
+    """',' or ';' (the export of a locale whose decimal separator is a comma), from the header lines."""
+    return ";" if head.count(";") > head.count(",") else ","
 
 
 def layout(path: Path) -> str | None:
     """'motive', 'vicon' or None from the first line of a text export."""
     try:
         with path.open(encoding="utf-8-sig", newline="") as fh:
-            first = next(csv.reader(fh), [])
-    except (UnicodeDecodeError, StopIteration):
+            lines = [fh.readline() for _ in range(HEADER_LINES)]
+    except UnicodeDecodeError:
         return None
+    first = next(csv.reader(lines[:1], delimiter=_delimiter("".join(lines))), [])
     head = first[0].strip() if first else ""
     return {"Format Version": "motive", "Objects": "vicon"}.get(head)
 
 
 def _rows(path: Path) -> list[list[str]]:
+    """The export's cells, stripped; a semicolon-separated one's decimal commas read as points."""
     with path.open(encoding="utf-8-sig", newline="") as fh:
-        return [[c.strip() for c in row] for row in csv.reader(fh)]
+        text = fh.read()
+    delimiter = _delimiter("\n".join(text.split("\n", HEADER_LINES)[:HEADER_LINES]))
+    rows = [[c.strip() for c in row] for row in csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)]
+    if delimiter == ";":
+        rows = [[c.replace(",", ".") if DECIMAL_COMMA.match(c) else c for c in row] for row in rows]
+    return rows
 
 
 def _block(rows: list[list[str]]) -> list[list[str]]:
@@ -132,6 +151,7 @@ def read_motive(path: Path, ab1: str, ab2: str) -> Tracks:
         tracks.append(PoseTrack(f"{vehicle} rigid body '{name}' in {path}", t, pos,
                                 _rotation(rot, order, degrees=True)))
     return Tracks(tracks[0], tracks[1], f"hopplan import of Motive export {path} ({ab1} as AB1, {ab2} as AB2)",
+                  up_axis="y",
                   extra_meta={"rotation": f"{rotation} ({'quaternion' if order is None else 'Euler, deg'})"})
 
 
@@ -159,7 +179,7 @@ def read_vicon(path: Path, ab1: str, ab2: str) -> Tracks:
             objects.setdefault(current, []).append(c)
     data = _block(rows[5:])
     frame = _times(_floats(data, 0, path, 6), path, 6, "Frame")
-    tracks = []
+    read = []  # per vehicle: label, position, rotation columns, degrees (None: a quaternion)
     for vehicle, name in (("AB1", ab1), ("AB2", ab2)):
         by = {axes[c]: c for c in _pick(objects, name, path, vehicle, "object", "objects")}
         missing = [a for a in ("RX", "RY", "RZ", "TX", "TY", "TZ") if a not in by]
@@ -178,7 +198,54 @@ def read_vicon(path: Path, ab1: str, ab2: str) -> Tracks:
             raise InputError(f"{path}: row 5, column {rc[0] + 1}: angle unit {unit!r} is not deg or rad")
         rot = np.column_stack([_floats(data, c, path, 6) for c in rc])
         pos = np.column_stack([_floats(data, c, path, 6) for c in (by["TX"], by["TY"], by["TZ"])]) * scale
-        tracks.append(PoseTrack(f"{vehicle} object '{name}' in {path}", frame / rate_hz, pos,
-                                _rotation(rot, None if quat else "XYZ", degrees=ANGLE_UNITS.get(unit, True))))
+        read.append((f"{vehicle} object '{name}' in {path}", pos, rot, None if quat else ANGLE_UNITS[unit]))
+    if read[0][3] is None:
+        quats, said = [_rotation(rot, None, degrees=False) for _, _, rot, _ in read], "quaternion"
+    else:
+        quats, said = _vicon_angles(path, [(rot, deg) for _, _, rot, deg in read], frame / rate_hz)
+    tracks = [PoseTrack(label, frame / rate_hz, pos, q) for (label, pos, _, _), q in zip(read, quats, strict=True)]
     return Tracks(tracks[0], tracks[1], f"hopplan import of Vicon export {path} ({ab1} as AB1, {ab2} as AB2)",
-                  extra_meta={"rotation": "quaternion" if "RW" in axes else "Euler XYZ"})
+                  up_axis="z", extra_meta={"rotation": said})
+
+
+def _helical(angles: np.ndarray, degrees: bool) -> np.ndarray:
+    """Quaternions from helical angles (the rotation vector: axis times angle); NaN rows kept."""
+    out = np.full((len(angles), 4), np.nan)
+    ok = np.all(np.isfinite(angles), axis=1)
+    out[ok] = Rotation.from_rotvec(angles[ok], degrees=degrees).as_quat()
+    return out
+
+
+VICON_ANGLES = {  # how Vicon Tracker can write three rotation columns
+    "helical": lambda a, deg: _helical(a, deg),
+    "Euler XYZ": lambda a, deg: _rotation(a, "XYZ", deg),
+    "Euler xyz (fixed axes)": lambda a, deg: _rotation(a, "xyz", deg),
+}
+
+
+def _vicon_angles(path: Path, columns: list[tuple[np.ndarray, bool]], t: np.ndarray) -> tuple[list[np.ndarray], str]:
+    """Three rotation columns read the way that makes both objects turn about one fixed axis, as
+    bodies on a table do (the export does not say which it wrote). Readings that agree within a
+    degree are one; where the motion cannot tell them apart, an InputError."""
+    readings = {name: [f(a, deg) for a, deg in columns] for name, f in VICON_ANGLES.items()}
+    spread = {}
+    for name, quats in readings.items():
+        spread[name] = turning_axis([PoseTrack(name, t, np.zeros((t.size, 3)), q) for q in quats])[1]
+    best = min(spread, key=lambda k: spread[k] if np.isfinite(spread[k]) else np.inf)
+    for name, quats in readings.items():
+        if name == best:
+            continue
+        differ = max(_angle_between(a, b) for a, b in zip(quats, readings[best], strict=True))
+        if differ > 1.0 and not spread[name] > 2.0 * spread[best] + 0.5:
+            raise InputError(f"{path}: the rotation columns read as {best} and as {name} differ by up to "
+                             f"{differ:.0f} deg, and the motion does not tell which the export wrote (turning axis "
+                             f"spread {spread[best]:.2g} vs {spread[name]:.2g} deg); export quaternions (RX RY RZ RW)")
+    return readings[best], f"{best} (the reading whose bodies turn about one axis: spread {spread[best]:.2g} deg)"
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest angle [deg] between two quaternion tracks' rotations, over rows both have."""
+    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+    if not ok.any():
+        return 0.0
+    return float(np.degrees(np.max((Rotation.from_quat(a[ok]).inv() * Rotation.from_quat(b[ok])).magnitude())))
