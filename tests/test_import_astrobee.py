@@ -127,8 +127,9 @@ def write_bag(path: Path, topics: dict[str, tuple[str, list]], *, undefined: str
 
 
 def astrobee_bags(folder: Path, cols: dict[str, np.ndarray], meta: dict[str, object], *,
-                  ab2_clock_s: float = AB2_CLOCK_S) -> dict[str, Path]:
-    """The hop as two Astrobees record it (see the module docstring)."""
+                  ab2_clock_s: float = AB2_CLOCK_S, gripper_goal: bool = True) -> dict[str, Path]:
+    """The hop as two Astrobees record it (see the module docstring); without `gripper_goal`, the
+    gripper's opening is only in its telemetry."""
     t = cols["t"]
     release = float(meta["release_time"])
     pos1, q1 = body_poses(cols, "ab1")
@@ -140,7 +141,8 @@ def astrobee_bags(folder: Path, cols: dict[str, np.ndarray], meta: dict[str, obj
     arm = np.column_stack([cols["q4"], 0 * t, grip, -1.0 + 0 * t, -grip, 1.0 + 0 * t])
     toss = t >= 1.0 - 1e-9  # synth's rest segment is 1 s; the setpoint stream starts with the toss
     goals = joint_msgs(t[toss], ARM[:1], cols["q4_cmd"][toss])
-    goals += joint_msgs(np.array([release]), ("top_aft_gripper_joint",), [0.0])  # open: 100 % - 100
+    if gripper_goal:
+        goals += joint_msgs(np.array([release]), ("top_aft_gripper_joint",), [0.0])  # open: 100 % - 100
     goals.sort(key=lambda m: m[0])
     held = np.round(0.02 / math.radians(0.088)) * math.radians(0.088)  # AB2's proximal joint, held
     ab2_arm = np.column_stack([held + 0 * t, 0 * t, 0.349066 + 0 * t, -1.0 + 0 * t, -0.349066 + 0 * t,
@@ -301,3 +303,54 @@ def test_implausible_imports_are_refused(bags, tmp_path, table, message) -> None
     assert result.exit_code == 2, result.output
     assert message in result.output, result.output
     assert not out.exists()
+
+
+def test_without_a_gripper_goal_the_release_is_where_the_gripper_opens(hop, tmp_path) -> None:
+    cols, meta = hop
+    b = astrobee_bags(tmp_path, cols, meta, ab2_clock_s=0.0, gripper_goal=False)
+    out = tmp_path / "run.csv"
+    result = _import([b["ab1_immediate"], b["ab1_delayed"], b["ab2_immediate"], b["ab2_delayed"]], out)
+    assert result.exit_code == 0, result.output
+    rec = read_recording(out)
+    # The telemetry (100 Hz) starts to open 50 ms after the command: the release comes that late.
+    assert rec.release_time_s == pytest.approx(float(meta["release_time"]) + 0.05, abs=0.011)
+    assert "the gripper's telemetry starts to open (late by its reaction)" in rec.meta["release_source"]
+
+
+def test_a_split_bag_is_merged(hop, tmp_path) -> None:
+    """AB1's immediate bag split in two at 2 s (rosbag record --split): the same recording."""
+    from rosbags.rosbag1 import Reader
+
+    cols, meta = hop
+    b = astrobee_bags(tmp_path, cols, meta)
+    parts: list[dict[str, tuple[str, list]]] = [{}, {}]
+    with Reader(b["ab1_immediate"]) as reader:
+        for conn in reader.connections:
+            for _, stamp, raw in reader.messages(connections=[conn]):
+                msg = _store().deserialize_ros1(raw, conn.msgtype)
+                part = parts[int(stamp >= (EPOCH + 2) * 10**9)]
+                part.setdefault(conn.topic, (conn.msgtype, []))[1].append(((stamp - EPOCH * 10**9) * 1e-9, msg))
+    split = [write_bag(tmp_path / f"bumble_immediate_{k}.bag", part) for k, part in enumerate(parts)]
+    whole, pieces = tmp_path / "whole.csv", tmp_path / "pieces.csv"
+    rest = [b["ab1_delayed"], b["ab2_immediate"], b["ab2_delayed"]]
+    assert _import([b["ab1_immediate"], *rest], whole).exit_code == 0
+    result = _import([*split, *rest], pieces)
+    assert result.exit_code == 0, result.output
+    assert "bumble_immediate_0.bag, " in result.output and "bumble_immediate_1.bag" in result.output
+    a, c = read_recording(whole), read_recording(pieces)
+    for col in a.columns:
+        np.testing.assert_array_equal(a.columns[col], c.columns[col], err_msg=col)
+
+
+@pytest.mark.parametrize("offset_s", [-0.35, 0.05, 0.35])
+def test_clock_offsets_are_found_from_the_rigid_stack(hop, offset_s) -> None:
+    from hopplan.io.importers.clocks import clock_offset
+
+    cols, meta = hop
+    t = cols["t"]
+    p1 = np.vstack([t, cols["ab1_x"], cols["ab1_y"], cols["ab1_theta"]])
+    p2 = np.vstack([t + offset_s, cols["ab2_x"], cols["ab2_y"], cols["ab2_theta"]])
+    found = clock_offset(p1, p2, t, cols["q4"], float(meta["release_time"]))
+    assert found.chi2 < 2.0
+    assert found.se_s < 0.01
+    assert found.offset_s == pytest.approx(offset_s, abs=max(4 * found.se_s, 0.005))

@@ -11,7 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from hopplan.errors import InputError
-from hopplan.io.importers.common import Imported, assemble
+from hopplan.io.importers.common import assemble
+from hopplan.io.importers.tracks import Imported
 from hopplan.io.output import check_input
 from hopplan.problem import Problem
 

@@ -30,7 +30,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hopplan.errors import InputError
-from hopplan.io.importers.common import PoseTrack, Tracks, turning_axis
+from hopplan.io.importers.frames import turning_axis
+from hopplan.io.importers.tracks import PoseTrack, Tracks
 
 LENGTH_UNITS = {"meters": 1.0, "m": 1.0, "centimeters": 0.01, "cm": 0.01, "millimeters": 0.001, "mm": 0.001}
 ANGLE_UNITS = {"deg": True, "degrees": True, "rad": False, "radians": False}

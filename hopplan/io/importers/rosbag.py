@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.errors import InputError
-from hopplan.io.importers.common import PoseTrack, Series, Tracks
+from hopplan.io.importers.tracks import PoseTrack, Series, Tracks
 from hopplan.problem import Problem, VehicleTracking
 
 MAGIC = b"#ROSBAG V2.0"
