@@ -127,9 +127,11 @@ def write_bag(path: Path, topics: dict[str, tuple[str, list]], *, undefined: str
 
 
 def astrobee_bags(folder: Path, cols: dict[str, np.ndarray], meta: dict[str, object], *,
-                  ab2_clock_s: float = AB2_CLOCK_S, gripper_goal: bool = True) -> dict[str, Path]:
+                  ab2_clock_s: float = AB2_CLOCK_S, gripper_goal: bool = True,
+                  one_goal: bool = False) -> dict[str, Path]:
     """The hop as two Astrobees record it (see the module docstring); without `gripper_goal`, the
-    gripper's opening is only in its telemetry."""
+    gripper's opening is only in its telemetry; with `one_goal`, the arm is sent one goal (the
+    command's last value) at the toss start instead of the streamed setpoints."""
     t = cols["t"]
     release = float(meta["release_time"])
     pos1, q1 = body_poses(cols, "ab1")
@@ -140,7 +142,8 @@ def astrobee_bags(folder: Path, cols: dict[str, np.ndarray], meta: dict[str, obj
     grip = np.interp(t, [release + 0.05, release + 0.35], [0.349066, 0.698132])
     arm = np.column_stack([cols["q4"], 0 * t, grip, -1.0 + 0 * t, -grip, 1.0 + 0 * t])
     toss = t >= 1.0 - 1e-9  # synth's rest segment is 1 s; the setpoint stream starts with the toss
-    goals = joint_msgs(t[toss], ARM[:1], cols["q4_cmd"][toss])
+    goals = (joint_msgs(t[toss][:1], ARM[:1], cols["q4_cmd"][-1:]) if one_goal else
+             joint_msgs(t[toss], ARM[:1], cols["q4_cmd"][toss]))
     if gripper_goal:
         goals += joint_msgs(np.array([release]), ("top_aft_gripper_joint",), [0.0])  # open: 100 % - 100
     goals.sort(key=lambda m: m[0])
@@ -354,3 +357,17 @@ def test_clock_offsets_are_found_from_the_rigid_stack(hop, offset_s) -> None:
     assert found.chi2 < 2.0
     assert found.se_s < 0.01
     assert found.offset_s == pytest.approx(offset_s, abs=max(4 * found.se_s, 0.005))
+
+
+def test_before_a_single_goal_the_command_is_the_joint_at_rest(hop, tmp_path) -> None:
+    cols, meta = hop
+    b = astrobee_bags(tmp_path, cols, meta, ab2_clock_s=0.0, one_goal=True)
+    out = tmp_path / "run.csv"
+    result = _import([b["ab1_immediate"], b["ab1_delayed"], b["ab2_immediate"], b["ab2_delayed"]], out)
+    assert result.exit_code == 0, result.output
+    rec = read_recording(out)
+    rest = rec.t < 1.0 - 1e-9
+    assert np.all(rec.columns["q4_cmd"][rest] == pytest.approx(float(np.median(cols["q4"][cols["t"] < 1.0 - 1e-9])),
+                                                             abs=1e-9))
+    assert np.all(rec.columns["q4_cmd"][~rest] == pytest.approx(cols["q4_cmd"][-1], abs=1e-9))
+    assert "the joint at rest (the first setpoint is away from it)" in rec.meta["q4_cmd_rest"]

@@ -125,3 +125,25 @@ def test_a_wrong_tracking_axis_is_refused(hop, tmp_path) -> None:
     assert result.exit_code == 2, result.output
     assert "AB1's joint axis is 90 deg from the axis the bodies turn about" in result.output
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("edit", "extra", "message"), [
+    (None, ("--release-time", "100"), "release_time 100 s (--release-time) is not inside the recording (0 to 4 s)"),
+    ("apart", (), "the two bodies are 3.67 m apart at the start, but gripping one handrail they are at most 0.698 m"),
+    ("sparse", (), "rigid body 'Bumble' in"),
+])
+def test_implausible_exports_are_refused(hop, tmp_path, edit, extra, message) -> None:
+    cols, _ = hop
+    cols = dict(cols)
+    if edit == "apart":  # AB2's rigid body 3 m away: not gripping AB1's handrail
+        cols["ab2_x"] = cols["ab2_x"] + 3.0
+    if edit == "sparse":  # 2 Hz
+        cols = {k: v[::50] for k, v in cols.items()}
+    out = tmp_path / "run.csv"
+    result = run("import", motive_export(tmp_path / "take.csv", cols), "--problem", PROBLEM, "--out", out,
+                 "--ab1", "Bumble", "--ab2", "Queen", "--start-angle", "-20", "--release-angle", "0", *extra)
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+    if edit == "sparse":
+        assert "2 Hz: too sparse to follow a toss (at least 5 Hz)" in result.output
+    assert not out.exists()

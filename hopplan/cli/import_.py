@@ -12,8 +12,8 @@ from hopplan.cli.common import deg_opt, user_errors
 
 @user_errors
 def command(
-    sources: Annotated[list[Path], typer.Argument(help="Astrobee bags (AB1's, then AB2's) or one Motive/Vicon "
-                                                  "CSV export.", show_default=False)],
+    sources: Annotated[list[Path], typer.Argument(help="Astrobee bags (each robot's set, AB1's first) or one "
+                                                  "Motive/Vicon CSV export.", show_default=False)],
     problem: Annotated[Path, typer.Option("--problem", help="Problem file of the vehicles flown (its [tracking] "
                                           "table places the tracked frames on the bodies).")],
     out: Annotated[Path, typer.Option("--out", help="Recording to write (CSV, hopplan-recording v1).")],
