@@ -13,7 +13,7 @@ Chains are built only through a `HopModel` (built once from the problem, kept):
     AB2 coast:  model.chain(("L3", "L4"), free=())
 
 Pinocchio's planar joint stores q = (x, y, cos th, sin th) and its velocity
-(vx, vy, w) in the root frame; `configuration` and `local_velocity` convert.
+(vx, vy, w) in the root frame; `configuration` and `root_pose` convert.
 """
 
 from __future__ import annotations
@@ -152,12 +152,6 @@ def root_pose(q: np.ndarray) -> tuple[float, float, float]:
     return float(q[0]), float(q[1]), float(np.arctan2(q[3], q[2]))
 
 
-def local_velocity(q: np.ndarray, vw: np.ndarray) -> np.ndarray:
-    """A table-frame root velocity (vx, vy, w) into Pinocchio's root-frame velocity."""
-    c, s = q[2], q[3]
-    return np.array([c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2]])
-
-
 def link_poses(ch: Chain, data: pin.Data, q: np.ndarray) -> dict[str, tuple[float, float, float]]:
     """(x, y, theta) of every link CoM frame of the chain."""
     pin.framesForwardKinematics(ch.model, data, q)
@@ -251,6 +245,7 @@ class HopModel:
     length: dict[str, float] = field(init=False)  # link -> length along its x axis [m]
     width: dict[str, float] = field(init=False)  # link -> drawn width [m] (a body without one: its length)
     anchors: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = field(init=False)
+    _geometry_cache: dict = field(default_factory=dict, repr=False)  # shared with with_mass's models
     _chains: dict = field(init=False, repr=False)
     _cache: dict = field(init=False, repr=False)
 
@@ -288,10 +283,12 @@ class HopModel:
             self._chains[key] = _build_chain(self, links, free, locked_at)
         return self._chains[key]
 
-    def cached(self, key: Hashable, make: Callable[[], T], size: int | None = None) -> T:
+    def cached(self, key: Hashable, make: Callable[[], T], size: int | None = None, geometry: bool = False) -> T:
         """`make()`, kept on this model under `key` (what hangs on a model: symbolic functions,
-        solvers, shapes). With `size`, the keys sharing key[0] form an LRU of that many."""
-        store = self._cache
+        solvers, shapes). With `size`, the keys sharing key[0] form an LRU of that many. With
+        `geometry` (what depends on the links' lengths and anchors only, not on masses), it is
+        shared with the models `with_mass` makes from this one."""
+        store = self._geometry_cache if geometry else self._cache
         if size is not None:
             store = store.setdefault(("lru", key[0]), OrderedDict())
             if key in store:
@@ -313,8 +310,9 @@ class HopModel:
         return toss_maps(self)
 
     def with_mass(self, link: str, mass_kg: float) -> HopModel:
-        """The model of the same set-up with one link's mass changed (a new model, its own caches)."""
-        return HopModel(self.problem.with_mass(link, mass_kg))
+        """The model of the same set-up with one link's mass changed: a new model with its own
+        caches (only what depends on the geometry alone is shared)."""
+        return HopModel(self.problem.with_mass(link, mass_kg), self._geometry_cache)
 
 
 @functools.lru_cache(maxsize=16)

@@ -126,14 +126,14 @@ class _Phase:
             tau[i] = self.torque(t, j, q[i + 1], v[i])
         if not self._known.size:
             return pin.aba(ch.model, self.data, q, v, tau).copy(), tau
-        Mm = pin.crba(ch.model, self.data, q)
-        Mm = np.triu(Mm) + np.triu(Mm, 1).T
+        M = pin.crba(ch.model, self.data, q)
+        M = np.triu(M) + np.triu(M, 1).T
         nle = pin.nonLinearEffects(ch.model, self.data, q, v)
         K, U = self._known, self._unknown
         a = np.zeros(ch.model.nv)
         a[K] = qddj[K - 3]
-        a[U] = np.linalg.solve(Mm[np.ix_(U, U)], tau[U] - nle[U] - Mm[np.ix_(U, K)] @ a[K])
-        tau[K] = Mm[K] @ a + nle[K]
+        a[U] = np.linalg.solve(M[np.ix_(U, U)], tau[U] - nle[U] - M[np.ix_(U, K)] @ a[K])
+        tau[K] = M[K] @ a + nle[K]
         return a, tau
 
     def torque(self, t: float, name: str, q: float, qd: float) -> float:
@@ -319,25 +319,7 @@ def _toss(
     y0 = toss.initial(hm.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
                       np.zeros(toss.chain.model.nv))
 
-    # Toss until q4 reaches the release angle (or the given release time).
-    if release_time_s is None:
-        target, sign = command.release_rad, command.direction
-
-        def reach(t: float, y: np.ndarray) -> float:
-            return sign * (toss.joints(t, y)[0][0] - target)
-
-        sol = _integrate(toss, y0, 0.0, max_time_s, reach, rtol)
-        if sol.status != 1:
-            raise SimulationError(
-                f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
-                f"{max_time_s:g} s with the {servo.name} servo"
-            )
-        t_rel = float(sol.t_events[0][0])
-    else:
-        sol = _integrate(toss, y0, 0.0, release_time_s, rtol=rtol)
-        t_rel = release_time_s
-    segments = [_Segment(toss, 0.0, t_rel, y0, sol)]
-    y_rel = sol.sol(t_rel) if sol is not None else y0
+    segments, t_rel, y_rel = _until_release(toss, y0, command, servo.name, release_time_s, max_time_s, rtol)
     q4_rel, q4d_rel = (float(x[0]) for x in toss.joints(t_rel, y_rel)[:2])
     # The grippers may part a little later than the release instant.
     t_sep, y_sep = t_rel + physics.release_delay_s, y_rel
@@ -356,6 +338,29 @@ def _toss(
     release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2),
                       tuple(links["L1"][:3]), tuple(links["L4"][:3]))
     return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
+
+
+def _until_release(toss: _Phase, y0: np.ndarray, command: JointCommand, servo: str, release_time_s: float | None,
+                   max_time_s: float, rtol: float) -> tuple[list[_Segment], float, np.ndarray]:
+    """The toss from rest until q4 reaches the release angle (or until the given release time):
+    its segment, the release instant and the state then."""
+    if release_time_s is None:
+        target, sign = command.release_rad, command.direction
+
+        def reach(t: float, y: np.ndarray) -> float:
+            return sign * (toss.joints(t, y)[0][0] - target)
+
+        sol = _integrate(toss, y0, 0.0, max_time_s, reach, rtol)
+        if sol.status != 1:
+            raise SimulationError(
+                f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
+                f"{max_time_s:g} s with the {servo} servo"
+            )
+        t_rel = float(sol.t_events[0][0])
+    else:
+        sol = _integrate(toss, y0, 0.0, release_time_s, rtol=rtol)
+        t_rel = release_time_s
+    return [_Segment(toss, 0.0, t_rel, y0, sol)], t_rel, (sol.sol(t_rel) if sol is not None else y0)
 
 
 def _handoff(model: HopModel, toss: _Phase, ab1: _Phase, ab2: _Phase, t: float,

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
+from hopplan import model as hm
 from hopplan import predict
 from hopplan.commands import default_command
 from hopplan.io.recording import POSE_COLUMNS
@@ -62,3 +64,30 @@ def test_a_compliant_grasp_is_refused_not_ignored() -> None:
     with pytest.raises(ValueError, match="grasp_spring"):
         predict.predict(HopModel(p), Stack.nominal(HopModel(p), cmd.start_rad), _CommandProfile(cmd),
                         np.arange(0.0, 2.0, 0.01), cmd.release_time_s, Physics(grasp_spring=(300.0, 1.0)))
+
+
+@pytest.mark.parametrize(("links", "joints"), [(hm.LINKS, ("q4", "q5", "q6")), (hm.VEHICLES["AB1"], ("q4",)),
+                                               (hm.VEHICLES["AB2"], ("q6",))], ids=["stack", "AB1", "AB2"])
+def test_shapes_equal_pinocchio(links, joints) -> None:
+    """predict.shape against Pinocchio's centroidal quantities: the link CoMs from the chain's CoM,
+    the inertia about it, and each moving joint's coupling (angular momentum per unit rate)."""
+    model = HopModel(load_problem(PROBLEM)).with_mass("L3", 1.7)  # a changed model: its own masses
+    ch = model.chain(links, joints)
+    data = ch.data()
+    x = np.random.default_rng(8).uniform(-2.0, 2.0, (len(joints), 7))
+    sh = predict.shape(model, links, *x)
+    for k in range(x.shape[1]):
+        q = hm.configuration(0.0, 0.0, 0.0, x[:, k])
+        com = pin.centerOfMass(ch.model, data, q)[:2]
+        np.testing.assert_allclose(sh.com[k], com, atol=1e-12)
+        poses = hm.link_poses(ch, data, q)
+        for name in links:
+            np.testing.assert_allclose(sh.rel[name][k], np.array(poses[name][:2]) - com, atol=1e-12)
+        spin = np.zeros(ch.model.nv)
+        spin[2] = 1.0
+        assert sh.inertia[k] == pytest.approx(pin.computeCentroidalMomentum(ch.model, data, q, spin).angular[2])
+        for j in sh.coupling:
+            rate = np.zeros(ch.model.nv)
+            rate[ch.joint_index(j)] = 1.0
+            h = pin.computeCentroidalMomentum(ch.model, data, q, rate)
+            assert sh.coupling[j][k] == pytest.approx(h.angular[2], abs=1e-12)

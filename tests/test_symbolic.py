@@ -111,3 +111,28 @@ def test_launch_map_matches_the_simulator(problem):
     np.testing.assert_allclose(v2, rel.ab2.velocity_m_s, rtol=0, atol=1e-8)
     assert spin1[0] == pytest.approx(rel.ab1.spin_rad_s, abs=1e-7)
     assert spin2[0] == pytest.approx(rel.ab2.spin_rad_s, abs=1e-7)
+
+
+@pytest.mark.parametrize("n", [1, 9, 600])
+@pytest.mark.parametrize(("links", "joints"), [(chains.LINKS, ("q4", "q5", "q6")), (chains.VEHICLES["AB1"], ("q4",)),
+                                               (chains.VEHICLES["AB2"], ("q6",))], ids=["stack", "AB1", "AB2"])
+def test_kinematics_on_arrays_equal_pinocchio(problem, links, joints, n):
+    """The predictor's kinematics (symbolic.kinematics_function on arrays of n points, across the
+    map sizes) against Pinocchio: the link CoMs and their motion per unit rate of q4 and q6."""
+    model = chains.HopModel(problem)
+    ch = model.chain(links, joints)
+    data = ch.data()
+    x = np.random.default_rng(5).uniform(-2.0, 2.0, (len(joints), n))
+    out = symbolic.kinematics_function(model, links)(x)
+    nl = len(links)
+    for k in range(n):
+        q = chains.configuration(0.0, 0.0, 0.0, x[:, k])
+        poses = chains.link_poses(ch, data, q)
+        np.testing.assert_allclose(out[:2 * nl, k], np.ravel([poses[name][:2] for name in links]), rtol=0, atol=TOL)
+        for i, j in enumerate(j for j in joints if j in symbolic.SHAPE_JOINTS):
+            rate = np.zeros(ch.model.nv)
+            rate[ch.joint_index(j)] = 1.0
+            pin.forwardKinematics(ch.model, data, q, rate)
+            pin.updateFramePlacements(ch.model, data)
+            d = np.ravel([chains.frame_velocity(ch, data, name) for name in links])
+            np.testing.assert_allclose(out[2 * nl + 3 * nl * i:2 * nl + 3 * nl * (i + 1), k], d, rtol=0, atol=TOL)

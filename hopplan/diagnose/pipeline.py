@@ -380,10 +380,16 @@ def predict(prep: Prepared, scenario: Scenario, nuisance: Nuisance = Nuisance(),
 
 
 def _model(prep: Prepared, scenario: Scenario) -> HopModel:
-    """One model (and so one set of caches) per set of masses."""
+    """One model (and so one set of caches) per set of masses, made from the nominal one by
+    `with_mass` (which shares what depends on the geometry alone)."""
     masses = scenario.masses_kg
+    if () not in prep.models:
+        prep.models[()] = HopModel(prep.problem)
     if masses not in prep.models:
-        prep.models[masses] = HopModel(scenario.problem(prep.problem))
+        model = prep.models[()]
+        for link, kg in masses:
+            model = model.with_mass(link, kg)
+        prep.models[masses] = model
     return prep.models[masses]
 
 
