@@ -201,8 +201,8 @@ def _render(model: HopModel, panels: list[_Panel], path: Path, title: str, speed
         path = path.with_suffix(".gif")  # no ffmpeg here: the GIF is what can be written
     limits = _limits(model, panels)
     # Fixed margins [in] (no layout engine: the layout must not change between frames).
-    fig = hop.new_figure(5.0 * len(panels), 5.6, dpi=DPI, left_in=0.7, right_in=0.15, bottom_in=0.55,
-                         top_in=0.75)
+    fig = hop.new_figure(5.0 * len(panels), 5.6, f"{title}\n{speed}", dpi=DPI, title_pt=10, above_in=0.25,
+                         left_in=0.7, right_in=0.15, bottom_in=0.55)
     fig.subplotpars.update(wspace=0.25)
     axes = fig.subplots(1, len(panels), squeeze=False)
     moving = []
@@ -210,7 +210,6 @@ def _render(model: HopModel, panels: list[_Panel], path: Path, title: str, speed
         _static(ax, panel, release_time_s, limits)
         _legend(ax, panel)
         moving.append(_Moving(ax, model, panel, release_time_s))
-    fig.suptitle(f"{title}\n{speed}", fontsize=10)
     writer = _writer(path)
     with atomic_path(path) as tmp, writer.saving(fig, str(tmp), dpi=DPI):
         fig.canvas.draw()

@@ -69,7 +69,8 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     t = p.t
     chans = p.channels
     paths = [out / name for name in FIGURES]
-    fig = hop.new_figure(9, 2.0 * len(chans), left_in=0.9, top_in=0.45, hspace=0.15)
+    fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {p.recording.label}", title_pt=10,
+                         left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     for ax, c in zip(axes, chans, strict=True):
         u, k = _unit(c)
@@ -80,10 +81,11 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
         ax.axvline(p.release_time_s, color="k", lw=0.6, ls=":")
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s] (dotted: release)")
-    fig.suptitle(f"Recording vs nominal vs refit: {p.recording.label}", fontsize=10)
     hop.save(fig, paths[0])
 
-    fig = hop.new_figure(9, 2.0 * len(chans), left_in=0.9, top_in=0.75, hspace=0.15)
+    fig = hop.new_figure(9, 2.0 * len(chans), "Residuals in noise units, linear to +-3 then logarithmic\n(thin: each "
+                         "sample; thick: 0.5 s mean; dashed: where the mean leaves the noise band)\n"
+                         f"{p.recording.label}", title_pt=9, left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     before, after = band(p, nominal), band(p, refit)
     for ax, c in zip(axes, chans, strict=True):
@@ -101,7 +103,5 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
         ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s]")
-    fig.suptitle(f"Residuals in noise units, linear to +-3 then logarithmic\n(thin: each sample; thick: 0.5 s "
-                 f"mean; dashed: where the mean leaves the noise band)\n{p.recording.label}", fontsize=9)
     hop.save(fig, paths[1])
     return paths

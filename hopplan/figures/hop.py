@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,19 +35,26 @@ DPI = 110
 Poses = dict[str, tuple[float, float, float]]  # link -> (x [m], y [m], theta [rad]) of its CoM frame
 
 
-def new_figure(width_in: float, height_in: float, *, dpi: float = DPI, left_in: float = 0.8,
-               right_in: float = 0.2, bottom_in: float = 0.6, top_in: float = 0.5,
+def new_figure(width_in: float, height_in: float, title: str, *, dpi: float = DPI, title_pt: float = 12.0,
+               above_in: float = 0.15, left_in: float = 0.8, right_in: float = 0.2, bottom_in: float = 0.6,
                hspace: float | None = None) -> Figure:
-    """An empty figure on the Agg canvas with fixed margins [in] around its subplots.
+    """An empty figure on the Agg canvas: its title on top, fixed margins [in] around its subplots.
 
-    Fixed margins rather than a layout engine or a tight bounding box: those draw the
-    figure once more to measure it, which doubled the time of every figure.
+    The title's lines are wrapped to the figure's width and the top margin is made to
+    hold them, plus `above_in` for what the axes put above themselves (a panel title,
+    a polar plot's labels). Fixed margins rather than a layout engine or a tight bounding
+    box: those draw the figure once more to measure it, which doubled the time of every
+    figure.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width_in, height_in), dpi=dpi)
     FigureCanvasAgg(fig)
+    chars = max(20, int((width_in - 0.4) * 72 / (0.55 * title_pt)))  # DejaVu Sans: about 0.55 em a character
+    lines = [part for line in title.split("\n") for part in (textwrap.wrap(line, chars) or [""])]
+    top_in = 0.1 + len(lines) * 1.25 * title_pt / 72 + above_in
+    fig.suptitle("\n".join(lines), fontsize=title_pt, y=1 - 0.08 / height_in, va="top")
     fig.subplots_adjust(left=left_in / width_in, right=1 - right_in / width_in, bottom=bottom_in / height_in,
                         top=1 - top_in / height_in, hspace=hspace)
     return fig
@@ -143,9 +151,9 @@ class Links:
 def ghost_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, title: str,
                release_time_s: float | None = None, ghosts: int = 6) -> None:
     """Both vehicles drawn at intervals, body CoM paths dashed, the system CoM marked (Fig. 8)."""
-    fig = new_figure(7, 6, top_in=0.7)
-    ax = fig.add_subplot()
     t = cols["t"]
+    fig = new_figure(7, 6, f"{title}\nghosts every {t[-1] / max(ghosts - 1, 1):.2f} s")
+    ax = fig.add_subplot()
     instants = np.linspace(0, len(t) - 1, ghosts).round().astype(int)
     frames = [(link_poses_at(model, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1))) for i, k in enumerate(instants)]
     links = Links(ax, model)
@@ -163,7 +171,6 @@ def ghost_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, titl
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m] (table frame)")
     ax.set_ylabel("y [m] (table frame)")
-    ax.set_title(f"{title}\nghosts every {t[-1] / max(ghosts - 1, 1):.2f} s")
     ax.legend(handles=Links.legend_handles(list(frames[0][0])) + ax.get_legend_handles_labels()[0],
               loc="best", fontsize=8)
     ax.grid(alpha=0.3)
@@ -174,7 +181,7 @@ def momentum_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, t
     """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
     from hopplan.results import link_momenta
 
-    fig = new_figure(7, 6, left_in=1.0, hspace=0.25)
+    fig = new_figure(7, 6, title, left_in=1.0, hspace=0.25)
     a1, a2 = fig.subplots(2, 1, sharex=True)
     t = cols["t"]
     px, py, lz = link_momenta(model, cols)
@@ -193,7 +200,6 @@ def momentum_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, t
     for ax in (a1, a2):
         ax.legend(fontsize=8, ncol=3, loc="best")
         ax.grid(alpha=0.3)
-    a1.set_title(title)
     save(fig, path)
 
 
@@ -205,7 +211,7 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
     `series` maps a label ("commanded", "simulated", ...) to columns t, q4, q4dot and
     optionally tau4 (radians inside, plotted in degrees).
     """
-    fig = new_figure(7, 7, hspace=0.15)
+    fig = new_figure(7, 7, title, hspace=0.15)
     axes = fig.subplots(3, 1, sharex=True)
     for k, (label, s) in enumerate(series.items()):
         color = f"C{k}"  # one colour per series in all three panels
@@ -222,5 +228,4 @@ def joint_plot(series: dict[str, dict[str, np.ndarray]], path: Path, *, title: s
     axes[-1].set_xlabel("time [s]")
     if until_s is not None:
         axes[-1].set_xlim(left=0.0, right=until_s)
-    axes[0].set_title(title)
     save(fig, path)

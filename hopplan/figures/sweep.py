@@ -36,7 +36,7 @@ def _no_rows_note(ax, rows: Sequence[SweepRow]) -> None:
 
 def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     """Each vehicle's launch speed and the relative speed [m/s] vs release angle [deg] (Fig. 11)."""
-    fig = hop.new_figure(7, 5)
+    fig = hop.new_figure(7, 5, title)
     ax = fig.add_subplot()
     for k, (start, group) in enumerate(sorted(_by_start(rows).items())):
         group = sorted(group, key=lambda r: r.point.release_rad)
@@ -57,7 +57,6 @@ def speed_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.set_ylim(0.0, 1.1 * top if top > 0 else None)
     ax.set_xlabel("release angle RA [deg]")
     ax.set_ylabel("launch speed [m/s]")
-    ax.set_title(title)
     ax.grid(alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8, loc="best")
@@ -70,7 +69,7 @@ def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
-    fig = hop.new_figure(7, 6, right_in=0.6)
+    fig = hop.new_figure(7, 6, title, right_in=0.6)
     ax = fig.add_subplot()
     done = [row for row in rows if row.ok]
     ras = [math.degrees(r.point.release_rad) for r in done]
@@ -99,7 +98,6 @@ def direction_plot(rows: Sequence[SweepRow], path: Path, *, title: str) -> None:
     ax.set_aspect("equal", adjustable="box")  # the margins stay; the box takes the data's shape
     ax.set_xlabel("v_x [m/s] (table frame)")
     ax.set_ylabel("v_y [m/s] (table frame)")
-    fig.suptitle(title, fontsize=11)  # over the axes and the colour bar: a long title fits
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     hop.save(fig, path)
@@ -109,7 +107,7 @@ def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_ra
                title: str) -> None:
     """Polar plot of launch direction [deg] and speed [m/s]: every flown pair as a dot, and per
     vehicle the reachable set as wedges (up to the fastest pair of each direction sector)."""
-    fig = hop.new_figure(7, 7.5, left_in=0.5, right_in=0.5, top_in=0.8, bottom_in=1.2)
+    fig = hop.new_figure(7, 7.5, title, above_in=0.35, left_in=0.5, right_in=0.5, bottom_in=1.2)
     ax = fig.add_subplot(projection="polar")
     done = [r for r in rows if r.ok]
     for vehicle in ("AB1", "AB2"):
@@ -127,6 +125,5 @@ def reach_plot(rows: Sequence[SweepRow], envelope: Sequence[SweepRow], sector_ra
                 label=f"{vehicle}: each (start, release) pair")
     _no_rows_note(ax, rows)
     ax.set_xlabel("launch direction [deg] (table frame); radius: launch speed [m/s]")
-    ax.set_title(title)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2)
     hop.save(fig, path)
