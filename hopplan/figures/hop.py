@@ -107,7 +107,6 @@ class Links:
     def __init__(self, ax: Axes, model: HopModel, *, animated: bool = False) -> None:
         from matplotlib.collections import LineCollection, PolyCollection
 
-        self.model = model
         self.outlines = PolyCollection([], closed=True, facecolors="none", linewidths=1.2, animated=animated)
         self.brackets = LineCollection([], linewidths=1.0, animated=animated)
         ax.add_collection(self.outlines, autolim=False)
