@@ -43,7 +43,7 @@ from hopplan.commands import JointCommand, default_command
 from hopplan.errors import InputError
 from hopplan.io.mjcf import GRAVITY_M_S2, mjcf_xml
 from hopplan.limits import torque_limits
-from hopplan.model import BODY_LINK, HopModel
+from hopplan.model import BODY_LINK, LINKS, HopModel
 
 REST_S = 1.0  # the stack at rest before the toss [s]
 # The engine's step (and its servo loop's period). At the MJCF's 1 ms an explicit PD loop on AB1's
@@ -224,74 +224,102 @@ def build(model: HopModel, world: World, start_rad: float) -> tuple[mujoco.MjMod
     return m, d
 
 
+class _Run:
+    """One flight in progress: the MuJoCo model and data, the servo, the world's forces, the release."""
+
+    def __init__(self, model: HopModel, command: JointCommand, world: World, rest_s: float) -> None:
+        m, d = build(model, world, command.start_rad)
+        self.m, self.d = m, d
+        self.command, self.world, self.rest_s = command, world, rest_s
+        loop = model.problem.servo.position_loop
+        self.spec = model.problem.servo
+        self.gains = world.gains or (loop.kp_n_m_rad, loop.kd_n_m_s_rad)
+        self.iq, self.iv = int(m.joint("q4").qposadr[0]), int(m.joint("q4").dofadr[0])
+        self.grasp = m.equality("grasp").id
+        self.bodies = {n: m.body(n).id for n in LINKS}
+        self.j23 = {"L2": np.array([*model.anchors["L2"][1], 0.0]), "L3": np.array([*model.anchors["L3"][0], 0.0])}
+        # Drag on each vehicle's tree (body L1 or L4 and its arm) at that tree's CoM.
+        self.drag = [(m.body(n).id, world.drag_per_s * float(m.body_subtreemass[m.body(n).id])) for n in ("L1", "L4")]
+        self.force = np.array([*world.release_impulse_n_s, 0.0]) / IMPULSE_S
+        self.release_s = self.separation_s = math.inf
+        self.launch: dict[str, Launch] = {}
+
+    def step_length(self, h: float) -> float:
+        """The next step, cut to land on the release angle, the separation and the impulse's end."""
+        d, sign = self.d, self.command.direction
+        t, q, qd = d.time, d.qpos[self.iq], d.qvel[self.iv]
+        if self.release_s == math.inf and t >= self.rest_s and qd * sign > 0:
+            gap = (self.command.release_rad - q) * sign
+            if gap <= qd * sign * h:
+                h = max(gap / (qd * sign), 1e-9)
+        if self.separation_s > t + 1e-12:
+            return min(h, self.separation_s - t)
+        if np.any(self.force) and t < self.separation_s + IMPULSE_S - 1e-12:
+            return min(h, self.separation_s + IMPULSE_S - t)
+        return h
+
+    def kicking(self, t: float) -> bool:
+        """Whether the release impulse acts at time t."""
+        return bool(np.any(self.force)) and self.separation_s <= t + 1e-12 < self.separation_s + IMPULSE_S
+
+    def actuate(self) -> None:
+        """The servo's torque and the world's forces for the next step (held over it)."""
+        m, d = self.m, self.d
+        q, qd = d.qpos[self.iq], d.qvel[self.iv]
+        q_cmd, qd_cmd, _ = self.command.at(d.time - self.rest_s)
+        lo, hi = torque_limits(self.spec, qd)
+        kp, kd = self.gains
+        d.ctrl[0] = min(max(kp * (q_cmd - q) + kd * (qd_cmd - qd), lo), hi)
+        d.qfrc_applied[:] = 0.0
+        if self.world.drag_per_s:
+            mujoco.mj_subtreeVel(m, d)
+            for body, cm in self.drag:  # at the vehicle's CoM, a point carried by its body link
+                mujoco.mj_applyFT(m, d, -cm * d.subtree_linvel[body], np.zeros(3), d.subtree_com[body], body,
+                                  d.qfrc_applied)
+        if self.kicking(d.time):
+            for link, sign in (("L2", 1.0), ("L3", -1.0)):
+                b = self.bodies[link]
+                at = d.xpos[b] + d.xmat[b].reshape(3, 3) @ self.j23[link]
+                mujoco.mj_applyFT(m, d, sign * self.force, np.zeros(3), at, b, d.qfrc_applied)
+
+    def after_step(self) -> None:
+        """The gripper commanded open at the release angle; the weld off at separation."""
+        m, d, command = self.m, self.d, self.command
+        reached = (d.qpos[self.iq] - command.release_rad) * command.direction >= -1e-9
+        if self.release_s == math.inf and d.time >= self.rest_s and reached:
+            self.release_s, self.separation_s = d.time, d.time + self.world.release_delay_s
+        if d.eq_active[self.grasp] and d.time >= self.separation_s - 1e-12:
+            d.eq_active[self.grasp] = 0
+            mujoco.mj_forward(m, d)
+            mujoco.mj_subtreeVel(m, d)
+            self.launch = {v: Launch(tuple(d.subtree_linvel[self.bodies[body]][:2]), float(d.qvel[k]))
+                           for v, body, k in (("AB1", "L1", 2), ("AB2", "L4", 6))}
+
+
 def fly(model: HopModel, command: JointCommand, world: World = World(), *, rest_s: float = REST_S,
         duration_s: float | None = None, timestep_s: float = TIMESTEP_S) -> Flight:
     """Rest `rest_s`, fly `command` through the PD servo, release at the release angle, coast to
     `rest_s + duration_s` (default the problem's [defaults.simulate] duration)."""
     if duration_s is None:
         duration_s = model.problem.defaults.simulate.duration_s
-    m, d = build(model, world, command.start_rad)
-    m.opt.timestep = timestep_s
-    p = model.problem
-    kp, kd = world.gains or (p.servo.position_loop.kp_n_m_rad, p.servo.position_loop.kd_n_m_s_rad)
-    spec = p.servo
-    iq, iv = int(m.joint("q4").qposadr[0]), int(m.joint("q4").dofadr[0])
-    grasp = m.equality("grasp").id
-    l2, l3, l1, l4 = (m.body(n).id for n in ("L2", "L3", "L1", "L4"))
-    j23_on_l2 = np.array([*model.anchors["L2"][1], 0.0])
-    j23_on_l3 = np.array([*model.anchors["L3"][0], 0.0])
-    drag = [(b, world.drag_per_s * float(m.body_subtreemass[b])) for b in (l1, l4)]  # each vehicle's tree
-    force = np.array([*world.release_impulse_n_s, 0.0]) / IMPULSE_S
-    impulse = bool(np.any(force))
-    sign, target = command.direction, command.release_rad
+    run = _Run(model, command, world, rest_s)
+    m, d = run.m, run.d
     t_end = rest_s + duration_s
-    t_rel = t_sep = math.inf
-    launch: dict[str, Launch] = {}
     times, qpos, qvel = [d.time], [d.qpos.copy()], [d.qvel.copy()]
     while d.time < t_end - 1e-9:
-        h = min(timestep_s, t_end - d.time)
-        q, qd = d.qpos[iq], d.qvel[iv]
-        if t_rel == math.inf and d.time >= rest_s and qd * sign > 0:
-            gap = (target - q) * sign  # the step is cut to land on the release angle
-            if gap <= qd * sign * h:
-                h = max(gap / (qd * sign), 1e-9)
-        if t_sep > d.time + 1e-12:
-            h = min(h, t_sep - d.time)
-        elif impulse and d.time < t_sep + IMPULSE_S - 1e-12:
-            h = min(h, t_sep + IMPULSE_S - d.time)
-        q_cmd, qd_cmd, _ = command.at(d.time - rest_s)
-        lo, hi = torque_limits(spec, qd)
-        d.ctrl[0] = min(max(kp * (q_cmd - q) + kd * (qd_cmd - qd), lo), hi)
-        d.qfrc_applied[:] = 0.0
-        if world.drag_per_s:
-            mujoco.mj_subtreeVel(m, d)
-            for body, cm in drag:  # at the vehicle's CoM, a point carried by its body link
-                mujoco.mj_applyFT(m, d, -cm * d.subtree_linvel[body], np.zeros(3), d.subtree_com[body], body,
-                                  d.qfrc_applied)
-        if impulse and t_sep <= d.time + 1e-12 < t_sep + IMPULSE_S:
-            mujoco.mj_applyFT(m, d, force, np.zeros(3), d.xpos[l2] + d.xmat[l2].reshape(3, 3) @ j23_on_l2,
-                              l2, d.qfrc_applied)
-            mujoco.mj_applyFT(m, d, -force, np.zeros(3), d.xpos[l3] + d.xmat[l3].reshape(3, 3) @ j23_on_l3,
-                              l3, d.qfrc_applied)
-        m.opt.timestep = h
+        m.opt.timestep = run.step_length(min(timestep_s, t_end - d.time))
+        run.actuate()
         mujoco.mj_step(m, d)
         times.append(d.time)
         qpos.append(d.qpos.copy())
         qvel.append(d.qvel.copy())
-        if t_rel == math.inf and d.time >= rest_s and (d.qpos[iq] - target) * sign >= -1e-9:
-            t_rel, t_sep = d.time, d.time + world.release_delay_s
-        if d.eq_active[grasp] and d.time >= t_sep - 1e-12:
-            d.eq_active[grasp] = 0
-            mujoco.mj_forward(m, d)
-            mujoco.mj_subtreeVel(m, d)
-            launch = {v: Launch(tuple(d.subtree_linvel[b][:2]), float(d.qvel[k]))
-                      for v, b, k in (("AB1", l1, 2), ("AB2", l4, 6))}
+        run.after_step()
     m.opt.timestep = timestep_s
-    if t_rel == math.inf:
-        raise InputError(f"the mujoco engine's q4 never reached the release angle {math.degrees(target):.4g} deg "
-                         f"within {duration_s:g} s")
-    return Flight(np.array(times), np.array(qpos), np.array(qvel), rest_s, t_rel, t_sep,
-                  launch["AB1"], launch["AB2"], m)
+    if run.release_s == math.inf:
+        raise InputError(f"the mujoco engine's q4 never reached the release angle "
+                         f"{math.degrees(command.release_rad):.4g} deg within {duration_s:g} s")
+    return Flight(np.array(times), np.array(qpos), np.array(qvel), rest_s, run.release_s, run.separation_s,
+                  run.launch["AB1"], run.launch["AB2"], m)
 
 
 def measure(model: HopModel, command: JointCommand, flight: Flight, world: World, measurement: Measurement,
