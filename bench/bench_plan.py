@@ -15,6 +15,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+from hopplan.model import HopModel
 from hopplan.plan import Plan, Target, plan
 from hopplan.problem import load_problem
 
@@ -43,30 +44,30 @@ def row(label: str, p: Plan, wall: float, cpu: float) -> str:
 
 def main() -> None:
     for name, cases in COLD.items():
-        problem = load_problem(ROOT / "problems" / name)
+        model = HopModel(load_problem(ROOT / "problems" / name))
         print(f"{name}")
         d, s, a = cases[0]
         start = None if a is None else math.radians(a)
-        first, wall, cpu = timed(partial(plan, problem, Target.from_degrees(d, s), start_rad=start))
+        first, wall, cpu = timed(partial(plan, model, Target.from_degrees(d, s), start_rad=start))
         print(row("first plan (incl. start-up)", first, wall, cpu))
         # Start-up done for both start modes: build the other one too.
-        plan(problem, Target.from_degrees(*cases[-1][:2]),
+        plan(model, Target.from_degrees(*cases[-1][:2]),
              start_rad=None if cases[-1][2] is None else math.radians(cases[-1][2]))
         walls = []
         for d, s, a in cases:
             start = None if a is None else math.radians(a)
-            p, wall, cpu = timed(partial(plan, problem, Target.from_degrees(d, s), start_rad=start))
+            p, wall, cpu = timed(partial(plan, model, Target.from_degrees(d, s), start_rad=start))
             walls.append(wall)
             print(row(f"cold {d:+4d} deg {s:.3f} m/s SA {a}", p, wall, cpu))
         print(f"  cold after start-up: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s")
 
         (d, s, a), step_deg, step_speed = WALK[name]
         start = None if a is None else math.radians(a)
-        prev = plan(problem, Target.from_degrees(d, s), start_rad=start)
+        prev = plan(model, Target.from_degrees(d, s), start_rad=start)
         walls = []
         for k in range(1, WALK_STEPS + 1):
             target = Target.from_degrees(d + k * step_deg, s + k * step_speed)
-            p, wall, cpu = timed(partial(plan, problem, target, start_rad=start, warm=prev))
+            p, wall, cpu = timed(partial(plan, model, target, start_rad=start, warm=prev))
             walls.append(wall)
             print(row(f"warm {math.degrees(target.direction_rad):+7.2f} deg {target.speed_m_s:.4f} m/s",
                       p, wall, cpu))

@@ -17,6 +17,7 @@ import resource
 import time
 from pathlib import Path
 
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.sweep import PairFlyer, grid, run_sweep
 
@@ -45,7 +46,7 @@ def main() -> None:
     args = ap.parse_args()
 
     problem = load_problem(args.problem)
-    flyer = PairFlyer(problem, args.mode)
+    flyer = PairFlyer(HopModel(problem), args.mode)
     start = math.radians(args.start_angle)
     releases = [start - math.radians(5.0 + k * args.spacing) for k in range(args.angles)]
     points = grid([start], releases)

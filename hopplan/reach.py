@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.errors import InputError
-from hopplan.problem import Problem
+from hopplan.model import HopModel
 from hopplan.sweep import PairFlyer, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
 
 REACH_FILES = ("reach.csv", "reach.md", "reach_grid.csv", "reach.png")  # what write_reach writes
@@ -34,21 +34,23 @@ class Reach:
     envelope: tuple[SweepRow, ...]
 
     def to_json(self) -> dict:
+        """Every row and the envelope's rows, as JSON."""
         return {"rows": [r.to_json() for r in self.rows], "envelope": [r.to_json() for r in self.envelope]}
 
 
-def joint_grid(problem: Problem, step_rad: float) -> list[float]:
+def joint_grid(model: HopModel, step_rad: float) -> list[float]:
     """q4 angles [rad] from the lower to the upper joint limit, both included, at most `step_rad` apart."""
     if not step_rad > 0.0:
         raise InputError(f"--step must be above 0 deg (got {math.degrees(step_rad):g})")
-    lo, hi = problem.joints.q4.lower, problem.joints.q4.upper
+    q4 = model.problem.joints.q4
+    lo, hi = q4.lower, q4.upper
     n = math.ceil((hi - lo) / step_rad - 1e-9) + 1
     return [float(a) for a in np.linspace(lo, hi, n)]
 
 
-def reach_points(problem: Problem, step_rad: float) -> list[SweepPoint]:
+def reach_points(model: HopModel, step_rad: float) -> list[SweepPoint]:
     """Every ordered pair of distinct grid angles: start angles outermost."""
-    angles = joint_grid(problem, step_rad)
+    angles = joint_grid(model, step_rad)
     return [SweepPoint(s, r) for s in angles for r in angles if s != r]
 
 
@@ -83,7 +85,7 @@ def reachable_set(
     """Fly the whole grid (start and release angles `step_rad` apart) with `flyer` (its mode:
     `max` for what the servo limits allow) and reduce it to the envelope of `sector_rad` sectors."""
     _check_sector(sector_rad)
-    rows = run_sweep(flyer, reach_points(flyer.problem, step_rad), workers=workers,
+    rows = run_sweep(flyer, reach_points(flyer.model, step_rad), workers=workers,
                      scheduler=scheduler, on_row=on_row)
     return Reach(tuple(rows), envelope(rows, sector_rad))
 

@@ -28,7 +28,7 @@ import numpy as np
 from hopplan.commands import default_command, make_command
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.output import atomic_path
-from hopplan.model import model_of
+from hopplan.model import HopModel, model_of
 from hopplan.problem import Problem
 from hopplan.results import Release
 from hopplan.servo import make_servo
@@ -75,6 +75,7 @@ class SweepRow:
 
     @property
     def ok(self) -> bool:
+        """True where the pair was flown."""
         return self.release is not None
 
     def columns(self) -> dict[str, float | str | None]:
@@ -102,15 +103,16 @@ class SweepRow:
         return row
 
     def to_json(self) -> dict[str, float | str | None]:
+        """The row as JSON: `columns()`."""
         return self.columns()
 
 
 @dataclass(frozen=True)
 class PairFlyer:
     """Flies one (start, release) pair in a mode and gives its row: picklable, so any process
-    or Dask worker can run it."""
+    or Dask worker can run it (the model travels as its problem; see `__reduce__`)."""
 
-    problem: Problem
+    model: HopModel
     mode: Mode = "servo"
     servo: str | None = None  # servo model for `servo` mode (default: the problem file's)
     release_rate_rad_s: float | None = None  # `servo` mode command rate (default: the problem's)
@@ -128,6 +130,22 @@ class PairFlyer:
                 f"the command limit {math.degrees(limit):.4g} deg/s ([command] max_velocity_rad_s of "
                 f"{self.problem.label})")
 
+    @property
+    def problem(self) -> Problem:
+        """The problem file's content the rows are flown for."""
+        return self.model.problem
+
+    def __reduce__(self) -> tuple:
+        """Pickle the model as its problem: each process makes its model once (`model_of`) and keeps
+        the caches on it, instead of unpickling chains and CasADi functions with every row."""
+        return _flyer, (self.model.problem, self.mode, self.servo, self.release_rate_rad_s)
+
+    def __dask_tokenize__(self) -> tuple:
+        """Dask's identity of the flyer: what it pickles as (not the model's caches, whose
+        CasADi and Pinocchio objects do not tokenize deterministically)."""
+        return type(self).__qualname__, self.model.problem.model_dump_json(), self.mode, self.servo, \
+            self.release_rate_rad_s
+
     def describe(self) -> str:
         """One sentence on how the rows were flown, for the tables' readers."""
         if self.mode == "max":
@@ -140,6 +158,7 @@ class PairFlyer:
                 "within the [command] limits.")
 
     def __call__(self, point: SweepPoint) -> SweepRow:
+        """The row of one pair; a pair that cannot be flown gives a row with the reason."""
         heading = math.radians(self.problem.initial_pose.theta_deg)
         try:
             release, rate, limit = self._fly(point)
@@ -153,16 +172,21 @@ class PairFlyer:
         """(release, commanded release rate [rad/s], binding limit) of one pair."""
         if self.mode == "servo":
             command = default_command(self.problem, point.start_rad, point.release_rad, self.release_rate_rad_s)
-            release = launch(model_of(self.problem), command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
+            release = launch(self.model, command, servo=make_servo(self.problem, self.servo), rtol=ROW_RTOL)
             return release, command.release_rate_rad_s, ""
         from hopplan.plan import fastest_toss  # CasADi: loaded only where max mode runs
 
         # The fastest toss is one the servo can follow within its limits: the joint follows
         # its command exactly (the ideal servo), as the planner's torque check assumes.
-        toss = fastest_toss(self.problem, point.start_rad, point.release_rad)
+        toss = fastest_toss(self.model, point.start_rad, point.release_rad)
         command = make_command(self.problem, point.start_rad, point.release_rad, toss.release_rate_rad_s)
-        release = launch(model_of(self.problem), command, servo=make_servo(self.problem, "ideal"), rtol=ROW_RTOL)
+        release = launch(self.model, command, servo=make_servo(self.problem, "ideal"), rtol=ROW_RTOL)
         return release, toss.release_rate_rad_s, toss.binding
+
+
+def _flyer(problem: Problem, mode: Mode, servo: str | None, release_rate_rad_s: float | None) -> PairFlyer:
+    """A flyer unpickled: its model is this process's one for `problem`."""
+    return PairFlyer(model_of(problem), mode, servo, release_rate_rad_s)
 
 
 def grid(start_rads: Sequence[float], release_rads: Sequence[float]) -> list[SweepPoint]:

@@ -23,7 +23,7 @@ from hopplan.limits import (
     rate_within,
     torque_limits,
 )
-from hopplan.model import HopModel
+from hopplan.model import HopModel, model_of
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
@@ -50,7 +50,7 @@ def run(*args):
 def planned(request):
     path, direction, speed, start = request.param
     problem = load_problem(path)
-    result = P.plan(problem, P.Target.from_degrees(direction, speed),
+    result = P.plan(model_of(problem), P.Target.from_degrees(direction, speed),
                     start_rad=None if start is None else rad(start))
     return problem, result, start
 
@@ -117,16 +117,16 @@ def test_simulated_torque_inside_the_torque_speed_curve(planned):
 
 def test_same_input_gives_the_same_plan(nps):
     target = P.Target.from_degrees(-23, 0.05)
-    a, b = (P.plan(nps, target).to_json() for _ in range(2))
+    a, b = (P.plan(model_of(nps), target).to_json() for _ in range(2))
     for j in (a, b):
         j["solver"].pop("timings_s")
     assert a == b
 
 
 def test_warm_started_neighbour_plan_verifies(ames):
-    first = P.plan(ames, P.Target.from_degrees(-53, 0.05))
+    first = P.plan(model_of(ames), P.Target.from_degrees(-53, 0.05))
     target = P.Target.from_degrees(-51, 0.048)
-    warm = P.plan(ames, target, warm=first)
+    warm = P.plan(model_of(ames), target, warm=first)
     assert max(abs(warm.errors[0]) / ames.defaults.plan.speed_tolerance_frac,
                abs(warm.errors[1]) / ames.defaults.plan.direction_tolerance_deg) <= 1.0
     assert warm.target == target
@@ -135,7 +135,7 @@ def test_warm_started_neighbour_plan_verifies(ames):
 @pytest.mark.parametrize("start", [90, None])
 def test_planned_launch_is_the_simulated_one_with_an_ideal_servo(nps, start):
     """The collocation's launch equals the simulator's when the joint follows the command exactly."""
-    result = P.plan(nps, P.Target.from_degrees(67, 0.03), start_rad=None if start is None else rad(start),
+    result = P.plan(model_of(nps), P.Target.from_degrees(67, 0.03), start_rad=None if start is None else rad(start),
                     servo=make_servo(nps, "ideal"))
     assert result.verifications == 1
     np.testing.assert_allclose(result.release.ab1.velocity_m_s, result.solution.v_ab1, rtol=0, atol=1e-7)
@@ -150,8 +150,8 @@ def test_correction_loop_meets_a_tight_tolerance(nps):
         "plan": nps.defaults.plan.model_copy(update={"speed_tolerance_frac": 0.001,
                                                      "direction_tolerance_deg": 0.02})})})
     target = P.Target.from_degrees(67, 0.05)
-    loose = P.plan(nps, target, start_rad=rad(90))
-    result = P.plan(tight, target, start_rad=rad(90))
+    loose = P.plan(model_of(nps), target, start_rad=rad(90))
+    result = P.plan(model_of(tight), target, start_rad=rad(90))
     speed_err, dir_err = result.errors
     assert abs(speed_err) <= 0.001 and abs(dir_err) <= 0.02
     assert abs(loose.errors[0]) > 0.001  # the first aim alone misses the tight tolerance
@@ -193,11 +193,11 @@ def test_unreachable_target_is_exit_3_with_the_closest_launch(tmp_path, path, ar
 def test_unreachable_closest_launch_is_reachable(nps):
     """The closest launch the error names can itself be planned (it is on the reachable set's edge)."""
     with pytest.raises(UnreachableError) as exc:
-        P.plan(nps, P.Target.from_degrees(-100, 0.04), start_rad=rad(90))
+        P.plan(model_of(nps), P.Target.from_degrees(-100, 0.04), start_rad=rad(90))
     words = str(exc.value).split("the closest reachable launch is ")[1].split()
     speed, direction = float(words[0]), float(words[3])
     inward = math.copysign(0.5, math.remainder(direction - -100, 360))  # away from the target, into the set
-    near = P.plan(nps, P.Target.from_degrees(direction + inward, 0.98 * speed), start_rad=rad(90))
+    near = P.plan(model_of(nps), P.Target.from_degrees(direction + inward, 0.98 * speed), start_rad=rad(90))
     assert near.to_json()["status"] == "ok"
 
 
@@ -214,14 +214,14 @@ def test_bad_option_is_exit_2(tmp_path, args, says):
 def test_servo_that_ignores_the_command_rate_fails_verification(nps):
     """The paper's rate loop drives toward its own maximum rate: the planner cannot correct it (exit 4)."""
     with pytest.raises(VerificationError, match=r"missed in the simulator \(rate_loop servo\) .* best miss"):
-        P.plan(nps, P.Target.from_degrees(67, 0.02), start_rad=rad(90), servo=make_servo(nps, "rate_loop"))
+        P.plan(model_of(nps), P.Target.from_degrees(67, 0.02), start_rad=rad(90), servo=make_servo(nps, "rate_loop"))
     assert VerificationError.exit_code == 4
 
 
 # fastest_toss: the fastest toss between two angles and the limit that stops it.
 
 def test_fastest_toss_velocity_bound(nps):
-    ft = P.fastest_toss(nps, rad(90), rad(0))
+    ft = P.fastest_toss(model_of(nps), rad(90), rad(0))
     assert ft.binding == COMMAND_VELOCITY
     assert ft.release_rate_rad_s == pytest.approx(-nps.command.max_velocity_rad_s, rel=1e-8)
     assert ft.toss_time_s == pytest.approx(make_command(nps, rad(90), rad(0), ft.release_rate_rad_s).toss.duration)
@@ -230,7 +230,7 @@ def test_fastest_toss_velocity_bound(nps):
 def test_fastest_toss_run_up_bound(nps):
     """A short run-up: the toss is one monotone acceleration to the rate, and no faster rate fits."""
     start, release = rad(90), rad(85)
-    ft = P.fastest_toss(nps, start, release)
+    ft = P.fastest_toss(model_of(nps), start, release)
     c = nps.command
     assert ft.binding == RUN_UP
     assert distance_to_reach(abs(ft.release_rate_rad_s), c.max_acceleration_rad_s2, c.max_jerk_rad_s3) \
@@ -246,7 +246,7 @@ def test_fastest_toss_run_up_bound(nps):
 
 def test_fastest_toss_brake_bound(ames):
     """Releasing near the joint limit: the command's brake stops right at the limit."""
-    ft = P.fastest_toss(ames, rad(0), rad(85))
+    ft = P.fastest_toss(model_of(ames), rad(0), rad(85))
     assert ft.binding == BRAKE
     cmd = make_command(ames, rad(0), rad(85), ft.release_rate_rad_s)
     assert cmd.rest_rad == pytest.approx(ames.joints.q4.upper, abs=1e-6)
@@ -256,10 +256,10 @@ def test_fastest_toss_brake_bound(ames):
 def test_fastest_toss_torque_bound(nps):
     """A servo too weak for the command's acceleration: the rate comes down until the torque fits."""
     weak = nps.model_copy(update={"servo": nps.servo.model_copy(update={"stall_torque_n_m": 0.3})})
-    ft = P.fastest_toss(weak, rad(90), rad(0))
+    ft = P.fastest_toss(model_of(weak), rad(90), rad(0))
     assert ft.binding == TORQUE_SPEED
     assert 0.99 < ft.peak_torque_frac <= 1.0
-    assert abs(ft.release_rate_rad_s) < P.fastest_toss(nps, rad(90), rad(0)).release_rate_rad_s * -1
+    assert abs(ft.release_rate_rad_s) < P.fastest_toss(model_of(nps), rad(90), rad(0)).release_rate_rad_s * -1
 
 
 def test_rate_within_inverts_distance_to_reach():

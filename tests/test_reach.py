@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from hopplan import reach as rc
 from hopplan.cli import build_app
 from hopplan.errors import InputError
+from hopplan.model import model_of
 from hopplan.problem import load_problem
 from hopplan.sweep import PairFlyer
 
@@ -29,19 +30,19 @@ def ames():
 
 @pytest.fixture(scope="module")
 def reach(ames):
-    return rc.reachable_set(PairFlyer(ames, "max"), STEP, SECTOR, workers=2)
+    return rc.reachable_set(PairFlyer(model_of(ames), "max"), STEP, SECTOR, workers=2)
 
 
 def test_grid_spans_the_joint_limits(ames):
-    angles = rc.joint_grid(ames, math.radians(25.0))
+    angles = rc.joint_grid(model_of(ames), math.radians(25.0))
     q4 = ames.joints.q4
     assert angles[0] == pytest.approx(q4.lower) and angles[-1] == pytest.approx(q4.upper)
     gaps = [b - a for a, b in itertools.pairwise(angles)]
     assert max(gaps) <= math.radians(25.0) + 1e-12 and min(gaps) == pytest.approx(max(gaps))
-    points = rc.reach_points(ames, STEP)
+    points = rc.reach_points(model_of(ames), STEP)
     assert len(points) == 4 * 3 and all(p.start_rad != p.release_rad for p in points)
     with pytest.raises(InputError, match="--step must be above 0"):
-        rc.joint_grid(ames, 0.0)
+        rc.joint_grid(model_of(ames), 0.0)
 
 
 def test_envelope_is_the_fastest_flown_pair_of_each_direction_sector(reach):
@@ -74,7 +75,7 @@ def test_envelope_rows_are_fastest_tosses_with_zero_momentum(ames, reach):
 
 
 def test_write_reach_files(ames, reach, tmp_path):
-    paths = rc.write_reach(reach, PairFlyer(ames, "max"), tmp_path, step_deg=70.0, sector_deg=5.0)
+    paths = rc.write_reach(reach, PairFlyer(model_of(ames), "max"), tmp_path, step_deg=70.0, sector_deg=5.0)
     assert [p.name for p in paths] == ["reach.csv", "reach.md", "reach_grid.csv", "reach.png"]
     with paths[0].open() as f:
         assert len(list(csv.DictReader(f))) == len(reach.envelope)

@@ -15,7 +15,7 @@ from hopplan.cli import build_app
 from hopplan.cli._sweeping import degrees_list, degrees_range
 from hopplan.commands import make_command
 from hopplan.errors import InputError
-from hopplan.model import HopModel
+from hopplan.model import HopModel, model_of
 from hopplan.plan import fastest_toss
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
@@ -46,7 +46,7 @@ def points():
 
 @pytest.fixture(scope="module")
 def serial_rows(nps, points):
-    return sw.run_sweep(sw.PairFlyer(nps, "servo"), points, workers=1)
+    return sw.run_sweep(sw.PairFlyer(model_of(nps), "servo"), points, workers=1)
 
 
 def _mass(problem, links):
@@ -55,7 +55,7 @@ def _mass(problem, links):
 
 def test_servo_row_is_the_launch_of_the_problems_nominal_command(nps):
     point = sw.SweepPoint(rad(90), rad(45))
-    row = sw.PairFlyer(nps, "servo")(point)
+    row = sw.PairFlyer(model_of(nps), "servo")(point)
     rate = rad(nps.defaults.simulate.release_rate_deg_s)
     command = make_command(nps, point.start_rad, point.release_rad, rate)
     release = launch(HopModel(nps), command, servo=make_servo(nps), rtol=sw.ROW_RTOL)
@@ -111,9 +111,9 @@ def test_max_mode_is_the_fastest_toss_and_scales_the_servo_launch(nps):
     """A pair fixes the release configuration, so the launch velocity is its map times the joint
     rate: the fastest toss leaves in the same direction, faster in the ratio of the rates."""
     point = sw.SweepPoint(rad(90), rad(45))
-    slow = sw.PairFlyer(nps, "servo")(point).columns()
-    fast = sw.PairFlyer(nps, "max")(point).columns()
-    toss = fastest_toss(nps, point.start_rad, point.release_rad)
+    slow = sw.PairFlyer(model_of(nps), "servo")(point).columns()
+    fast = sw.PairFlyer(model_of(nps), "max")(point).columns()
+    toss = fastest_toss(model_of(nps), point.start_rad, point.release_rad)
     assert fast["status"] == "ok" and fast["binding_limit"] == toss.binding
     assert fast["release_rate_deg_s"] == pytest.approx(math.degrees(toss.release_rate_rad_s), rel=1e-6)
     assert fast["toss_time_s"] == pytest.approx(toss.toss_time_s, rel=1e-6)
@@ -148,7 +148,7 @@ def test_a_simulation_that_fails_is_a_row_and_the_sweep_goes_on(nps, monkeypatch
         return launch(problem, command, **kw)
 
     monkeypatch.setattr(sw, "launch", flaky)
-    rows = sw.run_sweep(sw.PairFlyer(nps, "servo", "ideal"), sw.grid([rad(90)], [rad(60), rad(50), rad(40)]),
+    rows = sw.run_sweep(sw.PairFlyer(model_of(nps), "servo", "ideal"), sw.grid([rad(90)], [rad(60), rad(50), rad(40)]),
                         workers=1)
     assert [r.status for r in rows] == ["ok", "q4 never reached the release angle 50 deg",
                                         "the simulation failed: Singular matrix"]
@@ -156,7 +156,7 @@ def test_a_simulation_that_fails_is_a_row_and_the_sweep_goes_on(nps, monkeypatch
 
 def test_parallel_rows_equal_the_serial_rows_in_order(nps, points, serial_rows):
     seen = []
-    rows = sw.run_sweep(sw.PairFlyer(nps, "servo"), points, workers=2, on_row=seen.append)
+    rows = sw.run_sweep(sw.PairFlyer(model_of(nps), "servo"), points, workers=2, on_row=seen.append)
     assert [r.columns() for r in rows] == [r.columns() for r in serial_rows]
     assert len(seen) == len(points)
 
@@ -165,8 +165,18 @@ def test_dask_local_cluster_gives_the_same_rows_in_the_same_order(nps, points, s
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as cluster:
-        rows = sw.run_sweep(sw.PairFlyer(nps, "servo"), points, scheduler=cluster.scheduler_address)
+        rows = sw.run_sweep(sw.PairFlyer(model_of(nps), "servo"), points, scheduler=cluster.scheduler_address)
     assert [r.columns() for r in rows] == [r.columns() for r in serial_rows]
+
+
+def test_a_flyer_whose_model_holds_solvers_tokenizes_for_dask(nps):
+    """Dask names tasks by tokenizing the flyer: its model's caches (CasADi, Pinocchio) must not enter."""
+    from dask.base import tokenize
+
+    model = model_of(nps)
+    fastest_toss(model, rad(90), rad(45))  # the model now holds CasADi functions
+    a, b = (tokenize(sw.PairFlyer(model, "max"), ensure_deterministic=True) for _ in range(2))
+    assert a == b != tokenize(sw.PairFlyer(model, "servo"), ensure_deterministic=True)
 
 
 def test_cli_scheduler_writes_the_same_table_as_a_local_run(tmp_path):
@@ -186,24 +196,24 @@ def test_cli_scheduler_writes_the_same_table_as_a_local_run(tmp_path):
 def test_an_unreachable_scheduler_is_one_input_error(nps, monkeypatch):
     monkeypatch.setattr(sw, "CONNECT_TIMEOUT_S", 0.5)
     with pytest.raises(InputError, match=r"--scheduler tcp://127.0.0.1:9: cannot connect"):
-        sw.run_sweep(sw.PairFlyer(nps), [sw.SweepPoint(rad(90), rad(45))], scheduler="tcp://127.0.0.1:9")
+        sw.run_sweep(sw.PairFlyer(model_of(nps)), [sw.SweepPoint(rad(90), rad(45))], scheduler="tcp://127.0.0.1:9")
 
 
 def test_bad_options_fail_before_any_row(nps):
     with pytest.raises(InputError, match="--mode: unknown mode 'fast'"):
-        sw.PairFlyer(nps, "fast")
+        sw.PairFlyer(model_of(nps), "fast")
     with pytest.raises(InputError, match="--servo: unknown servo model"):
-        sw.PairFlyer(nps, "servo", "stepper")
+        sw.PairFlyer(model_of(nps), "servo", "stepper")
     with pytest.raises(InputError, match=r"--release-rate 0 deg/s must be above 0"):
-        sw.PairFlyer(nps, "servo", release_rate_rad_s=0.0)
+        sw.PairFlyer(model_of(nps), "servo", release_rate_rad_s=0.0)
     with pytest.raises(InputError, match=r"at most the command limit 85.94 deg/s \(\[command\] max_velocity_rad_s"):
-        sw.PairFlyer(nps, "servo", release_rate_rad_s=rad(100))
+        sw.PairFlyer(model_of(nps), "servo", release_rate_rad_s=rad(100))
     with pytest.raises(InputError, match="--mode servo only"):
-        sw.PairFlyer(nps, "max", "ideal")
+        sw.PairFlyer(model_of(nps), "max", "ideal")
     with pytest.raises(InputError, match="--workers must be at least 1"):
-        sw.run_sweep(sw.PairFlyer(nps), [], workers=0)
+        sw.run_sweep(sw.PairFlyer(model_of(nps)), [], workers=0)
     with pytest.raises(InputError, match="give --workers or --scheduler, not both"):
-        sw.run_sweep(sw.PairFlyer(nps), [], workers=2, scheduler="tcp://127.0.0.1:9")
+        sw.run_sweep(sw.PairFlyer(model_of(nps)), [], workers=2, scheduler="tcp://127.0.0.1:9")
 
 
 def test_csv_and_markdown_hold_every_row(serial_rows, tmp_path):

@@ -30,14 +30,15 @@ def command(
     out: OutOpt = None,
 ) -> None:
     """The reachable set: launch directions and speeds over every start and release angle in the q4 limits."""
+    from hopplan.model import HopModel
     from hopplan.problem import load_problem
     from hopplan.reach import REACH_FILES, reach_points, reachable_set, summary_lines, write_reach
     from hopplan.sweep import PairFlyer
 
     folder = out_folder(out, "reach", REACH_FILES)
     prob = load_problem(problem)
-    maker = PairFlyer(prob, mode)  # type: ignore[arg-type]
-    total = len(reach_points(prob, math.radians(step_deg)))
+    maker = PairFlyer(HopModel(prob), mode)  # type: ignore[arg-type]
+    total = len(reach_points(maker.model, math.radians(step_deg)))
     with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
         reach = reachable_set(maker, math.radians(step_deg), math.radians(sector_deg), workers=workers,
                               scheduler=scheduler, on_row=advance)

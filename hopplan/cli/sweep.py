@@ -53,6 +53,7 @@ def command(
 ) -> None:
     """Sweep release angles: each vehicle's launch per (start, release) pair, as tables and figures."""
     from hopplan.figures.sweep import direction_plot, speed_plot
+    from hopplan.model import HopModel
     from hopplan.problem import load_problem
     from hopplan.sweep import PairFlyer, grid, run_sweep, write_csv, write_markdown
 
@@ -63,7 +64,7 @@ def command(
                     ("--start-angles", start_angles), (degrees_list, degrees_list), d.start_angle_deg)
     releases = one_of(("--release-angles", release_angles), ("--release-range", release_range),
                       (degrees_list, degrees_range), d.release_angle_deg)
-    maker = PairFlyer(prob, mode, servo, deg_opt(release_rate_deg_s))  # type: ignore[arg-type]
+    maker = PairFlyer(HopModel(prob), mode, servo, deg_opt(release_rate_deg_s))  # type: ignore[arg-type]
     points = grid(starts, releases)
     with progress_bar(len(points), f"sweep {prob.name} ({mode} mode)") as advance:
         rows = run_sweep(maker, points, workers=workers, scheduler=scheduler, on_row=advance)

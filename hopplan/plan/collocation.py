@@ -10,14 +10,13 @@ zero momentum it is theta0 + Theta(q_release) - Theta(q_start) whatever the path
 (docs/physics.md), with Theta the release map's turn (the symbolic spin integrated on
 a fine q4 grid, as a cubic B-spline), so the direction is exact to ~1e-9 rad.
 
-One `TossProblem` is built per problem and start mode and re-solved with new
+One `TossProblem` is built per hop model and start mode and re-solved with new
 parameter values (the aimed launch velocity, the toss direction, the start) and
 an explicit initial guess: that is what makes neighbour plans fast.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -27,9 +26,10 @@ import numpy as np
 
 from hopplan.errors import HopplanError
 from hopplan.limits import braking_room, distance_to_reach, rate_cap, torque_line
+from hopplan.model import HopModel
 from hopplan.plan.release_map import turn_table
 from hopplan.problem import Problem
-from hopplan.symbolic import cached_toss_maps
+from hopplan.symbolic import TossMaps
 
 # Objective: among the plans that meet the target, prefer, in this order,
 #   W_SPIN * spin^2: little AB1 spin right after release [rad/s]. The spin is what AB1
@@ -121,80 +121,88 @@ class Solution:
 
 
 class TossProblem:
-    """The collocation problem of one problem file, built once and solved many times."""
+    """The collocation problem of one hop model and start mode, built once and solved many times."""
 
-    def __init__(self, problem: Problem, free_start: bool) -> None:
-        maps = cached_toss_maps(problem)
+    def __init__(self, model: HopModel, free_start: bool) -> None:
+        problem = model.problem
         N = problem.defaults.plan.nodes
-        q4j, c, s = problem.joints.q4, problem.command, problem.servo
         self.nodes, self.free_start = N, free_start
         opti = ca.Opti()
         self.opti = opti
 
         # Variables: states and torque on the mesh, the toss time, the start angle.
-        X = opti.variable(2, N + 1)
-        q, qd = X[0, :], X[1, :]
-        U = opti.variable(1, N + 1)
-        T = opti.variable()
-        start = opti.variable() if free_start else opti.parameter()
-        aim = opti.parameter(2)  # AB1 launch velocity to meet [m/s]
-        aim_scale = opti.parameter()  # |aim|, so the launch constraint reads in fractions
-        sign = opti.parameter()  # +1: the toss raises q4, -1: it lowers it
-        self.X, self.U, self.T, self.start, self.aim, self.aim_scale, self.sign = (
-            X, U, T, start, aim, aim_scale, sign)
+        self.X = opti.variable(2, N + 1)
+        self.U = opti.variable(1, N + 1)
+        self.T = opti.variable()
+        self.start = opti.variable() if free_start else opti.parameter()
+        self.aim = opti.parameter(2)  # AB1 launch velocity to meet [m/s]
+        self.aim_scale = opti.parameter()  # |aim|, so the launch constraint reads in fractions
+        self.sign = opti.parameter()  # +1: the toss raises q4, -1: it lowers it
 
-        # Dynamics: zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau)).
+        self._dynamics(model.toss_maps)
+        self._objective(model)
+        self._boundary()
+        self._limits(problem)
+        opti.solver("ipopt", IPOPT_OPTIONS)
+
+    def _dynamics(self, maps: TossMaps) -> None:
+        """Zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau)), by trapezoidal defects."""
+        X, U, N = self.X, self.U, self.nodes
         xs, us = ca.SX.sym("x", 2), ca.SX.sym("u")
         rhs = ca.Function("rhs", [xs, us], [ca.vertcat(xs[1], maps.forward(xs[0], xs[1], us))])
-        h = T / N
+        self.h = self.T / N
         F = rhs.map(N + 1)(X, U)
-        opti.subject_to(X[:, 1:] - X[:, :-1] == h / 2 * (F[:, :-1] + F[:, 1:]))  # trapezoidal
-        accel = F[1, :]
+        self.opti.subject_to(X[:, 1:] - X[:, :-1] == self.h / 2 * (F[:, :-1] + F[:, 1:]))
+        self.accel = F[1, :]
 
-        # Objective (see W_SPIN, W_EFFORT, W_TIME), with the launch from the release state.
+    def _objective(self, model: HopModel) -> None:
+        """W_SPIN, W_EFFORT, W_TIME (see there), with the launch from the release state."""
+        q, qd, U, N = self.X[0, :], self.X[1, :], self.U, self.nodes
         # Theta on a grid a little wider than the joint limits: iterates may step past a limit.
-        grid, turn = turn_table(problem, TURN_PAD_RAD)
+        grid, turn = turn_table(model, TURN_PAD_RAD)
         self.turn = ca.interpolant("turn", "bspline", [grid], turn)
-        self.theta0 = math.radians(problem.initial_pose.theta_deg)
+        self.theta0 = math.radians(model.problem.initial_pose.theta_deg)
         theta1 = self.theta0 + self.turn(q[N]) - self.turn(q[0])  # AB1 body angle at release
-        v1, spin1, v2, spin2 = maps.launch(q[N], qd[N], theta1)
-        effort = h / 2 * ca.sum2(U[:, :-1] ** 2 + U[:, 1:] ** 2)
-        self.spin_cost, self.effort_cost, self.time_cost = W_SPIN * spin1**2, W_EFFORT * effort, W_TIME * T
-        opti.minimize(self.spin_cost + self.effort_cost + self.time_cost)
-        self.launch = (v1, spin1, v2, spin2)
-        self.accel = accel
+        self.launch = model.toss_maps.launch(q[N], qd[N], theta1)  # (v1, spin1, v2, spin2)
+        spin1 = self.launch[1]
+        effort = self.h / 2 * ca.sum2(U[:, :-1] ** 2 + U[:, 1:] ** 2)
+        self.spin_cost, self.effort_cost, self.time_cost = W_SPIN * spin1**2, W_EFFORT * effort, W_TIME * self.T
+        self.opti.minimize(self.spin_cost + self.effort_cost + self.time_cost)
 
-        # Boundary conditions: the stack starts at rest in its initial pose; the command
-        # (Ruckig) starts and ends the toss at zero acceleration.
-        opti.subject_to(q[0] == start)
+    def _boundary(self) -> None:
+        """The stack starts at rest in its initial pose; the command (Ruckig) starts and ends the
+        toss at zero acceleration; AB1's CoM velocity right after release is the aim."""
+        opti, q, qd, accel, N = self.opti, self.X[0, :], self.X[1, :], self.accel, self.nodes
+        opti.subject_to(q[0] == self.start)
         opti.subject_to(qd[0] == 0)
         opti.subject_to(accel[0] == 0)
         opti.subject_to(accel[N] == 0)
-        # The launch: AB1's CoM velocity right after release is the aim.
-        opti.subject_to((v1 - aim) / aim_scale == 0)
+        opti.subject_to((self.launch[0] - self.aim) / self.aim_scale == 0)
 
-        # Path constraints at every node.
+    def _limits(self, problem: Problem) -> None:
+        """At every node: the joint limits, the rate cap toward the release, the command's
+        acceleration and jerk, the torque-speed curve; after release, room to brake; the toss
+        time inside [T_lo, T_hi] (parameters: a free or a fixed toss time)."""
+        opti, q, qd, U, accel, N = self.opti, self.X[0, :], self.X[1, :], self.U, self.accel, self.nodes
+        q4j, c, s, sign = problem.joints.q4, problem.command, problem.servo, self.sign
         margin = LIMIT_MARGIN_RAD  # joint limits; the start itself may sit on one
         opti.subject_to(opti.bounded(q4j.lower + margin, q[1:], q4j.upper - margin))
-        if free_start:
-            opti.subject_to(opti.bounded(q4j.lower, start, q4j.upper))
-        opti.subject_to(opti.bounded(0, sign * qd[1:], rate_cap(problem)[0]))  # toward release
+        if self.free_start:
+            opti.subject_to(opti.bounded(q4j.lower, self.start, q4j.upper))
+        opti.subject_to(opti.bounded(0, sign * qd[1:], rate_cap(problem)[0]))
         opti.subject_to(opti.bounded(-c.max_acceleration_rad_s2, accel, c.max_acceleration_rad_s2))
         jerk = accel[1:] - accel[:-1]  # command jerk limit over each interval
-        opti.subject_to(jerk <= c.max_jerk_rad_s3 * h)
-        opti.subject_to(-jerk <= c.max_jerk_rad_s3 * h)
+        opti.subject_to(jerk <= c.max_jerk_rad_s3 * self.h)
+        opti.subject_to(-jerk <= c.max_jerk_rad_s3 * self.h)
         stall = s.stall_torque_n_m  # the torque-speed curve: capped at stall, under its lines
         opti.subject_to(opti.bounded(-stall, U, stall))
         lowest, highest = torque_line(s, qd)
         opti.subject_to(highest >= U)
         opti.subject_to(lowest <= U)
-        # After release the command brakes to rest; that must stay inside the joint limits.
         brake = distance_to_reach(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, ca)
         opti.subject_to(brake <= braking_room(q[N], sign, q4j.lower, q4j.upper) - LIMIT_MARGIN_RAD)
-        self.T_lo, self.T_hi = opti.parameter(), opti.parameter()  # a free or a fixed toss time
-        opti.subject_to(opti.bounded(self.T_lo, T, self.T_hi))
-
-        opti.solver("ipopt", IPOPT_OPTIONS)
+        self.T_lo, self.T_hi = opti.parameter(), opti.parameter()
+        opti.subject_to(opti.bounded(self.T_lo, self.T, self.T_hi))
 
     def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None,
               toss_time_s: float | None = None) -> Solution:
@@ -244,11 +252,6 @@ class TossProblem:
         )
 
 
-@functools.lru_cache(maxsize=8)
-def _cached(problem_json: str, free_start: bool) -> TossProblem:
-    return TossProblem(Problem.model_validate_json(problem_json), free_start)
-
-
-def toss_problem(problem: Problem, free_start: bool) -> TossProblem:
-    """The collocation problem for `problem`, built once per problem content and start mode."""
-    return _cached(problem.model_dump_json(), free_start)
+def toss_problem(model: HopModel, free_start: bool) -> TossProblem:
+    """The collocation problem of `model` and start mode, built once and kept on the model."""
+    return model.cached(("plan.toss_problem", free_start), lambda: TossProblem(model, free_start))

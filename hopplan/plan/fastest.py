@@ -14,8 +14,7 @@ from ruckig import Trajectory
 from hopplan.commands import JointCommand, make_command
 from hopplan.errors import InputError
 from hopplan.limits import TORQUE_SPEED, fastest_rate, torque_use
-from hopplan.problem import Problem
-from hopplan.symbolic import cached_toss_maps
+from hopplan.model import HopModel
 
 TORQUE_SAMPLES = 200  # points along a toss where the torque-speed curve is checked
 
@@ -38,20 +37,20 @@ class FastestToss:
         return d
 
 
-def toss_torque_margin(problem: Problem, toss: Trajectory) -> float:
+def toss_torque_margin(model: HopModel, toss: Trajectory) -> float:
     """Largest |torque| / torque-speed limit over a toss segment (1 = on the curve).
 
     The torque is what following the segment exactly takes at zero momentum
     (`TossMaps.inverse`), sampled at TORQUE_SAMPLES points.
     """
-    maps = cached_toss_maps(problem)
+    maps = model.toss_maps
     t = np.linspace(0.0, toss.duration, TORQUE_SAMPLES)
     pva = np.array([[x[0] for x in toss.at_time(ti)] for ti in t])
     tau = np.asarray(maps.inverse.map(len(t))(pva[:, 0], pva[:, 1], pva[:, 2])).ravel()
-    return torque_use(problem.servo, pva[:, 1], tau)
+    return torque_use(model.problem.servo, pva[:, 1], tau)
 
 
-def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> FastestToss:
+def fastest_toss(model: HopModel, start_rad: float, release_rad: float) -> FastestToss:
     """The fastest toss from `start` at rest to `release`, and which limit stops it.
 
     The rate is the smallest of: the command's velocity limit, the servo's no-load
@@ -62,6 +61,7 @@ def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> Fast
     not always the fastest one (a gentler profile at the command's own limits could go
     faster), so under TORQUE_SPEED the rate is a lower bound.
     """
+    problem = model.problem
     problem.check_q4(start_rad, "start angle")
     problem.check_q4(release_rad, "release angle")
     if math.isclose(start_rad, release_rad, abs_tol=1e-9):
@@ -75,28 +75,28 @@ def fastest_toss(problem: Problem, start_rad: float, release_rad: float) -> Fast
             f"inside the q4 joint limits"
         )
 
-    worst, cmd = _flown(problem, start_rad, release_rad, sign * rate)
+    worst, cmd = _flown(model, start_rad, release_rad, sign * rate)
     if worst > 1.0:
         binding = TORQUE_SPEED
-        rate, worst, cmd = _inside_torque_curve(problem, start_rad, release_rad, sign, rate)
+        rate, worst, cmd = _inside_torque_curve(model, start_rad, release_rad, sign, rate)
     return FastestToss(start_rad, release_rad, sign * rate, cmd.toss.duration, binding, worst)
 
 
-def _flown(problem: Problem, start_rad: float, release_rad: float,
+def _flown(model: HopModel, start_rad: float, release_rad: float,
            rate_rad_s: float) -> tuple[float, JointCommand]:
     """The command of a toss at this signed release rate and its torque margin."""
-    cmd = make_command(problem, start_rad, release_rad, rate_rad_s)
-    return toss_torque_margin(problem, cmd.toss), cmd
+    cmd = make_command(model.problem, start_rad, release_rad, rate_rad_s)
+    return toss_torque_margin(model, cmd.toss), cmd
 
 
-def _inside_torque_curve(problem: Problem, start_rad: float, release_rad: float, sign: float,
+def _inside_torque_curve(model: HopModel, start_rad: float, release_rad: float, sign: float,
                          rate_rad_s: float) -> tuple[float, float, JointCommand]:
     """The fastest rate below `rate_rad_s` (bisection, to 1e-6 of it) whose time-optimal toss
     stays inside the torque-speed curve: (rate, torque margin, command)."""
     lo, hi, found = 0.0, rate_rad_s, None
     for _ in range(40):
         mid = 0.5 * (lo + hi)
-        w, c_mid = _flown(problem, start_rad, release_rad, sign * mid)
+        w, c_mid = _flown(model, start_rad, release_rad, sign * mid)
         if w <= 1.0:
             lo, found = mid, (w, c_mid)
         else:

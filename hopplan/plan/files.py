@@ -16,7 +16,6 @@ from hopplan.commands import write_commands_csv
 from hopplan.io.hopfiles import HOP_FILES, write_hop
 from hopplan.io.output import write_json
 from hopplan.limits import torque_use
-from hopplan.model import model_of
 from hopplan.plan.result import Plan
 from hopplan.results import Hop
 from hopplan.simulate import simulate
@@ -79,7 +78,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     plan.json, last.
     """
     prob, cmd, sol = p.problem, p.command, p.solution
-    hop = simulate(model_of(prob), cmd, servo=p.servo, release_time_s=cmd.release_time_s,
+    hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / PLAN_FILES[0]]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)

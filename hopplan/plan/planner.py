@@ -1,6 +1,6 @@
 """Planning a hop: the joint motion and release that give AB1 a target launch velocity.
 
-`plan(problem, target)` runs the steps of the package: it screens the target on the
+`plan(model, target)` runs the steps of the package: it screens the target on the
 release map for its starting points (`seeds`), solves the toss by direct collocation and
 makes the Ruckig command the servo gets (`solve`), and flies that command through the
 problem's servo model until the launch is within the tolerance (`verify`). A plan is
@@ -17,13 +17,13 @@ import numpy as np
 
 from hopplan.commands import JointCommand
 from hopplan.errors import UnreachableError
+from hopplan.model import HopModel
 from hopplan.plan.collocation import CollocationError, Guess, Solution
 from hopplan.plan.result import Plan
 from hopplan.plan.seeds import no_plan, seeds
 from hopplan.plan.solve import TossSolver
 from hopplan.plan.target import Target
 from hopplan.plan.verify import verify
-from hopplan.problem import Problem
 from hopplan.servo import ServoModel, make_servo
 
 
@@ -39,7 +39,7 @@ class _Start:
 
 
 def plan(
-    problem: Problem,
+    model: HopModel,
     target: Target,
     *,
     start_rad: float | None = None,
@@ -54,18 +54,18 @@ def plan(
     """
     started = time.perf_counter()
     if start_rad is not None:
-        problem.check_q4(start_rad, "--start-angle")
-    servo = servo or make_servo(problem)
-    solver = TossSolver(problem, start_rad)
+        model.problem.check_q4(start_rad, "--start-angle")
+    servo = servo or make_servo(model.problem)
+    solver = TossSolver(model, start_rad)
     if warm is not None and warm.start_chosen == (start_rad is None):
         start = _from_neighbour(target, warm)
     else:
-        start = _from_map(problem, target, start_rad)
+        start = _from_map(model, target, start_rad)
     found = _first_solution(solver, start)
     if found is None:
         if warm is not None:  # the neighbour's seed did not carry over: start afresh
-            return plan(problem, target, start_rad=start_rad, servo=servo)
-        raise start.beyond or no_plan(problem, target, start_rad, start.seeds)
+            return plan(model, target, start_rad=start_rad, servo=servo)
+        raise start.beyond or no_plan(model, target, start_rad, start.seeds)
     return verify(solver, target, servo, start.aim, *found, started)
 
 
@@ -76,9 +76,9 @@ def _from_neighbour(target: Target, warm: Plan) -> _Start:
     return _Start(target.velocity + warm.correction, [(warm.solution.sign, warm.solution.guess())], toss_time, None)
 
 
-def _from_map(problem: Problem, target: Target, start_rad: float | None) -> _Start:
+def _from_map(model: HopModel, target: Target, start_rad: float | None) -> _Start:
     """Start from the release map's seeds, aiming at the target itself."""
-    found, beyond = seeds(problem, target, start_rad)
+    found, beyond = seeds(model, target, start_rad)
     return _Start(target.velocity.copy(), found, None, beyond)
 
 

@@ -14,7 +14,6 @@ initial guess; the exact problem is then solved by `hopplan.plan.collocation`.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -22,11 +21,11 @@ import numpy as np
 from scipy.integrate import cumulative_simpson
 
 from hopplan.limits import fastest_rate
-from hopplan.problem import Problem
-from hopplan.symbolic import cached_toss_maps
+from hopplan.model import HopModel
 
 GRID_STEP_RAD = math.radians(0.25)  # of the q4 grid the map is tabulated on
 SEARCH_STEP = 4  # the free-start search uses every 4th grid angle (1 deg) for the start
+PAIRS_KEPT = 32  # fixed start angles whose pairs a model keeps
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,41 +36,31 @@ class ReleaseMap:
     turn: np.ndarray  # (n,) Theta: AB1 body turn from q[0] to q [rad]
     u: np.ndarray  # (n, 2) AB1 CoM velocity per q4 rate, AB1 body frame [m/rad]
     spin: np.ndarray  # (n,) AB1 spin per q4 rate [1]
-    inertia: np.ndarray  # (n,) effective q4 inertia at zero momentum [kg m^2]
     theta1_0: float  # AB1 body angle before the toss [rad]
 
 
-def turn_table(problem: Problem, pad_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def turn_table(model: HopModel, pad_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """q4 grid over the joint limits (widened by `pad_rad` each side) and AB1's body turn
     Theta on it [rad]: the zero-momentum spin per q4 rate, integrated (Simpson) from the
     grid's first angle. Only differences of Theta mean anything."""
-    maps = cached_toss_maps(problem)
-    q4 = problem.joints.q4
+    q4 = model.problem.joints.q4
     lo, hi = q4.lower - pad_rad, q4.upper + pad_rad
     q = np.linspace(lo, hi, round((hi - lo) / GRID_STEP_RAD) + 1)
-    spin = np.asarray(maps.root_rate.map(len(q))(q, np.ones(len(q))))[2]
+    spin = np.asarray(model.toss_maps.root_rate.map(len(q))(q, np.ones(len(q))))[2]
     return q, cumulative_simpson(spin, x=q, initial=0.0)
 
 
-def _build(problem: Problem) -> ReleaseMap:
-    maps = cached_toss_maps(problem)
-    q, turn = turn_table(problem)
+def _build(model: HopModel) -> ReleaseMap:
+    q, turn = turn_table(model)
     n = len(q)
-    ones, zeros = np.ones(n), np.zeros(n)
-    v_ab1, spin, _, _ = maps.launch.map(n)(q, ones, zeros)
-    spin = np.asarray(spin).ravel()
-    inertia = np.asarray(maps.inverse.map(n)(q, zeros, ones)).ravel()
-    return ReleaseMap(q, turn, np.asarray(v_ab1).T, spin, inertia, math.radians(problem.initial_pose.theta_deg))
+    v_ab1, spin, _, _ = model.toss_maps.launch.map(n)(q, np.ones(n), np.zeros(n))
+    theta1_0 = math.radians(model.problem.initial_pose.theta_deg)
+    return ReleaseMap(q, turn, np.asarray(v_ab1).T, np.asarray(spin).ravel(), theta1_0)
 
 
-@functools.lru_cache(maxsize=8)
-def _cached(problem_json: str) -> ReleaseMap:
-    return _build(Problem.model_validate_json(problem_json))
-
-
-def release_map(problem: Problem) -> ReleaseMap:
-    """The problem's release map, built once per distinct problem content."""
-    return _cached(problem.model_dump_json())
+def release_map(model: HopModel) -> ReleaseMap:
+    """The model's release map, built once and kept on the model."""
+    return model.cached(("plan.release_map",), lambda: _build(model))
 
 
 @dataclass(frozen=True)
@@ -86,8 +75,14 @@ class Pairs:
     binding: np.ndarray  # (m,) name of the limit on the rate
 
 
-def pairs(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Pairs:
-    """All (start, release) pairs on the grid; the start fixed where given."""
+def pairs(model: HopModel, start_rad: float | None) -> Pairs:
+    """All (start, release) pairs on the release map's grid (the start fixed where given), with
+    the fastest toss of each; built once per start and kept on the model (the last PAIRS_KEPT)."""
+    return model.cached(("plan.pairs", start_rad), lambda: _pairs(model, start_rad), size=PAIRS_KEPT)
+
+
+def _pairs(model: HopModel, start_rad: float | None) -> Pairs:
+    rm = release_map(model)
     n = len(rm.q)
     if start_rad is None:
         starts = np.arange(0, n, SEARCH_STEP)
@@ -108,19 +103,8 @@ def pairs(problem: Problem, rm: ReleaseMap, start_rad: float | None) -> Pairs:
     u = rm.u[r_idx]
     v = sign[:, None] * np.column_stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]])
     gain = np.hypot(v[:, 0], v[:, 1])
-    rate, binding = fastest_rate(problem, q_s, q_r)
+    rate, binding = fastest_rate(model.problem, q_s, q_r)
     return Pairs(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
-
-
-@functools.lru_cache(maxsize=32)
-def _cached_pairs(problem_json: str, start_rad: float | None) -> Pairs:
-    problem = Problem.model_validate_json(problem_json)
-    return pairs(problem, _cached(problem_json), start_rad)
-
-
-def cached_pairs(problem: Problem, start_rad: float | None) -> Pairs:
-    """`pairs(problem, release_map(problem), start_rad)`, built once per problem and start."""
-    return _cached_pairs(problem.model_dump_json(), start_rad)
 
 
 def closest(pairs: Pairs, target: np.ndarray) -> tuple[int, np.ndarray]:

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hopplan.commands import JointCommand
+from hopplan.model import HopModel
 from hopplan.plan.collocation import Solution
 from hopplan.plan.target import Target, direction_deg, misses
 from hopplan.problem import Problem
@@ -19,7 +20,7 @@ from hopplan.servo import ServoModel
 class Plan:
     """A verified plan: the collocation solution, its command and the simulated release."""
 
-    problem: Problem
+    model: HopModel
     target: Target
     start_chosen: bool  # True: the planner chose the start angle
     solution: Solution  # the accepted toss, solved for `aim`
@@ -30,6 +31,11 @@ class Plan:
     verifications: int
     iterations: int  # IPOPT iterations over all solves of this plan
     timings_s: dict = field(default_factory=dict)  # solve, command, verify, total
+
+    @property
+    def problem(self) -> Problem:
+        """The problem the plan was made for (its model's)."""
+        return self.model.problem
 
     @property
     def errors(self) -> tuple[float, float]:

@@ -26,11 +26,11 @@ from hopplan.limits import (
     rate_within,
     torque_use,
 )
+from hopplan.model import HopModel
 from hopplan.plan import release_map as rmap
 from hopplan.plan.collocation import W_SPIN, CollocationError, Guess, Solution, toss_problem
 from hopplan.plan.target import Target, direction_deg
 from hopplan.problem import Problem
-from hopplan.symbolic import cached_toss_maps
 
 SCREEN_DIRECTION_RAD = math.radians(10.0)  # widest direction step between grid neighbours
 SCREEN_MARGIN = 0.02  # a target this close (fraction of speed) to the grid's reach is tried
@@ -40,9 +40,10 @@ GUESS_STRETCH = 1.5  # the planned tosses run 1.2-2 times Ruckig's time-optimal 
 SEEDS_TRIED = 3  # starting points the solver gets before a target counts as unreachable
 
 
-def guess_from_ruckig(problem: Problem, start_rad: float, release_rad: float, rate_rad_s: float) -> Guess:
+def guess_from_ruckig(model: HopModel, start_rad: float, release_rad: float, rate_rad_s: float) -> Guess:
     """An initial guess from Ruckig: the time-optimal toss, stretched by GUESS_STRETCH."""
-    maps, nodes = cached_toss_maps(problem), problem.defaults.plan.nodes
+    problem = model.problem
+    maps, nodes = model.toss_maps, problem.defaults.plan.nodes
     quick = make_command(problem, start_rad, release_rad, rate_rad_s)
     toss = make_command(problem, start_rad, release_rad, rate_rad_s,
                         toss_time_s=GUESS_STRETCH * quick.toss.duration).toss
@@ -52,7 +53,7 @@ def guess_from_ruckig(problem: Problem, start_rad: float, release_rad: float, ra
     return Guess(q, qd, tau, toss.duration)
 
 
-def seeds(problem: Problem, target: Target,
+def seeds(model: HopModel, target: Target,
           start_rad: float | None) -> tuple[list[tuple[float, Guess]], UnreachableError | None]:
     """Up to SEEDS_TRIED (sign, guess) starting points from the release map, best first,
     and, for a target just past the map's reach, the error to raise if no solve meets it.
@@ -60,18 +61,18 @@ def seeds(problem: Problem, target: Target,
     Raises UnreachableError when the map shows the target out of reach, with the closest
     reachable launch velocity and the limit that binds there.
     """
-    rm = rmap.release_map(problem)
-    pairs = rmap.cached_pairs(problem, start_rad)
+    rm = rmap.release_map(model)
+    pairs = rmap.pairs(model, start_rad)
     ok, rate, miss = _meeting(pairs, target)
     beyond = None
     if not ok.any():
         k, point = rmap.closest(pairs, target.velocity)
-        beyond = _unreachable(problem, target, start_rad, rm, pairs, k, point)
+        beyond = _unreachable(model, target, start_rad, rm, pairs, k, point)
         if np.hypot(*(point - target.velocity)) > SCREEN_MARGIN * target.speed_m_s:
             raise beyond
         ok[k] = True  # at the edge of the map's reach: let the exact problem decide
         rate = np.minimum(rate, pairs.max_rate)
-    return _ranked(problem, rm, pairs, start_rad, np.flatnonzero(ok), rate, np.abs(miss)), beyond
+    return _ranked(model, rm, pairs, start_rad, np.flatnonzero(ok), rate, np.abs(miss)), beyond
 
 
 def _meeting(pairs: rmap.Pairs, target: Target) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -96,7 +97,7 @@ def _meeting(pairs: rmap.Pairs, target: Target) -> tuple[np.ndarray, np.ndarray,
     return ok, rate, miss
 
 
-def _ranked(problem: Problem, rm: rmap.ReleaseMap, pairs: rmap.Pairs, start_rad: float | None,
+def _ranked(model: HopModel, rm: rmap.ReleaseMap, pairs: rmap.Pairs, start_rad: float | None,
             idx: np.ndarray, rate: np.ndarray, angle: np.ndarray) -> list[tuple[float, Guess]]:
     """The seeds of pairs `idx`, best first: the collocation objective's first preference (least
     spin), away from the reach's edge (the mesh's jerk and acceleration limits are a little
@@ -115,13 +116,13 @@ def _ranked(problem: Problem, rm: rmap.ReleaseMap, pairs: rmap.Pairs, start_rad:
                for s, r, a in tried):
             continue
         tried.append((sign, q_r, q_s))
-        ranked.append((sign, guess_from_ruckig(problem, q_s, q_r, sign * min(rate[j], 0.999 * pairs.max_rate[j]))))
+        ranked.append((sign, guess_from_ruckig(model, q_s, q_r, sign * min(rate[j], 0.999 * pairs.max_rate[j]))))
         if len(ranked) == SEEDS_TRIED:
             break
     return ranked
 
 
-def _unreachable(problem: Problem, target: Target, start_rad: float | None, rm: rmap.ReleaseMap,
+def _unreachable(model: HopModel, target: Target, start_rad: float | None, rm: rmap.ReleaseMap,
                  pairs: rmap.Pairs, k: int, point: np.ndarray) -> UnreachableError:
     """The map's verdict: the closest reachable launch (pair k, `point`) and what binds there."""
     q_s = rm.q[pairs.start[k]] if start_rad is None else start_rad
@@ -135,27 +136,28 @@ def _unreachable(problem: Problem, target: Target, start_rad: float | None, rm: 
         start = f"from start angle {math.degrees(q_s):.2f} deg"
     return UnreachableError(
         f"target {target.speed_m_s:.4g} m/s toward {math.degrees(target.direction_rad):.2f} deg is not "
-        f"reachable {start} ({problem.label}): the closest reachable launch is {speed:.4g} m/s toward "
+        f"reachable {start} ({model.label}): the closest reachable launch is {speed:.4g} m/s toward "
         f"{direction_deg(point):.2f} deg (start {math.degrees(q_s):.2f} deg, release "
         f"{math.degrees(q_r):.2f} deg, rate {math.degrees(rate):.2f} deg/s); binding limit: {binding}"
     )
 
 
-def no_plan(problem: Problem, target: Target, start_rad: float | None,
-             seeds: list[tuple[float, Guess]]) -> UnreachableError:
-    """No solve met the target: find the fastest launch the solver reaches that way (bisection)."""
-    tp = toss_problem(problem, start_rad is None)
+def no_plan(model: HopModel, target: Target, start_rad: float | None,
+            tried: list[tuple[float, Guess]]) -> UnreachableError:
+    """No solve from the seeds `tried` met the target: the fastest launch the solver reaches
+    in its direction (bisection on the speed, from the first seed), as the error to raise."""
+    tp = toss_problem(model, start_rad is None)
     lo, hi, found = 0.0, 1.0, None
     for _ in range(EDGE_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        for sign, guess in seeds[:1] if found is None else [(found.sign, found.guess())]:
+        for sign, guess in tried[:1] if found is None else [(found.sign, found.guess())]:
             try:
                 found, lo = tp.solve(mid * target.velocity, sign, guess, start_rad), mid
             except CollocationError:
                 hi = mid
     start = "" if start_rad is None else f" from start angle {math.degrees(start_rad):.2f} deg"
     head = (f"target {target.speed_m_s:.4g} m/s toward {math.degrees(target.direction_rad):.2f} deg is not "
-            f"reachable{start} ({problem.label})")
+            f"reachable{start} ({model.label})")
     if found is None:
         return UnreachableError(f"{head}: no toss within the limits reaches that direction; "
                                 f"binding limit: {DIRECTION}")
@@ -163,7 +165,7 @@ def no_plan(problem: Problem, target: Target, start_rad: float | None,
         f"{head}: the closest reachable launch is {lo * target.speed_m_s:.4g} m/s toward "
         f"{math.degrees(target.direction_rad):.2f} deg (start {math.degrees(found.start_rad):.2f} deg, "
         f"release {math.degrees(found.release_rad):.2f} deg, rate "
-        f"{math.degrees(found.release_rate_rad_s):.2f} deg/s); binding limit: {_binding(problem, found)}"
+        f"{math.degrees(found.release_rate_rad_s):.2f} deg/s); binding limit: {_binding(model.problem, found)}"
     )
 
 

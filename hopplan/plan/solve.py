@@ -8,6 +8,7 @@ import numpy as np
 
 from hopplan.commands import JointCommand, make_command
 from hopplan.limits import rate_cap
+from hopplan.model import HopModel
 from hopplan.plan.collocation import Guess, Solution, toss_problem
 from hopplan.problem import Problem
 
@@ -30,9 +31,9 @@ class TossSolver:
     """Solves the toss of one problem and start mode for an aim and makes its command,
     adding up the IPOPT iterations and the time spent solving and making commands."""
 
-    def __init__(self, problem: Problem, start_rad: float | None) -> None:
-        self.problem, self.start_rad = problem, start_rad
-        self.toss = toss_problem(problem, start_rad is None)
+    def __init__(self, model: HopModel, start_rad: float | None) -> None:
+        self.model, self.start_rad = model, start_rad
+        self.toss = toss_problem(model, start_rad is None)
         self.timings_s = {"solve": 0.0, "command": 0.0, "verify": 0.0}
         self.iterations = 0
 
@@ -47,13 +48,13 @@ class TossSolver:
         sol = tp.solve(aim, sign, guess, start_rad, toss_time_s=toss_time_s)
         self.iterations += sol.iterations
         t1 = time.perf_counter()
-        cmd = command_for(self.problem, sol, start_rad)
+        cmd = command_for(self.model.problem, sol, start_rad)
         t2 = time.perf_counter()
         if cmd.release_time_s > sol.toss_time_s + TOSS_TIME_MATCH_S:
             sol = tp.solve(aim, sign, sol.guess(), start_rad, toss_time_s=cmd.release_time_s)
             self.iterations += sol.iterations
             t3 = time.perf_counter()
-            cmd = command_for(self.problem, sol, start_rad)
+            cmd = command_for(self.model.problem, sol, start_rad)
             t1, t2 = t1 + (t3 - t2), time.perf_counter()
         self.timings_s["solve"] += t1 - t0
         self.timings_s["command"] += t2 - t1

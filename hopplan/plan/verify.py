@@ -15,7 +15,6 @@ import numpy as np
 
 from hopplan.commands import JointCommand
 from hopplan.errors import VerificationError
-from hopplan.model import model_of
 from hopplan.plan.collocation import CollocationError, Solution
 from hopplan.plan.result import Plan
 from hopplan.plan.solve import TossSolver
@@ -33,12 +32,13 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
 
     `started_s` (a `time.perf_counter()` reading) is when planning began, for the total time.
     """
-    problem, d = solver.problem, solver.problem.defaults.plan
+    model = solver.model
+    problem, d = model.problem, model.problem.defaults.plan
     tv = target.velocity
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        rel = launch(model_of(problem), cmd, servo=servo, release_time_s=cmd.release_time_s)
+        rel = launch(model, cmd, servo=servo, release_time_s=cmd.release_time_s)
         solver.timings_s["verify"] += time.perf_counter() - t0
         v_sim = np.array(rel.ab1.velocity_m_s)
         speed_err, dir_err = misses(target, v_sim)
@@ -47,7 +47,7 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
             best = (speed_err, dir_err, score)
         if score <= 1.0:
             solver.timings_s["total"] = time.perf_counter() - started_s
-            return Plan(problem, target, solver.start_rad is None, sol, cmd, rel, aim.copy(), servo, k,
+            return Plan(model, target, solver.start_rad is None, sol, cmd, rel, aim.copy(), servo, k,
                         solver.iterations, solver.timings_s)
         if k == MAX_VERIFICATIONS:
             break
