@@ -17,38 +17,64 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from hopplan.errors import InputError
 from hopplan.io.output import check_input
 
+# Physical ranges of the numbers in a problem file (docs/problem-file.md). Every number must also be finite.
+MAX_MASS_KG = 1000.0
+MAX_LENGTH_M = 10.0  # link lengths, widths, mount and tracking offsets
+MAX_INERTIA_KG_M2 = 1000.0
+MAX_ANGLE_DEG = 360.0  # joint limits, angles and headings: |value| at most one turn
+MAX_POSITION_M = 1000.0  # the initial pose on the table
+MAX_SPEED_RAD_S = 100.0  # joint speeds and rate limits
+MAX_TORQUE_N_M = 1000.0
+MAX_GAIN_N_M_S_RAD = 1000.0  # velocity gains (rate loop K4, PD kd)
+MAX_RATE_HZ = 10_000.0  # command and output sample rates
+MAX_DURATION_S = 3600.0  # a run, simulated or synthesized
+MAX_ROWS = 1_000_000  # samples of one output table (duration x rate)
+
 Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-Vec2 = Annotated[tuple[float, float], Field(strict=False)]  # TOML gives lists
-Vec3 = Annotated[tuple[float, float, float], Field(strict=False)]
+Mass = Annotated[float, Field(gt=0, le=MAX_MASS_KG)]
+Length = Annotated[float, Field(gt=0, le=MAX_LENGTH_M)]
+Offset = Annotated[float, Field(ge=-MAX_LENGTH_M, le=MAX_LENGTH_M)]
+Inertia = Annotated[float, Field(gt=0, le=MAX_INERTIA_KG_M2)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG)]
+SmallAngle = Annotated[float, Field(gt=0, le=10.0)]  # encoder resolution [deg]
+Speed = Annotated[float, Field(gt=0, le=MAX_SPEED_RAD_S)]
+Torque = Annotated[float, Field(ge=0, le=MAX_TORQUE_N_M)]
+Gain = Annotated[float, Field(ge=0, le=MAX_GAIN_N_M_S_RAD)]
+Rate = Annotated[float, Field(gt=0, le=MAX_RATE_HZ)]
+Duration = Annotated[float, Field(gt=0, le=MAX_DURATION_S)]
+Vec2 = Annotated[tuple[Offset, Offset], Field(strict=False)]  # TOML gives lists
+Vec3 = Annotated[tuple[Offset, Offset, Offset], Field(strict=False)]
+Axis = Annotated[tuple[float, float, float], Field(strict=False)]  # a direction: only its sense counts
 
 SERVO_MODELS = ("ideal", "rate_loop", "position_loop")
 
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class ArmLink(_Spec):
     """An arm link past a proximal joint: joints at (-l/2, 0) and (+l/2, 0) from its CoM."""
 
-    length_m: Positive
-    mass_kg: Positive
-    inertia_kg_m2: Positive
-    width_m: Positive = 0.03
+    length_m: Length
+    mass_kg: Mass
+    inertia_kg_m2: Inertia
+    width_m: Length = 0.03
 
 
 class BodyLink(_Spec):
     """A vehicle body; its joint sits at (+-l/2, 0) + joint_offset_m from its CoM (Eq. 12)."""
 
-    length_m: Positive
-    mass_kg: Positive
-    inertia_kg_m2: Positive
-    width_m: Positive | None = None
+    length_m: Length
+    mass_kg: Mass
+    inertia_kg_m2: Inertia
+    width_m: Length | None = None
     joint_offset_m: Vec2 = (0.0, 0.0)
 
 
 class Links(_Spec):
+    """The four links: L1 AB1's body, L2 AB1's arm, L3 AB2's arm, L4 AB2's body."""
+
     L1: BodyLink
     L2: ArmLink
     L3: ArmLink
@@ -56,9 +82,11 @@ class Links(_Spec):
 
 
 class JointSpec(_Spec):
-    lower_deg: float = -180.0
-    upper_deg: float = 180.0
-    initial_deg: float = 0.0
+    """One joint's limits and initial angle [deg in the file]."""
+
+    lower_deg: Angle = -180.0
+    upper_deg: Angle = 180.0
+    initial_deg: Angle = 0.0
 
     @model_validator(mode="after")
     def _ordered(self) -> JointSpec:
@@ -72,18 +100,23 @@ class JointSpec(_Spec):
 
     @property
     def lower(self) -> float:
+        """Lower limit [rad]."""
         return math.radians(self.lower_deg)
 
     @property
     def upper(self) -> float:
+        """Upper limit [rad]."""
         return math.radians(self.upper_deg)
 
     @property
     def initial(self) -> float:
+        """Initial angle [rad]."""
         return math.radians(self.initial_deg)
 
 
 class Joints(_Spec):
+    """q4 AB1's proximal joint (the toss), q5 the grasp, q6 AB2's proximal joint."""
+
     q4: JointSpec
     q5: JointSpec = JointSpec()
     q6: JointSpec = JointSpec()
@@ -92,67 +125,87 @@ class Joints(_Spec):
 class Pose(_Spec):
     """AB1 body (L1) pose in the table frame before the toss."""
 
-    x_m: float = 0.0
-    y_m: float = 0.0
-    theta_deg: float = 0.0
+    x_m: Annotated[float, Field(ge=-MAX_POSITION_M, le=MAX_POSITION_M)] = 0.0
+    y_m: Annotated[float, Field(ge=-MAX_POSITION_M, le=MAX_POSITION_M)] = 0.0
+    theta_deg: Angle = 0.0
 
 
 class RateLoop(_Spec):
     """The paper's toss model (Eq. 16-18): f4 = K4 (w_max - q4dot), static friction, damping."""
 
-    gain_n_m_s_rad: Positive
-    max_rate_rad_s: Positive
-    static_friction_n_m: NonNegative = 0.0
-    viscous_damping_n_m_s_rad: NonNegative = 0.0
+    gain_n_m_s_rad: Annotated[float, Field(gt=0, le=MAX_GAIN_N_M_S_RAD)]
+    max_rate_rad_s: Speed
+    static_friction_n_m: Torque = 0.0
+    viscous_damping_n_m_s_rad: Gain = 0.0
 
 
 class PositionLoop(_Spec):
     """A PD position loop on the setpoint, saturated by the motor's torque-speed curve."""
 
-    kp_n_m_rad: Positive
-    kd_n_m_s_rad: NonNegative
+    kp_n_m_rad: Positive  # at most stall_torque_n_m / encoder_resolution (Servo)
+    kd_n_m_s_rad: Gain
 
 
 class Servo(_Spec):
     """The proximal-joint servo (Dynamixel MX-106) and the model that stands for it."""
 
     model: Literal["ideal", "rate_loop", "position_loop"] = "position_loop"
-    no_load_speed_rad_s: Positive
-    stall_torque_n_m: Positive
-    gear_ratio: Positive = 225.0
-    encoder_resolution_deg: Positive = 0.088
-    backlash_deg: NonNegative = 0.33
+    no_load_speed_rad_s: Speed
+    stall_torque_n_m: Annotated[float, Field(gt=0, le=MAX_TORQUE_N_M)]
+    gear_ratio: Annotated[float, Field(gt=0, le=10_000.0)] = 225.0
+    encoder_resolution_deg: SmallAngle = 0.088
+    backlash_deg: Annotated[float, Field(ge=0, le=10.0)] = 0.33
     rate_loop: RateLoop
     position_loop: PositionLoop
+
+    @model_validator(mode="after")
+    def _gain(self) -> Servo:
+        # Past this gain one encoder count of error already asks for the stall torque: the loop is
+        # bang-bang, and the stiff integration would not finish.
+        most = self.stall_torque_n_m / math.radians(self.encoder_resolution_deg)
+        if self.position_loop.kp_n_m_rad > most:
+            raise ValueError(f"position_loop.kp_n_m_rad = {self.position_loop.kp_n_m_rad:g} N m/rad is above "
+                             f"stall_torque_n_m / encoder_resolution = {most:.0f} N m/rad, where one encoder "
+                             f"count already asks for the stall torque")
+        return self
 
 
 class Command(_Spec):
     """Limits and rate of the jerk-limited setpoint sent to the servo (Ruckig)."""
 
-    max_velocity_rad_s: Positive
-    max_acceleration_rad_s2: Positive
-    max_jerk_rad_s3: Positive
-    rate_hz: Positive = 100.0
+    max_velocity_rad_s: Speed
+    max_acceleration_rad_s2: Annotated[float, Field(gt=0, le=1e4)]
+    max_jerk_rad_s3: Annotated[float, Field(gt=0, le=1e6)]
+    rate_hz: Rate = 100.0
 
 
 class SimulateDefaults(_Spec):
-    start_angle_deg: float
-    release_angle_deg: float
-    release_rate_deg_s: Positive
-    duration_s: Positive = 20.0
-    output_rate_hz: Positive = 100.0
+    """The nominal command and run of `hopplan simulate` (and of synth, sweep and diagnose)."""
+
+    start_angle_deg: Angle
+    release_angle_deg: Angle
+    release_rate_deg_s: Annotated[float, Field(gt=0, le=math.degrees(MAX_SPEED_RAD_S))]
+    duration_s: Duration = 20.0
+    output_rate_hz: Rate = 100.0
+
+    @model_validator(mode="after")
+    def _rows(self) -> SimulateDefaults:
+        check_run_length(self.duration_s, self.output_rate_hz, "duration_s")
+        return self
 
 
 class PlanDefaults(_Spec):
     """The planner's acceptance tolerances, its mesh, and how long the verified hop is written."""
 
-    speed_tolerance_frac: Positive = 0.03  # |simulated - target| speed over the target speed
-    direction_tolerance_deg: Positive = 1.5  # simulated launch direction from the target's
-    nodes: Annotated[int, Field(ge=4)] = 30  # collocation intervals over the toss
-    duration_s: Positive = 20.0  # the verified hop is flown and written this long after release
+    speed_tolerance_frac: Annotated[float, Field(gt=0, le=1)] = 0.03  # |simulated - target| / target speed
+    direction_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 1.5  # launch direction from the target's
+    nodes: Annotated[int, Field(ge=4, le=1000)] = 30  # collocation intervals over the toss
+    duration_s: Duration = 20.0  # the verified hop is flown and written this long after release
 
 
 class Defaults(_Spec):
+    """Per-command defaults."""
+
     simulate: SimulateDefaults
     plan: PlanDefaults = PlanDefaults()
 
@@ -164,8 +217,8 @@ class VehicleTracking(_Spec):
     """
 
     com_offset_m: Vec3 = (0.0, 0.0, 0.0)  # tracked-frame origin -> body link CoM
-    link_x_axis: Vec3 = (1.0, 0.0, 0.0)  # the body link's x axis (docs/physics.md link frame)
-    proximal_axis: Vec3 = (0.0, 0.0, 1.0)  # the vehicle's proximal joint axis (right-hand positive)
+    link_x_axis: Axis = (1.0, 0.0, 0.0)  # the body link's x axis (docs/physics.md link frame)
+    proximal_axis: Axis = (0.0, 0.0, 1.0)  # the vehicle's proximal joint axis (right-hand positive)
 
     @model_validator(mode="after")
     def _axes(self) -> VehicleTracking:
@@ -188,7 +241,7 @@ class Tracking(_Spec):
     proximal_joint: str = "top_aft_arm_proximal_joint"  # AB1's q4 in /joint_states and /joint_goals
     gripper_joint: str = "top_aft_gripper_joint"  # AB1's gripper in /joint_goals (the arm behaviour's name)
     joint_sign: Literal[-1, 1] = 1  # q4 = joint_sign * telemetry angle + joint_offset_deg
-    joint_offset_deg: float = 0.0
+    joint_offset_deg: Angle = 0.0
 
 
 class Problem(_Spec):
@@ -220,6 +273,7 @@ class Problem(_Spec):
 
     @property
     def label(self) -> str:
+        """The file for messages (or the problem's name if it was not read from one)."""
         return str(self.path) if self.path else self.name
 
     def check_q4(self, angle_rad: float, what: str) -> None:
@@ -237,6 +291,25 @@ class Problem(_Spec):
             update={link: getattr(self.links, link).model_copy(update={"mass_kg": mass_kg})}
         )
         return self.model_copy(update={"links": links})
+
+
+def check_run_length(duration_s: float, rate_hz: float, what: str) -> None:
+    """Raise an InputError (ValueError) naming `what` unless a run of `duration_s` [s] sampled at `rate_hz`
+    is within MAX_DURATION_S and MAX_ROWS; called before anything is allocated for it."""
+    if not (math.isfinite(duration_s) and duration_s > 0.0):
+        raise InputError(f"{what} {duration_s:g} s: not a positive number of seconds")
+    if duration_s > MAX_DURATION_S:
+        raise InputError(f"{what} {duration_s:g} s: longer than the longest run, {MAX_DURATION_S:g} s")
+    if duration_s * rate_hz > MAX_ROWS:
+        raise InputError(f"{what} {duration_s:g} s at {rate_hz:g} Hz: {duration_s * rate_hz:.3g} samples, more than "
+                         f"the {MAX_ROWS} an output table may hold")
+
+
+def check_release_time(release_time_s: float | None, duration_s: float) -> None:
+    """Raise an InputError unless a given release time [s] lies within the run, from 0 to `duration_s`."""
+    if release_time_s is not None and not (math.isfinite(release_time_s) and 0.0 <= release_time_s < duration_s):
+        raise InputError(f"release time {release_time_s:g} s: must lie within the run, from 0 s to before its end "
+                         f"at {duration_s:g} s")
 
 
 def _field(loc: tuple) -> str:

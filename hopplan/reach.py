@@ -23,6 +23,7 @@ from hopplan.errors import InputError
 from hopplan.model import HopModel
 from hopplan.sweep import PairFlyer, SweepPoint, SweepRow, run_sweep, write_csv, write_markdown
 
+MAX_PAIRS = 100_000  # start and release pairs one reach may fly (a 0.67 deg step over 210 deg)
 REACH_FILES = ("reach.csv", "reach.md", "reach_grid.csv", "reach.png")  # what write_reach writes
 
 
@@ -45,6 +46,10 @@ def joint_grid(model: HopModel, step_rad: float) -> list[float]:
     q4 = model.problem.joints.q4
     lo, hi = q4.lower, q4.upper
     n = math.ceil((hi - lo) / step_rad - 1e-9) + 1
+    if n * (n - 1) > MAX_PAIRS:
+        least = math.degrees(hi - lo) / (math.isqrt(MAX_PAIRS) - 1)
+        raise InputError(f"--step {math.degrees(step_rad):g} deg: {n * (n - 1):.3g} start and release pairs to fly, "
+                         f"more than {MAX_PAIRS}; give a step of at least {least:.2f} deg")
     return [float(a) for a in np.linspace(lo, hi, n)]
 
 

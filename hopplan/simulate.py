@@ -30,8 +30,9 @@ from scipy.integrate import solve_ivp
 
 from hopplan import model as hm
 from hopplan.commands import JointCommand
-from hopplan.errors import HopplanError, InputError
+from hopplan.errors import HopplanError
 from hopplan.model import HopModel
+from hopplan.problem import check_release_time, check_run_length
 from hopplan.results import Hop, Launch, Release, link_momenta, momentum_error
 from hopplan.scenario import NOMINAL, Physics, Profile, Stack, translate
 from hopplan.servo import ServoModel, make_servo
@@ -422,11 +423,11 @@ def simulate(
         t = np.asarray(times, dtype=float)
         duration_s = float(t[-1])
     else:
-        if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
-            raise InputError(f"duration {duration_s:g} s: not a positive number of seconds")
-        duration_s = duration_s or d.duration_s
+        duration_s = d.duration_s if duration_s is None else duration_s
         rate = output_rate_hz or d.output_rate_hz
+        check_run_length(duration_s, rate, "duration")
         t = np.arange(0.0, duration_s + 0.5 / rate, 1.0 / rate)
+    check_release_time(release_time_s, duration_s)
     servo = servo or make_servo(model.problem)
     stack = stack or Stack.nominal(model, command.start_rad)
     sep = _toss(model, command, servo, profile, stack, physics, release_time_s, duration_s)

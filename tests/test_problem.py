@@ -21,6 +21,31 @@ BAD = {
     "start outside limits": (r"start_angle_deg = 90.0", "start_angle_deg = 100.0", "outside the q4 joint limits", 1),
     "bad servo name": (r'model = "position_loop"', 'model = "pid"', "servo.model", 1),
     "not toml": (r"\[servo\]\n", "[servo\n", "not valid TOML", 1),
+    # non-finite numbers (issue 12): each names its own field
+    "inf mass": (r"mass_kg = 10.0", "mass_kg = inf", "links.L1.mass_kg: Input should be a finite number", 1),
+    "nan pose": (r"x_m = 0.0", "x_m = nan", "initial_pose.x_m: Input should be a finite number", 1),
+    "inf heading": (r"theta_deg = 0.0", "theta_deg = -inf", "initial_pose.theta_deg: Input should be a finite", 1),
+    "nan offset": (r"\[0.14, -0.025\]", "[0.14, nan]", "links.L1.joint_offset_m.1: Input should be a finite", 1),
+    "nan lower limit": (r"lower_deg = -120.0", "lower_deg = nan", "joints.q4.lower_deg: Input should be a finite", 1),
+    "inf upper limit": (r"upper_deg = 90.0", "upper_deg = inf", "joints.q4.upper_deg: Input should be a finite", 1),
+    "-inf lower limit": (r"lower_deg = -120.0", "lower_deg = -inf", "joints.q4.lower_deg", 1),
+    "nan gain": (r"kd_n_m_s_rad = 8.0", "kd_n_m_s_rad = nan", "servo.position_loop.kd_n_m_s_rad", 1),
+    "inf tracking offset": (r"\[servo\]\n", "[tracking]\njoint_offset_deg = inf\n[servo]\n",
+                            "tracking.joint_offset_deg: Input should be a finite", 1),
+    # absurd sizes, refused before anything is allocated
+    "huge mass": (r"mass_kg = 10.0", "mass_kg = 1e6", "links.L1.mass_kg: Input should be less than or equal to 1000",
+                  1),
+    "joint limit past a turn": (r"lower_deg = -120.0", "lower_deg = -400.0", "joints.q4.lower_deg", 1),
+    "absurd kp": (r"kp_n_m_rad = 150.0", "kp_n_m_rad = 1e12", "servo: position_loop.kp_n_m_rad = 1e+12 N m/rad is "
+                  "above stall_torque_n_m / encoder_resolution = 5469 N m/rad", 1),
+    "command rate": (r"rate_hz = 100.0", "rate_hz = 1e9", "command.rate_hz: Input should be less than or equal to "
+                     "10000", 1),
+    "long run": (r"duration_s = 20.0\noutput", "duration_s = 1e9\noutput", "defaults.simulate.duration_s: Input "
+                 "should be less than or equal to 3600", 1),
+    "too many rows": (r"duration_s = 20.0\noutput_rate_hz = 100.0", "duration_s = 3600.0\noutput_rate_hz = 1000.0",
+                      "defaults.simulate: duration_s 3600 s at 1000 Hz: 3.6e+06 samples, more than the 1000000", 1),
+    "long plan run": (r"duration_s = 20.0(?= +# the verified)", "duration_s = 1e9",
+                      "defaults.plan.duration_s: Input should be less than or equal to 3600", 1),
 }
 
 

@@ -19,7 +19,7 @@ from hopplan.commands import default_command
 from hopplan.diagnose.effects import Effect, SlowdownProfile, scenario_of
 from hopplan.errors import InputError
 from hopplan.model import model_of
-from hopplan.problem import Problem
+from hopplan.problem import Problem, check_run_length
 from hopplan.simulate import simulate
 
 MOCAP_POSITION_NOISE_M = 0.5e-3
@@ -44,6 +44,7 @@ def check_duration(duration_s: float, release_time_s: float, rest_s: float = RES
         raise InputError(f"duration {duration_s:g} s: the recording would end before the release (the release "
                          f"command comes {release_time_s:.3f} s after the {rest_s:g} s rest, release_time "
                          f"{rest_s + release_time_s:.3f} s); give a duration of at least {need:.3f} s")
+    check_run_length(rest_s + duration_s, RATE_HZ, "duration")
 
 
 def synthesize(
@@ -61,6 +62,8 @@ def synthesize(
     `duration_s` (default: the problem's [defaults.simulate]) is the run after the rest
     segment; it must reach a sample past the release command (InputError otherwise).
     """
+    if seed < 0:
+        raise InputError(f"--seed {seed}: the seed of the noise must be 0 or above")
     d = problem.defaults.simulate
     command = default_command(problem)
     if duration_s is None:
