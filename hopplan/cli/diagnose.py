@@ -21,13 +21,16 @@ def command(
     out: OutOpt = None,
     json_path: Annotated[Path | None, typer.Option("--json", help="Write the diagnosis as JSON here.")] = None,
     animate: AnimateOpt = False,
+    other_problem: Annotated[bool, typer.Option(
+        "--other-problem", help="Diagnose against --problem although the recording's header names another "
+                                "(a warning in the report and the JSON).")] = False,
 ) -> None:
     """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
     from hopplan.diagnose import diagnose
     from hopplan.errors import InputError
     from hopplan.figures.diagnosis import FIGURES, figures, report
     from hopplan.io.output import check_output, write_json
-    from hopplan.io.recording import read_recording
+    from hopplan.io.recording import check_problem, read_recording
     from hopplan.problem import load_problem
 
     folder = out_folder(out, "diagnose", (*FIGURES, ANIMATION) if animate else FIGURES)
@@ -44,10 +47,12 @@ def command(
             raise InputError(f"{recording}: problem {rec.meta['problem']!r}: no problems/{name}; give --problem")
         problem = found[0]
     prob = load_problem(problem)
+    warnings = check_problem(rec, prob, other_problem=other_problem)
     d = diagnose(rec, prob)
     written = figures(d, d.nominal_columns, d.refit_columns, out_dir(folder))
     if json_path is not None:
-        write_json(json_path, d.to_json())
+        doc = d.to_json()
+        write_json(json_path, {**doc, "warnings": [*warnings, *doc["warnings"]]})
         written.append(json_path)
     if animate:
         from hopplan.figures.animate import animate_compare
@@ -58,5 +63,5 @@ def command(
         written.append(animate_compare(HopModel(prob), rec.columns, model, folder / ANIMATION,
                                        title=f"{recording.name}: recording vs refit ({d.chosen.label})",
                                        release_time_s=d.prepared.release_time_s))
-    print(report(d))
+    print("\n".join([report(d), *(f"warning: {w}" for w in warnings)]))
     print("wrote " + ", ".join(str(p) for p in written))

@@ -17,6 +17,7 @@ import numpy as np
 
 from hopplan.errors import InputError
 from hopplan.io.output import atomic_path, check_input
+from hopplan.problem import MAX_ANGLE_DEG, Problem
 
 FORMAT_VERSION = "1"
 POSE_COLUMNS = ("ab1_x", "ab1_y", "ab1_theta", "ab2_x", "ab2_y", "ab2_theta")  # each vehicle body's pose
@@ -36,13 +37,16 @@ class Recording:
 
     @property
     def t(self) -> np.ndarray:
+        """Sample times [s], strictly increasing."""
         return self.columns["t"]
 
     @property
     def label(self) -> str:
+        """The file name for messages (or 'recording' for one built in memory)."""
         return str(self.path) if self.path else "recording"
 
     def has(self, column: str) -> bool:
+        """Whether `column` is present with at least one sample."""
         return column in self.columns and bool(np.any(np.isfinite(self.columns[column])))
 
     def _float_meta(self, key: str) -> float | None:
@@ -55,14 +59,17 @@ class Recording:
 
     @property
     def start_angle_rad(self) -> float:
+        """The commanded q4 start angle [rad] (header start_angle_deg)."""
         return math.radians(self._float_meta("start_angle_deg"))
 
     @property
     def release_angle_rad(self) -> float:
+        """The commanded q4 release angle [rad] (header release_angle_deg)."""
         return math.radians(self._float_meta("release_angle_deg"))
 
     @property
     def release_time_s(self) -> float | None:
+        """When the gripper was commanded open [s, the clock of t], if the header says."""
         return self._float_meta("release_time")
 
 
@@ -101,7 +108,7 @@ def read_recording(path: str | Path) -> Recording:
     label = str(path)
     check_input(path, "recording")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is no fault
     except FileNotFoundError:
         raise InputError(f"{label}: no such recording") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -127,12 +134,13 @@ def read_recording(path: str | Path) -> Recording:
             cell = cell.strip()
             if cell:
                 try:
-                    data[r, c] = float(cell)
+                    data[r, c] = value = float(cell)
                 except ValueError:
                     raise InputError(f"{label}: row {line}, column {header[c]}: not a number "
                                      f"({cell!r})") from None
-    if len(rows) < 2:
-        raise InputError(f"{label}: fewer than two samples")
+                if not math.isfinite(value):
+                    raise InputError(f"{label}: row {line}, column {header[c]}: {cell} is not a finite number "
+                                     f"(leave the cell empty for a dropped sample)")
     columns = {name: data[:, c] for c, name in enumerate(header)}
     t = columns["t"]
     bad = np.flatnonzero(~np.isfinite(t))
@@ -142,16 +150,62 @@ def read_recording(path: str | Path) -> Recording:
     if step.size:
         raise InputError(f"{label}: row {header_line + 2 + step[0]}: time t = {t[step[0] + 1]:g} does "
                          f"not increase (previous {t[step[0]]:g})")
+    if len(rows) < MIN_SAMPLES:
+        raise InputError(f"{label}: {len(rows)} sample(s): a recording holds the rest segment and the toss, at "
+                         f"least {MIN_SAMPLES} samples")
     _check_cells(label, columns, header_line)
     for name in ANGLE_COLUMNS:
         if name in columns:
             columns[name] = unwrap(columns[name])
     rec = Recording(meta, columns, path)
-    for key in ("start_angle_deg", "release_angle_deg", "release_time"):
-        rec._float_meta(key)
+    _check_meta(rec)
     return rec
 
 
+def _check_meta(rec: Recording) -> None:
+    """The header's numbers checked like the data: finite, angles in degrees, the release within the samples."""
+    label, t = rec.label, rec.t
+    for key in ("start_angle_deg", "release_angle_deg", "release_time"):
+        value = rec._float_meta(key)
+        if value is not None and not math.isfinite(value):
+            raise InputError(f"{label}: metadata {key}: {rec.meta[key]} is not a finite number")
+    for key in ("start_angle_deg", "release_angle_deg"):
+        if abs(rec._float_meta(key)) > MAX_ANGLE_DEG:
+            raise InputError(f"{label}: metadata {key}: {rec.meta[key]} deg is more than a turn")
+    start = rec._float_meta("start_angle_deg")
+    joint = next((rec.columns[c] for c in ("q4_cmd", "q4") if rec.has(c)), None)
+    q0 = float(joint[np.isfinite(joint)][0]) if joint is not None else math.nan
+    if abs(start - q0) < RADIANS_MATCH and abs(math.radians(start) - q0) > 2 * RADIANS_MATCH:
+        raise InputError(f"{label}: metadata start_angle_deg: {rec.meta['start_angle_deg']} looks like radians "
+                         f"(the joint starts at {q0:.4g} rad = {math.degrees(q0):.4g} deg); give it in degrees")
+    release = rec.release_time_s
+    if release is not None and not t[0] < release < t[-1]:
+        raise InputError(f"{label}: metadata release_time: {release:g} s is not within the samples "
+                         f"({t[0]:g} to {t[-1]:g} s)")
+
+
+def check_problem(rec: Recording, problem: Problem, *, other_problem: bool = False) -> list[str]:
+    """Check a recording against the problem file it is read with; return the warnings to show.
+
+    The header's problem must name `problem` (else an InputError, or with `other_problem`
+    a warning), and its start and release angles must lie within the q4 joint limits.
+    """
+    warnings = []
+    named = rec.meta["problem"]
+    if named != problem.name:
+        if not other_problem:
+            raise InputError(f"{rec.label}: the header says problem: {named}, but the problem file is "
+                             f"{problem.label} ({problem.name}); give --problem problems/{named}.toml, or "
+                             f"--other-problem to diagnose against it anyway")
+        warnings.append(f"the recording's header says problem: {named}; it is diagnosed against "
+                        f"{problem.name} (--other-problem)")
+    for key in ("start_angle_deg", "release_angle_deg"):
+        problem.check_q4(math.radians(rec._float_meta(key)), f"{rec.label}: metadata {key}")
+    return warnings
+
+
+MIN_SAMPLES = 16  # the rest segment (8 samples at least) and the toss
+RADIANS_MATCH = 0.05  # [rad]: a start angle this close to the joint's first value in radians was given in radians
 MAX_GAP_S = 0.5  # a longer run of empty cells in a required column is a fault, not a dropped sample
 MAX_EMPTY_FRACTION = 0.2
 DEGREE_LIMIT = {"q4": 2.0 * math.pi, "q4_cmd": 2.0 * math.pi, "ab1_theta": 4.0 * math.pi,

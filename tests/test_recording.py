@@ -1,0 +1,136 @@
+"""Hostile recordings (issue 12): each fault is one line naming the row, column or key, exit 2, nothing written."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hopplan.cli import build_app
+from hopplan.diagnose.synth import synthesize
+from hopplan.errors import InputError
+from hopplan.io.recording import MIN_SAMPLES, check_problem, read_recording, write_recording
+from hopplan.problem import load_problem
+
+from .conftest import NPS
+
+HEADER_LINES = 7  # six metadata lines and the header row of a synthesized recording
+
+
+def run(*args):
+    return CliRunner().invoke(build_app(), [str(a) for a in args])
+
+
+def refused(result, *words: str) -> str:
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
+    assert "Traceback" not in result.output
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def lines(tmp_path_factory) -> list[str]:
+    cols, meta = synthesize(load_problem(NPS), [], 1, duration_s=2.0)
+    path = tmp_path_factory.mktemp("rec") / "r.csv"
+    write_recording(path, cols, meta)
+    return path.read_text().splitlines(keepends=True)
+
+
+def written(tmp_path: Path, lines: list[str], name: str = "r.csv") -> Path:
+    path = tmp_path / name
+    path.write_text("".join(lines), encoding="utf-8")
+    return path
+
+
+def diagnose_refuses(tmp_path: Path, path: Path, *words: str) -> str:
+    """`diagnose --json` refuses with one line, and neither the figures nor the JSON are written."""
+    line = refused(run("diagnose", path, "--problem", NPS, "--out", tmp_path / "d", "--json", tmp_path / "d.json"),
+                   str(path), *words)
+    assert not (tmp_path / "d").exists() and not (tmp_path / "d.json").exists()
+    return line
+
+
+def with_cell(lines: list[str], row: int, column: int, value: str) -> list[str]:
+    out = list(lines)
+    cells = out[row].rstrip("\n").split(",")
+    cells[column] = value
+    out[row] = ",".join(cells) + "\n"
+    return out
+
+
+def with_meta(lines: list[str], key: str, value: str) -> list[str]:
+    return [f"# {key}: {value}\n" if x.startswith(f"# {key}:") else x for x in lines]
+
+
+@pytest.mark.parametrize("rows", [2, 4, MIN_SAMPLES - 1])
+def test_a_recording_too_short_for_rest_and_toss_is_refused(tmp_path, lines, rows):
+    path = written(tmp_path, lines[:HEADER_LINES + rows])
+    diagnose_refuses(tmp_path, path, f"{rows} sample(s)", f"at least {MIN_SAMPLES} samples")
+
+
+@pytest.mark.parametrize(("column", "value"), [(1, "inf"), (4, "-inf"), (7, "nan"), (0, "inf")])
+def test_a_non_finite_cell_is_named_by_row_and_column(tmp_path, lines, column, value):
+    row = HEADER_LINES + 50
+    path = written(tmp_path, with_cell(lines, row, column, value))
+    name = lines[HEADER_LINES - 1].split(",")[column].strip()
+    diagnose_refuses(tmp_path, path, f"row {row + 1}, column {name}: {value} is not a finite number")
+
+
+def test_a_non_finite_cell_is_refused_without_json_too(tmp_path, lines):
+    path = written(tmp_path, with_cell(lines, HEADER_LINES + 50, 1, "inf"))
+    refused(run("diagnose", path, "--problem", NPS, "--out", tmp_path / "d"), "column ab1_x: inf")
+    assert not (tmp_path / "d").exists()
+
+
+def test_a_byte_order_mark_is_read_as_utf8(tmp_path, lines):
+    plain = read_recording(written(tmp_path, lines))
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + "".join(lines).encode("utf-8"))
+    rec = read_recording(bom)
+    assert rec.meta == plain.meta
+    assert all(np.array_equal(rec.columns[c], plain.columns[c], equal_nan=True) for c in plain.columns)
+
+
+@pytest.mark.parametrize(("key", "value", "words"), [
+    ("start_angle_deg", "nan", ["metadata start_angle_deg: nan is not a finite number"]),
+    ("release_angle_deg", "inf", ["metadata release_angle_deg: inf is not a finite number"]),
+    ("release_time", "nan", ["metadata release_time: nan is not a finite number"]),
+    ("release_time", "40", ["metadata release_time: 40 s is not within the samples (0 to 3 s)"]),
+    ("start_angle_deg", "1.5708", ["start_angle_deg: 1.5708 looks like radians", "give it in degrees"]),
+    ("start_angle_deg", "200", ["metadata start_angle_deg 200 deg is outside the q4 joint limits [-120, 90] deg"]),
+    ("release_angle_deg", "-150", ["metadata release_angle_deg -150 deg is outside the q4 joint limits"]),
+    ("start_angle_deg", "400", ["metadata start_angle_deg: 400 deg is more than a turn"]),
+])
+def test_metadata_is_checked_like_the_data(tmp_path, lines, key, value, words):
+    path = written(tmp_path, with_meta(lines, key, value))
+    diagnose_refuses(tmp_path, path, *words)
+
+
+def test_a_recording_of_another_problem_is_refused(tmp_path, lines):
+    path = written(tmp_path, with_meta(lines, "problem", "ames_irg_s3"))
+    diagnose_refuses(tmp_path, path, "the header says problem: ames_irg_s3", "(nps_fss_s3)", "--other-problem")
+
+
+def test_a_recording_of_another_problem_with_other_problem_is_diagnosed_with_a_warning(tmp_path, lines):
+    path = written(tmp_path, with_meta(lines, "problem", "ames_irg_s3"))
+    result = run("diagnose", path, "--problem", NPS, "--out", tmp_path / "d", "--json", tmp_path / "d.json",
+                 "--other-problem")
+    assert result.exit_code == 0, result.output
+    warning = "the recording's header says problem: ames_irg_s3; it is diagnosed against nps_fss_s3"
+    assert f"warning: {warning}" in result.stdout
+    assert any(w.startswith(warning) for w in json.loads((tmp_path / "d.json").read_text())["warnings"])
+
+
+def test_check_problem_passes_a_matching_recording(tmp_path, lines):
+    rec = read_recording(written(tmp_path, lines))
+    assert check_problem(rec, load_problem(NPS)) == []
+    assert math.isclose(rec.start_angle_rad, math.radians(90.0))
+    with pytest.raises(InputError, match="header says problem: nps_fss_s3"):
+        check_problem(rec, load_problem(NPS).model_copy(update={"name": "other"}))
