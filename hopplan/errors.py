@@ -17,6 +17,12 @@ class HopplanError(Exception):
     exit_code = 1
 
 
+class RunFailedError(HopplanError):
+    """The run completed without a usable result; its outputs, which say why, are still written (exit code 1)."""
+
+    keep_outputs = True
+
+
 class InputError(HopplanError, ValueError):
     """A file, field, row or option the tool cannot use (exit code 2)."""
 

@@ -244,7 +244,14 @@ def _on_dask(flyer: PairFlyer, points: Sequence[SweepPoint], address: str,
     """The sweep on a Dask distributed cluster (its workers need hopplan installed)."""
     from distributed import Client
     from distributed import as_completed as dask_completed
+    from distributed.comm.addressing import parse_address, parse_host_port
 
+    try:  # before a Client exists: a half-made one spends 20 s closing and then prints a traceback
+        scheme, where = parse_address(address)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(where)
+    except ValueError as exc:
+        raise InputError(f"--scheduler {address}: not a Dask scheduler address (tcp://HOST:PORT): {exc}") from None
     try:
         client = Client(address, timeout=f"{CONNECT_TIMEOUT_S}s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

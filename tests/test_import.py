@@ -412,3 +412,34 @@ def test_bad_tracking_table_is_named(tmp_path) -> None:
     result = run(src, "--problem", problem, "--out", tmp_path / "r.csv", "--ab1", "Bumble", "--ab2", "Queen")
     assert result.exit_code == 2
     assert "p.toml: tracking.ab1: link_x_axis must lie across proximal_axis" in result.output
+
+
+# ------------------------------------------------------------------------------- hostile input (issue 12)
+
+
+def test_bags_without_topics_say_so(problem_file, tmp_path) -> None:
+    empty = write_bag(tmp_path / "nothing.bag", {}, {})
+    result = run(empty, "--problem", problem_file, "--out", tmp_path / "r.csv", "--ab1", "bumble", "--ab2", "queen")
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip().endswith("topics: none")
+
+
+def semicolon_locale(text: str) -> str:
+    """The export as a locale with decimal commas writes it: ';' between cells, ',' before decimals."""
+    return text.replace(",", ";").replace(".", ",")
+
+
+@pytest.mark.parametrize("kind", ["motive-quaternion-m", "motive-euler-mm"])  # Vicon's: MOCAP above
+def test_a_semicolon_separated_motive_export_reads_as_the_comma_one(kind, problem_file, tmp_path) -> None:
+    src = MOCAP[kind](tmp_path / "take.csv")
+    local = tmp_path / "take_semicolon.csv"
+    local.write_text(semicolon_locale(src.read_text()))
+    args = ("--problem", problem_file, "--ab1", "Bumble", "--ab2", "Queen", "--start-angle", "68.75",
+            "--release-angle", "34.4", "--release-time", "1.0")
+    for path, out in ((src, tmp_path / "a.csv"), (local, tmp_path / "b.csv")):
+        result = run(path, "--out", out, *args)
+        assert result.exit_code == 0, result.output
+    a, b = read_recording(tmp_path / "a.csv"), read_recording(tmp_path / "b.csv")
+    assert set(a.columns) == set(b.columns)
+    for col in a.columns:
+        np.testing.assert_array_equal(a.columns[col], b.columns[col], err_msg=col)

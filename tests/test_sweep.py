@@ -285,7 +285,7 @@ def test_cli_sweep_writes_tables_and_figures(tmp_path):
 def test_cli_sweep_where_no_pair_flies_still_writes_its_table(tmp_path):
     result = CliRunner().invoke(build_app(), ["sweep", str(NPS), "--start-angle", "90",
                                               "--release-angles", "100,90", "--out", str(tmp_path)])
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 1, result.output  # the run failed (issue 12: it exited 0), its table says why
     assert "2 of 2 rows could not be flown" in result.output
     with (tmp_path / "sweep.csv").open() as f:
         assert [r["status"] for r in csv.DictReader(f)] == [

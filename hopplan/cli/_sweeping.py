@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hopplan.errors import InputError
+from hopplan.errors import InputError, RunFailedError
 
 if TYPE_CHECKING:  # the sweep library is imported inside each command, not at --help
     from hopplan.sweep import SweepRow
@@ -87,7 +87,12 @@ def progress_bar(total: int, what: str) -> Iterator[Callable[[SweepRow], None]]:
 
 
 def report_failures(rows: Sequence[SweepRow], out: Callable[[str], None]) -> None:
-    """One line on how many rows failed and the first reason (the rest are in the table)."""
+    """One line on how many rows failed and the first reason (the rest are in the table); if every row
+    failed, that line is the error of a failed run (RunFailedError: exit 1, the table still written)."""
     failed = [r for r in rows if not r.ok]
-    if failed:
-        out(f"{len(failed)} of {len(rows)} rows could not be flown (see status); first: {failed[0].status}")
+    if not failed:
+        return
+    line = f"{len(failed)} of {len(rows)} rows could not be flown (see status); first: {failed[0].status}"
+    if len(failed) == len(rows):
+        raise RunFailedError(line)
+    out(line)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hopplan.errors import InputError, OutputError
+from hopplan.errors import HopplanError, InputError, OutputError
 
 LOCK_SUFFIX = ".lock"
 
@@ -163,12 +163,18 @@ def _rmdir_if_empty(path: Path) -> None:
 
 @contextmanager
 def command_outputs() -> Iterator[Outputs]:
-    """The scope of one command run: outputs claimed in it are committed if it succeeds, else discarded."""
+    """The scope of one command run: outputs claimed in it are committed if it succeeds (or fails with
+    errors.RunFailedError, whose outputs say why), else discarded."""
     global _active
     outer, _active = _active, Outputs()
     run = _active
     try:
         yield run
+    except HopplanError as exc:
+        if getattr(exc, "keep_outputs", False):  # a run that failed but wrote why (errors.RunFailedError)
+            run.commit()
+        raise
+    else:
         run.commit()
     finally:
         run.close()
