@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hopplan.cli import build_app
+from hopplan.model import HopModel
 from hopplan.problem import MAX_DURATION_S, load_problem
 from hopplan.reach import MAX_PAIRS, joint_grid
 
@@ -63,7 +64,7 @@ def test_a_reach_step_with_too_many_pairs_is_refused_with_the_step_that_fits(tmp
                    "4.41e+10 start and release pairs", "more than 100000")
     least = float(re.search(r"at least ([0-9.]+) deg", line).group(1))
     assert 0.6 < least < 0.7  # over the 210 deg joint range
-    n = len(joint_grid(load_problem(NPS), math.radians(least)))  # the step named is accepted
+    n = len(joint_grid(HopModel(load_problem(NPS)), math.radians(least)))  # the step named is accepted
     assert n * (n - 1) <= MAX_PAIRS
     assert list(tmp_path.iterdir()) == []
 
