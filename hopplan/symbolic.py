@@ -253,7 +253,7 @@ class OnArrays:
             run()
             out[start:start + k] = res[: k * self.n_out].reshape(k, self.n_out)
             start += k
-        return out.T
+        return np.ascontiguousarray(out.T)  # rows contiguous: what the callers slice
 
 
 def symbolic(model: HopModel, links: Sequence[str] = chains.LINKS, free: Sequence[str] = ("q4",),
