@@ -22,6 +22,7 @@ Pinocchio model (`symbolic.kinematics_function`), evaluated on arrays of samples
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -149,11 +150,17 @@ class _Toss:
     com_velocity: np.ndarray
 
 
+MODELLED = ("accel_m_s2", "drag_per_s", "release_impulse_n_s", "release_delay_s", "q6_spring")  # of Physics
+
+
 def _refuse(physics: Physics) -> None:
-    """The Physics fields this predictor does not model: a clear error instead of a silent omission."""
-    if physics.grasp_spring is not None:
-        raise ValueError("the fast predictor models a rigid grasp q5; simulate a grasp_spring with "
-                         "hopplan.simulate")
+    """A Physics field this predictor does not model (grasp_spring: it keeps q5 rigid; any field
+    added to Physics until it is modelled here and named in MODELLED), set away from its nominal
+    value: a clear error instead of a silent omission."""
+    for f in dataclasses.fields(physics):
+        if f.name not in MODELLED and getattr(physics, f.name) != f.default:
+            raise ValueError(f"the fast predictor does not model Physics.{f.name}; simulate it with "
+                             "hopplan.simulate")
 
 
 def predict(

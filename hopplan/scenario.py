@@ -12,8 +12,9 @@ simulator, and one `Effect` in the diagnosis's library (hopplan.diagnose.effects
 - at separation: `simulate._handoff` and `predict._separate` (the momenta themselves are
   `model.handoff`, shared).
 
-A field the fast predictor cannot model goes into `predict._refuse`, so that it fails with a
-clear error instead of being silently ignored (as `grasp_spring` does).
+The fast predictor refuses (`predict._refuse`: a clear error, not a silent omission) every field
+set away from its default that is not in `predict.MODELLED`: name a new field there once
+`predict` models it (`grasp_spring` stays refused: the predictor keeps the grasp rigid).
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -55,6 +57,21 @@ def test_compliant_predictor_matches_the_simulator() -> None:
     fast = predict.predict(HopModel(p), stack, profile, t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
+
+
+@dataclasses.dataclass(frozen=True)
+class _Windy(Physics):
+    wind_m_s: float = 0.0  # a field the predictor has never heard of
+
+
+def test_an_effect_it_does_not_model_is_refused_not_ignored() -> None:
+    p = load_problem(PROBLEM)
+    cmd = default_command(p)
+    model = HopModel(p)
+    args = (Stack.nominal(model, cmd.start_rad), _CommandProfile(cmd), np.arange(0.0, 2.0, 0.01), cmd.release_time_s)
+    assert np.all(np.isfinite(predict.predict(model, *args, _Windy())["ab1_x"]))  # at its default: nominal
+    with pytest.raises(ValueError, match="wind_m_s"):
+        predict.predict(model, *args, _Windy(wind_m_s=0.1))
 
 
 def test_a_compliant_grasp_is_refused_not_ignored() -> None:
