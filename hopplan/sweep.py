@@ -34,6 +34,7 @@ from hopplan.results import Release
 from hopplan.servo import make_servo
 from hopplan.simulate import launch
 
+MAX_ROWS = 100_000  # rows one sweep may fly (about 20 min at 2.1 s per 200 rows on 2 cores)
 CONNECT_TIMEOUT_S = 10.0  # how long to try to reach a Dask scheduler
 ROW_RTOL = 1e-7  # integrator tolerance per row: launch velocities to about 1e-6 relative, twice as fast
 
@@ -190,7 +191,10 @@ def _flyer(problem: Problem, mode: Mode, servo: str | None, release_rate_rad_s: 
 
 
 def grid(start_rads: Sequence[float], release_rads: Sequence[float]) -> list[SweepPoint]:
-    """Every (start, release) pair, start angles outermost, in the order given."""
+    """Every (start, release) pair, start angles outermost, in the order given; at most MAX_ROWS."""
+    if len(start_rads) * len(release_rads) > MAX_ROWS:
+        raise InputError(f"{len(start_rads)} start and {len(release_rads)} release angles: "
+                         f"{len(start_rads) * len(release_rads):.3g} rows, more than the {MAX_ROWS} a sweep flies")
     return [SweepPoint(s, r) for s in start_rads for r in release_rads]
 
 

@@ -81,6 +81,22 @@ def test_a_second_run_into_a_locked_output_refuses_and_writes_nothing(tmp_path):
         holder.wait()
 
 
+@pytest.mark.parametrize("args", [SIMULATE, ["sweep", NPS, "--release-angles", 45, "--workers", 1]])
+def test_a_second_run_into_a_locked_output_folder_refuses_and_leaves_it(tmp_path, args):
+    out = tmp_path / "o"
+    assert run(*args, "--out", out).exit_code == 0
+    before = tree(tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (tmp_path / ".o.lock").write_text(f"{holder.pid}\n")
+        one_line(run(*args, "--out", out), 2, f"--out {out}", f"another hopplan run (process {holder.pid})")
+        (tmp_path / ".o.lock").unlink()
+        assert tree(tmp_path) == before
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 def test_a_lock_left_by_a_run_that_died_is_taken_over(tmp_path):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()

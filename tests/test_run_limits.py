@@ -75,3 +75,16 @@ def test_export_refuses_an_infinite_mass_and_writes_no_urdf(tmp_path):
     refused(run("export", bad, "--urdf", tmp_path / "x.urdf"), f"{bad}: links.L1.mass_kg", "finite")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
 
+
+
+def test_a_release_range_with_too_many_angles_is_refused(tmp_path):
+    refused(run("sweep", NPS, "--release-range", "60:-60:-1e-9", "--out", tmp_path / "sw"),
+            "--release-range: '60:-60:-1e-9' gives 1.2e+11 angles, more than the 100000 rows")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_grid_with_too_many_rows_is_refused(tmp_path):
+    starts = ",".join(str(a) for a in range(-120, 90))  # 210 start angles
+    refused(run("sweep", NPS, "--start-angles", starts, "--release-range", "90:-120:-0.3", "--out", tmp_path / "sw"),
+            "210 start and 701 release angles", "more than the 100000 a sweep flies")
+    assert list(tmp_path.iterdir()) == []

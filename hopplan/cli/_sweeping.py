@@ -54,6 +54,11 @@ def degrees_range(text: str, option: str) -> list[float]:
     if step == 0.0 or (stop - start) * step < 0.0:
         raise InputError(f"{option}: the step of {text!r} must be non-zero and go from FROM toward TO")
     n = math.floor((stop - start) / step + 1e-9) + 1
+    from hopplan.sweep import MAX_ROWS
+
+    if n > MAX_ROWS:
+        raise InputError(f"{option}: {text!r} gives {n:.3g} angles, more than the {MAX_ROWS} rows a sweep flies; "
+                         f"give a larger step")
     # Counted in degrees and rounded, so that 85:0:-5 ends at 0 deg exactly.
     return [math.radians(round(start + k * step, 9)) for k in range(n)]
 

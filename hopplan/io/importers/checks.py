@@ -17,6 +17,7 @@ LIMIT_SLACK_DEG = 5.0  # q4 this far beyond its limits: a wrong sign or offset i
 
 
 def rate_hz(t: np.ndarray) -> float:
+    """A stream's usual rate [Hz]: one over its median sample spacing (NaN with fewer than two samples)."""
     return 1.0 / float(np.median(np.diff(t))) if t.size > 1 else math.nan
 
 
@@ -53,6 +54,8 @@ def check_geometry(problem: Problem, geometry: dict, up: np.ndarray | None, n: n
 
 
 def check_joint(problem: Problem, columns: dict[str, np.ndarray], start: float, release: float) -> None:
+    """An InputError if q4 or its setpoint lies beyond the q4 limits by more than LIMIT_SLACK_DEG (the sign
+    or offset of the joint in [tracking] is wrong), or the start or release angle does."""
     q4 = problem.joints.q4
     lo, hi = q4.lower - math.radians(LIMIT_SLACK_DEG), q4.upper + math.radians(LIMIT_SLACK_DEG)
     for col in ("q4", "q4_cmd"):

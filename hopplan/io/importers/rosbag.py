@@ -22,15 +22,19 @@ table the tracked frames are an Astrobee's body frame (ASTROBEE_FRAMES).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hopplan.errors import InputError
 from hopplan.io.importers.tracks import PoseTrack, Series, Tracks
 from hopplan.problem import Problem, VehicleTracking
+
+if TYPE_CHECKING:  # rosbags is imported where a bag is read
+    from rosbags.typesys.store import Typestore
 
 MAGIC = b"#ROSBAG V2.0"
 POSE_TOPICS = ("/loc/truth/pose", "/loc/pose", "/gnc/ekf")
@@ -76,7 +80,7 @@ bool estimating_bias
 
 
 @cache
-def typestore():
+def typestore() -> Typestore:
     """ROS1 Noetic types plus ff_msgs/EkfState."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -103,6 +107,7 @@ def _store_for(msgtype: str, msgdef: str):
 
 
 def is_bag(path: Path) -> bool:
+    """Whether the file starts as a ROS1 bag (`#ROSBAG V2.0`)."""
     with path.open("rb") as fh:
         return fh.read(len(MAGIC)) == MAGIC
 
@@ -135,9 +140,10 @@ class _Bag:
         self.start_ns = min((a for a, _ in self.spans.values()), default=0)
 
     def close(self) -> None:
+        """Close the bag's reader."""
         self.reader.close()
 
-    def messages(self, topic: str):
+    def messages(self, topic: str) -> Iterator[tuple[int, Any]]:
         """(stamp [ns], message) of every message on `topic`."""
         conns = [c for c in self.reader.connections if c.topic == topic]
         stores = {}
@@ -177,6 +183,7 @@ class _Robot:
 
     @property
     def label(self) -> str:
+        """The set's bag files, for messages."""
         return ", ".join(str(b.path) for b in self.bags)
 
     def find(self, name: str) -> str | None:
@@ -192,7 +199,7 @@ class _Robot:
                              "the robots with --ab1 NAMESPACE --ab2 NAMESPACE")
         return under[0] if under else None
 
-    def messages(self, topic: str, origin_ns: int):
+    def messages(self, topic: str, origin_ns: int) -> Iterator[tuple[float, Any]]:
         """(time [s] from origin_ns, message) on `topic` from every bag of the set; integer ns until the
         subtraction keeps the stamps' resolution (a float of Unix time in seconds has only 0.2 us)."""
         for bag in self.bags:
@@ -201,6 +208,7 @@ class _Robot:
                     yield (stamp - origin_ns) * 1e-9, msg
 
     def missing(self, what: str) -> InputError:
+        """The error for a topic the set lacks, listing the topics it has."""
         return InputError(f"{self.label}: no {what} topic; the bag has: {', '.join(self.topics) or 'no topics'}")
 
 

@@ -9,6 +9,7 @@ longer than GAP_FACTOR usual sample spacings stays a dropped (NaN) sample when r
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,10 +47,12 @@ class PoseTrack:
 
     @property
     def valid(self) -> np.ndarray:
+        """Per sample: tracked (finite position and a non-zero quaternion)."""
         return np.all(np.isfinite(self.position), axis=1) & np.all(np.isfinite(self.quat), axis=1) & (
             np.linalg.norm(np.nan_to_num(self.quat), axis=1) > 1e-9)
 
     def span(self) -> tuple[float, float]:
+        """First and last tracked time [s]; an InputError if fewer than two samples are tracked."""
         t = self.t[self.valid]
         if t.size < 2:
             raise InputError(f"{self.label}: fewer than two tracked samples")
@@ -167,7 +170,8 @@ def plane_basis(normal: np.ndarray) -> np.ndarray:
     raise AssertionError("unreachable: x and y cannot both be near a unit normal")
 
 
-def unit(v) -> np.ndarray:
+def unit(v: Sequence[float] | np.ndarray) -> np.ndarray:
+    """`v` scaled to length 1."""
     v = np.asarray(v, dtype=float)
     return v / np.linalg.norm(v)
 
