@@ -12,10 +12,11 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hopplan.errors import InputError
 from hopplan.io.output import check_input
+from hopplan.servo import SERVOS, servo_names
 
 # Physical ranges of the numbers in a problem file (docs/problem-file.md). Every number must also be finite.
 MAX_MASS_KG = 1000.0
@@ -45,8 +46,6 @@ Duration = Annotated[float, Field(gt=0, le=MAX_DURATION_S)]
 Vec2 = Annotated[tuple[Offset, Offset], Field(strict=False)]  # TOML gives lists
 Vec3 = Annotated[tuple[Offset, Offset, Offset], Field(strict=False)]
 Axis = Annotated[tuple[float, float, float], Field(strict=False)]  # a direction: only its sense counts
-
-SERVO_MODELS = ("ideal", "rate_loop", "position_loop")
 
 
 class _Spec(BaseModel):
@@ -149,7 +148,7 @@ class PositionLoop(_Spec):
 class Servo(_Spec):
     """The proximal-joint servo (Dynamixel MX-106) and the model that stands for it."""
 
-    model: Literal["ideal", "rate_loop", "position_loop"] = "position_loop"
+    model: str = "position_loop"  # a name in the servo registry (hopplan.servo.SERVOS)
     no_load_speed_rad_s: Speed
     stall_torque_n_m: Annotated[float, Field(gt=0, le=MAX_TORQUE_N_M)]
     gear_ratio: Annotated[float, Field(gt=0, le=10_000.0)] = 225.0
@@ -157,6 +156,13 @@ class Servo(_Spec):
     backlash_deg: Annotated[float, Field(ge=0, le=10.0)] = 0.33
     rate_loop: RateLoop
     position_loop: PositionLoop
+
+    @field_validator("model")
+    @classmethod
+    def _registered(cls, name: str) -> str:
+        if name not in SERVOS:
+            raise ValueError(f"unknown servo model {name!r}; choose one of {servo_names()}")
+        return name
 
     @model_validator(mode="after")
     def _gain(self) -> Servo:

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
+from hopplan.servo import servo_names
 
 
 @user_errors
@@ -20,7 +21,7 @@ def command(
         "--release-rate", help="Commanded q4 rate at release [deg/s].")] = None,
     servo: Annotated[str | None, typer.Option(
         "--servo", metavar="NAME",
-        help="Servo model by name (default: the problem file's; an unknown name lists the models).")] = None,
+        help=f"Servo model: {servo_names()} (default: the problem file's).")] = None,
     duration_s: Annotated[float | None, typer.Option("--duration", help="Length of the run [s].")] = None,
     release_time_s: Annotated[float | None, typer.Option(
         "--release-time", help="Release at this time [s] instead of at the release angle.")] = None,

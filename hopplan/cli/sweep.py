@@ -18,6 +18,7 @@ from hopplan.cli._sweeping import (
     report_failures,
 )
 from hopplan.cli.common import OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
+from hopplan.servo import servo_names
 
 SHOWN_ROWS = 20  # print the rows themselves up to this many
 SWEEP_FILES = ("sweep.csv", "sweep.md", "launch_speed.png", "launch_direction.png")
@@ -32,7 +33,7 @@ RangeOpt = Annotated[str | None, typer.Option(
     "--release-range", help="Release angles FROM:TO:STEP [deg], TO included, e.g. 60:30:-15.")]
 ServoOpt = Annotated[str | None, typer.Option(
     "--servo", metavar="NAME",
-    help="--mode servo: servo model by name (default: the problem's; an unknown name lists the models).")]
+    help=f"--mode servo: servo model, {servo_names()} (default: the problem's).")]
 RateOpt = Annotated[float | None, typer.Option(
     "--release-rate", help="--mode servo: commanded q4 rate at release [deg/s] (default: the problem's).")]
 
