@@ -40,10 +40,12 @@ class JointCommand:
 
     @property
     def end_time_s(self) -> float:
+        """When the brake has stopped the joint [s]."""
         return self.toss.duration + self.brake.duration
 
     @property
     def rest_rad(self) -> float:
+        """Where the brake stops q4 [rad]."""
         return self.brake.at_time(self.brake.duration)[0][0]
 
     @property

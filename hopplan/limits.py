@@ -43,6 +43,7 @@ class _Floats:
 
     @staticmethod
     def if_else(condition: bool, if_true: float, if_false: float) -> float:
+        """`if_true` where `condition` holds, else `if_false` (CasADi's `if_else` on floats)."""
         return if_true if condition else if_false
 
 

@@ -98,25 +98,31 @@ class Solution:
 
     @property
     def start_rad(self) -> float:
+        """q4 at rest before the toss [rad]."""
         return float(self.q4[0])
 
     @property
     def release_rad(self) -> float:
+        """q4 at release [rad]."""
         return float(self.q4[-1])
 
     @property
     def release_rate_rad_s(self) -> float:
+        """q4 rate at release [rad/s], signed."""
         return float(self.q4dot[-1])
 
     @property
     def toss_time_s(self) -> float:
+        """Duration of the toss, start to release [s]."""
         return float(self.t[-1])
 
     @property
     def sign(self) -> float:
+        """+1 where the toss raises q4, -1 where it lowers it."""
         return 1.0 if self.release_rad > self.start_rad else -1.0
 
     def guess(self) -> Guess:
+        """This solution as the initial guess of a neighbouring solve."""
         return Guess(self.q4, self.q4dot, self.tau, self.toss_time_s)
 
 

@@ -33,6 +33,7 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
     deg = math.degrees
 
     def peak(x: np.ndarray) -> float:
+        """Largest magnitude of a series."""
         return float(np.max(np.abs(x)))
 
     return {

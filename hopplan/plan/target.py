@@ -19,6 +19,7 @@ class Target:
 
     @classmethod
     def from_degrees(cls, direction_deg: float, speed_m_s: float) -> Target:
+        """The target from the CLI's units (degrees, m/s); bad values are an InputError."""
         if not math.isfinite(speed_m_s) or speed_m_s <= 0:
             raise InputError(f"--speed {speed_m_s:g} m/s: the launch speed must be above 0")
         if not math.isfinite(direction_deg):
@@ -27,9 +28,11 @@ class Target:
 
     @property
     def velocity(self) -> np.ndarray:
+        """AB1's launch velocity wanted (vx, vy) [m/s], table frame."""
         return self.speed_m_s * np.array([math.cos(self.direction_rad), math.sin(self.direction_rad)])
 
     def to_json(self) -> dict:
+        """plan.json's `target`: direction [deg] and speed [m/s]."""
         return {"direction_deg": math.degrees(self.direction_rad), "speed": self.speed_m_s}
 
 
