@@ -21,17 +21,20 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Plan a hop toward a launch velocity, verify it in the simulator, and write plan.json and commands.csv."""
-    from hopplan.io.hopfiles import HOP_ANIMATION
-    from hopplan.model import HopModel
-    from hopplan.plan import Target, plan
-    from hopplan.plan.files import PLAN_FILES, write_plan
-    from hopplan.problem import load_problem
+    from hopplan.figures import worker
 
-    folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)
-    prob = load_problem(problem)
-    result = plan(HopModel(prob), Target.from_degrees(direction_deg, speed_m_s), start_rad=deg_opt(start_angle_deg))
-    written = write_plan(result, out_dir(folder), animate=animate)
-    _print(result.to_json(), written)
+    with worker.started():  # matplotlib loads in the figure worker meanwhile
+        from hopplan.io.hopfiles import HOP_ANIMATION
+        from hopplan.model import HopModel
+        from hopplan.plan import Target, plan
+        from hopplan.plan.files import PLAN_FILES, write_plan
+        from hopplan.problem import load_problem
+
+        folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)
+        prob = load_problem(problem)
+        result = plan(HopModel(prob), Target.from_degrees(direction_deg, speed_m_s), start_rad=deg_opt(start_angle_deg))
+        written = write_plan(result, out_dir(folder), animate=animate)
+        _print(result.to_json(), written)
 
 
 def _print(j: dict, written: list[Path]) -> None:

@@ -29,20 +29,24 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
-    from hopplan.commands import default_command
-    from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
-    from hopplan.model import HopModel
-    from hopplan.problem import load_problem
-    from hopplan.servo import make_servo
-    from hopplan.simulate import simulate
+    from hopplan.figures import worker
 
-    folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
-    prob = load_problem(problem)
-    cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg), deg_opt(release_rate_deg_s))
-    hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration_s,
-                   release_time_s=release_time_s)
-    written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
-    _print(hop.summary(), written)
+    with worker.started():  # matplotlib loads in the figure worker meanwhile
+        from hopplan.commands import default_command
+        from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
+        from hopplan.model import HopModel
+        from hopplan.problem import load_problem
+        from hopplan.servo import make_servo
+        from hopplan.simulate import simulate
+
+        folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
+        prob = load_problem(problem)
+        cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg),
+                              deg_opt(release_rate_deg_s))
+        hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration_s,
+                       release_time_s=release_time_s)
+        written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
+        _print(hop.summary(), written)
 
 
 def _print(s: dict, written: list[Path]) -> None:

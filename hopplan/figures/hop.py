@@ -10,10 +10,12 @@ the link outlines of a figure, one for the bodies' mounting brackets.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import math
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -60,8 +62,27 @@ def new_figure(width_in: float, height_in: float, title: str, *, dpi: float = DP
     return fig
 
 
+_rendered: dict[Path, bytes] | None = None  # while `rendering`: save keeps the PNGs here
+
+
+@contextlib.contextmanager
+def rendering() -> Iterator[dict[Path, bytes]]:
+    """Within this block `save` writes no file: it keeps each figure's PNG bytes by path (figures.worker)."""
+    global _rendered
+    outer, _rendered = _rendered, {}
+    try:
+        yield _rendered
+    finally:
+        _rendered = outer
+
+
 def save(fig: Figure, path: Path) -> None:
-    """Write a figure as PNG, atomically (a reader never sees half a file)."""
+    """Write a figure as PNG, atomically (a reader never sees half a file); kept in memory while `rendering`."""
+    if _rendered is not None:
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=fig.dpi, format="png")
+        _rendered[Path(path)] = buf.getvalue()
+        return
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=fig.dpi, format="png")
 

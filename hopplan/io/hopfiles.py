@@ -7,6 +7,7 @@ from pathlib import Path
 
 from hopplan.commands import JointCommand
 from hopplan.figures.hop import ghost_plot, joint_plot, momentum_plot
+from hopplan.figures.worker import drawing
 from hopplan.io.output import write_json
 from hopplan.io.recording import write_recording
 from hopplan.model import HopModel
@@ -39,17 +40,20 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
                       f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
     paths = [out / name for name in HOP_FILES]
     model = HopModel(problem)
-    write_recording(paths[0], hop.columns, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
-    write_json(paths[1], {"problem": problem.name, **hop.summary()})
-    ghost_plot(model, hop.columns, paths[2], title=f"Hop: {title}", release_time_s=hop.release.time_s)
-    momentum_plot(model, hop.columns, paths[3], title=f"Momentum: {title}")
     c = hop.columns
-    joint_plot(
-        {**(joint_series or {}),
-         "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
-         "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
-        paths[4], title=f"Proximal joint q4: {title}", release_time_s=hop.release.time_s,
-        until_s=min(float(c["t"][-1]), 1.5 * command.end_time_s + 0.5))
+    calls = [
+        (ghost_plot, (model, c, paths[2]), {"title": f"Hop: {title}", "release_time_s": hop.release.time_s}),
+        (momentum_plot, (model, c, paths[3]), {"title": f"Momentum: {title}"}),
+        (joint_plot, ({**(joint_series or {}),
+                       "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
+                       "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
+                      paths[4]),
+         {"title": f"Proximal joint q4: {title}", "release_time_s": hop.release.time_s,
+          "until_s": min(float(c["t"][-1]), 1.5 * command.end_time_s + 0.5)}),
+    ]
+    with drawing(calls):  # in the figure worker, if the command started one, while the CSV is written
+        write_recording(paths[0], c, hop_meta(problem, hop, command, f"hopplan {name} ({hop.servo} servo)"))
+        write_json(paths[1], {"problem": problem.name, **hop.summary()})
     if animate:
         from hopplan.figures.animate import animate_hop
 
