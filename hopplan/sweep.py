@@ -198,6 +198,14 @@ def grid(start_rads: Sequence[float], release_rads: Sequence[float]) -> list[Swe
     return [SweepPoint(s, r) for s in start_rads for r in release_rads]
 
 
+def local_workers(workers: int | None) -> int:
+    """The local processes a sweep runs on: `workers`, or every core where it is None (at least 1)."""
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1 (got {workers})")
+    return workers
+
+
 def run_sweep(
     flyer: PairFlyer,
     points: Sequence[SweepPoint],
@@ -213,9 +221,7 @@ def run_sweep(
         if workers is not None:
             raise InputError("give --workers or --scheduler, not both (the cluster has its own workers)")
         return _on_dask(flyer, points, scheduler, on_row)
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
-        raise InputError(f"--workers must be at least 1 (got {workers})")
+    workers = local_workers(workers)
     if workers == 1 or len(points) <= 1:
         rows = []
         for point in points:

@@ -1,11 +1,14 @@
-"""What `hopplan sweep` and `hopplan reach` share: angle lists, run options, the progress bar.
+"""What `hopplan sweep` and `hopplan reach` share: angle lists, run options, the estimate, the progress bar.
 
-Not a subcommand itself (it defines no `command`).
+Not a subcommand itself (it defines no `command`). The estimate and the bar go to stderr, so that
+stdout keeps only the results.
 """
 
 from __future__ import annotations
 
 import math
+import sys
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING, Annotated
@@ -15,7 +18,10 @@ import typer
 from hopplan.errors import InputError, RunFailedError
 
 if TYPE_CHECKING:  # the sweep library is imported inside each command, not at --help
-    from hopplan.sweep import SweepRow
+    from hopplan.sweep import PairFlyer, SweepPoint, SweepRow
+
+ESTIMATE_ROWS = 500  # runs of this many rows or more are timed and estimated first (2 s of rows and up on 2 cores)
+TIMED_ROWS = 5  # rows flown to time one, spread over the grid, after one warm-up row
 
 ModeOpt = Annotated[str, typer.Option(
     "--mode", help="servo: fly the problem's servo on the nominal command; max: the fastest toss the "
@@ -77,9 +83,47 @@ def one_of(first: tuple[str, str | None], second: tuple[str, str | None],
     return [math.radians(default_deg)]
 
 
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def estimate(flyer: PairFlyer, points: Sequence[SweepPoint], what: str, workers: int | None,
+             scheduler: str | None) -> str | None:
+    """For a run of ESTIMATE_ROWS rows or more: one line with its rows and the expected wall time of
+    flying them (the rows alone: not the start of the processes nor the figures), from flying
+    TIMED_ROWS rows of it here first (a fraction of a second); None for a shorter run."""
+    n = len(points)
+    if n < ESTIMATE_ROWS:
+        return None
+    from hopplan.sweep import local_workers
+
+    procs = None if scheduler is not None else min(local_workers(workers), n)
+    flyer(points[0])  # the first row in a process builds its caches: not timed
+    sample = points[:: max(1, n // TIMED_ROWS)][:TIMED_ROWS]
+    start = time.perf_counter()
+    for point in sample:
+        flyer(point)
+    per_row = (time.perf_counter() - start) / len(sample)
+    timed = f"{per_row * 1e3:.0f} ms a row, timed on {len(sample)} rows here"
+    if procs is None:
+        return (f"{what}: {n} rows on the Dask cluster at {scheduler}: {_duration(n * per_row)} of work "
+                f"to share among its workers ({timed})")
+    on = "1 process" if procs == 1 else f"{procs} processes"
+    return f"{what}: {n} rows on {on}, about {_duration(n * per_row / procs)} of flying them ({timed})"
+
+
+def announce(line: str | None) -> None:
+    """Print an estimate line (if any) on stderr before the run starts."""
+    if line is not None:
+        print(line, file=sys.stderr, flush=True)
+
+
 @contextmanager
 def progress_bar(total: int, what: str) -> Iterator[Callable[[SweepRow], None]]:
-    """A rich progress bar on the terminal (stderr) while rows complete; yields the per-row callback."""
+    """A rich progress bar on the terminal (stderr) while rows complete, with the time left (ETA);
+    yields the per-row callback."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
 

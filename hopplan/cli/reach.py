@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from hopplan.cli._sweeping import ModeOpt, SchedulerOpt, WorkersOpt, progress_bar, report_failures
+from hopplan.cli._sweeping import (
+    ModeOpt,
+    SchedulerOpt,
+    WorkersOpt,
+    announce,
+    estimate,
+    progress_bar,
+    report_failures,
+)
 from hopplan.cli.common import OutOpt, ProblemArg, out_dir, out_folder, user_errors
 
 DEFAULT_STEP_DEG = 10.0  # 22 angles across a 210 deg joint range: 462 pairs
@@ -38,8 +46,10 @@ def command(
     folder = out_folder(out, "reach", REACH_FILES)
     prob = load_problem(problem)
     maker = PairFlyer(HopModel(prob), mode)  # type: ignore[arg-type]
-    total = len(reach_points(maker.model, math.radians(step_deg)))
-    with progress_bar(total, f"reach {prob.name} ({mode} mode)") as advance:
+    points = reach_points(maker.model, math.radians(step_deg))
+    what = f"reach {prob.name} ({mode} mode)"
+    announce(estimate(maker, points, what, workers, scheduler))
+    with progress_bar(len(points), what) as advance:
         reach = reachable_set(maker, math.radians(step_deg), math.radians(sector_deg), workers=workers,
                               scheduler=scheduler, on_row=advance)
     paths = write_reach(reach, maker, out_dir(folder), step_deg=step_deg, sector_deg=sector_deg)

@@ -11,8 +11,10 @@ from hopplan.cli._sweeping import (
     ModeOpt,
     SchedulerOpt,
     WorkersOpt,
+    announce,
     degrees_list,
     degrees_range,
+    estimate,
     one_of,
     progress_bar,
     report_failures,
@@ -67,7 +69,9 @@ def command(
                       (degrees_list, degrees_range), d.release_angle_deg)
     maker = PairFlyer(HopModel(prob), mode, servo, deg_opt(release_rate_deg_s))  # type: ignore[arg-type]
     points = grid(starts, releases)
-    with progress_bar(len(points), f"sweep {prob.name} ({mode} mode)") as advance:
+    run_name = f"sweep {prob.name} ({mode} mode)"
+    announce(estimate(maker, points, run_name, workers, scheduler))
+    with progress_bar(len(points), run_name) as advance:
         rows = run_sweep(maker, points, workers=workers, scheduler=scheduler, on_row=advance)
 
     out_dir(folder)
