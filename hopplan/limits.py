@@ -19,6 +19,7 @@ schema and the CLI's help texts import the registry.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -27,11 +28,13 @@ if TYPE_CHECKING:
 
 COMMAND_VELOCITY = "command max_velocity_rad_s"
 NO_LOAD_SPEED = "servo no_load_speed_rad_s"
-RUN_UP = "run-up distance |release - start| under command max_acceleration_rad_s2 / max_jerk_rad_s3"
+RUN_UP = ("run-up distance |release - start| under command max_acceleration_rad_s2 / max_jerk_rad_s3"
+          " and the servo's settle cruise")
 BRAKE = "braking distance from the release angle to the q4 joint limit"
 TORQUE_SPEED = "servo torque-speed curve (stall_torque_n_m, no_load_speed_rad_s)"
 DIRECTION = "q4 joint limits (the launch directions the release angles reach)"
 
+RATE_BISECTIONS = 40  # halvings of the rate interval when inverting the run-up with a cruise
 SQRT_FLOOR = 1e-12  # the run-up's sqrt is taken of at least this rate [rad/s]: finite derivatives at rest
 
 
@@ -103,9 +106,11 @@ def distance_to_reach(rate_rad_s: Any, accel_rad_s2: float, jerk_rad_s3: float, 
     return ops.if_else(rate_rad_s <= corner, jerk_only, saturated)
 
 
-def rate_within(distance_rad: Any, accel_rad_s2: float, jerk_rad_s3: float) -> Any:
+def rate_within(distance_rad: Any, accel_rad_s2: float, jerk_rad_s3: float, settle_s: float = 0.0) -> Any:
     """Highest rate [rad/s] reachable from rest (or brakeable to rest) within `distance` [rad],
-    the inverse of `distance_to_reach`. Takes a float (gives a float) or an array (gives an array)."""
+    the inverse of `distance_to_reach`; with `settle_s`, the distance must also hold a cruise at
+    that rate for `settle_s` seconds (the inverse of `run_up`). Takes a float (gives a float)
+    or an array (gives an array)."""
     import numpy as np
 
     d = np.maximum(np.asarray(distance_rad, dtype=float), 0.0)
@@ -113,7 +118,22 @@ def rate_within(distance_rad: Any, accel_rad_s2: float, jerk_rad_s3: float) -> A
     jerk_only = (d * math.sqrt(jerk_rad_s3)) ** (2.0 / 3.0)
     saturated = 0.5 * (-corner + np.sqrt(corner**2 + 8.0 * accel_rad_s2 * d))
     rate = np.where(d <= distance_to_reach(corner, accel_rad_s2, jerk_rad_s3), jerk_only, saturated)
+    if settle_s > 0:  # run_up rises with the rate: bisect between 0 and the rate without a cruise
+        ops = SimpleNamespace(sqrt=np.sqrt, fmax=np.fmax, if_else=np.where)
+        lo, hi = np.zeros_like(rate), rate
+        for _ in range(RATE_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            fits = run_up(mid, accel_rad_s2, jerk_rad_s3, settle_s, ops) <= d
+            lo, hi = np.where(fits, mid, lo), np.where(fits, hi, mid)
+        rate = lo
     return float(rate) if rate.ndim == 0 else rate
+
+
+def run_up(rate_rad_s: Any, accel_rad_s2: float, jerk_rad_s3: float, settle_s: float, ops: Any = FLOATS) -> Any:
+    """Distance [rad] a toss needs from rest to its release at `rate`: the jerk-limited ramp
+    (`distance_to_reach`) and then a cruise at that rate for `settle_s` seconds, long enough
+    for the servo to settle onto the command before the release (`plan.robust.settle_time_s`)."""
+    return distance_to_reach(rate_rad_s, accel_rad_s2, jerk_rad_s3, ops) + rate_rad_s * settle_s
 
 
 def braking_room(release_rad: Any, sign: Any, lower_rad: float, upper_rad: float) -> Any:
@@ -125,12 +145,13 @@ def braking_room(release_rad: Any, sign: Any, lower_rad: float, upper_rad: float
     return 0.5 * (1 + sign) * (upper_rad - release_rad) + 0.5 * (1 - sign) * (release_rad - lower_rad)
 
 
-def fastest_rate(problem: Problem, start_rad: Any, release_rad: Any) -> tuple[Any, Any]:
+def fastest_rate(problem: Problem, start_rad: Any, release_rad: Any, settle_s: float = 0.0) -> tuple[Any, Any]:
     """The fastest release rate [rad/s] (unsigned) of a toss from `start` at rest to `release`,
     before its torque is checked, and the name of the limit that sets it.
 
     The lowest of the rate cap, the rate the command's acceleration and jerk reach over the
-    run-up |release - start|, and the rate that still brakes to rest inside the q4 joint limits
+    run-up |release - start| (leaving a cruise of `settle_s` seconds at that rate), and the rate
+    that still brakes to rest inside the q4 joint limits
     (on a tie the first of these). Floats give (float, str); arrays give arrays.
     """
     import numpy as np
@@ -141,7 +162,7 @@ def fastest_rate(problem: Problem, start_rad: Any, release_rad: Any) -> tuple[An
     room = braking_room(release, np.sign(release - start), q4.lower, q4.upper)
     caps = np.stack(np.broadcast_arrays(
         cap,
-        rate_within(np.abs(release - start), c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
+        rate_within(np.abs(release - start), c.max_acceleration_rad_s2, c.max_jerk_rad_s3, settle_s),
         rate_within(room, c.max_acceleration_rad_s2, c.max_jerk_rad_s3),
     ), axis=-1)
     which = np.argmin(caps, axis=-1)

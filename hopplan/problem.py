@@ -203,8 +203,11 @@ class SimulateDefaults(_Spec):
 class PlanDefaults(_Spec):
     """The planner's acceptance tolerances, its mesh, and how long the verified hop is written."""
 
-    speed_tolerance_frac: Annotated[float, Field(gt=0, le=1)] = 0.03  # |simulated - target| / target speed
-    direction_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 1.5  # launch direction from the target's
+    speed_tolerance_frac: Annotated[float, Field(gt=0, le=1)] = 0.005  # |simulated - target| / target speed
+    direction_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 0.3  # launch direction from the target's
+    # the same, for the worst member of the servo family (hopplan.plan.robust)
+    family_speed_tolerance_frac: Annotated[float, Field(gt=0, le=1)] = 0.015
+    family_direction_tolerance_deg: Annotated[float, Field(gt=0, le=180)] = 1.0
     nodes: Annotated[int, Field(ge=4, le=1000)] = 30  # collocation intervals over the toss
     duration_s: Duration = 20.0  # the verified hop is flown and written this long after release
 

@@ -148,10 +148,10 @@ def test_ctrl_c_while_writing_a_new_folder_leaves_nothing(tmp_path, monkeypatch)
 
 def test_a_plan_interrupted_after_commands_csv_keeps_the_older_plan(tmp_path, monkeypatch):
     out = tmp_path / "plan"
-    assert run("plan", NPS, "--direction", 120, "--speed", 0.1, "--out", out).exit_code == 0
+    assert run("plan", NPS, "--direction", 120, "--speed", 0.04, "--out", out).exit_code == 0
     before = tree(tmp_path)
     _interrupt_in(monkeypatch, "hopplan.plan.files.write_hop")
-    one_line(run("plan", NPS, "--direction", 110, "--speed", 0.1, "--out", out), 130, "interrupted")
+    one_line(run("plan", NPS, "--direction", 125, "--speed", 0.04, "--out", out), 130, "interrupted")
     assert tree(tmp_path) == before
 
 

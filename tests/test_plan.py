@@ -36,7 +36,7 @@ FIXED_KEYS = {"target", "start_angle_deg", "release_angle_deg", "release_rate_de
 # (problem, direction [deg], speed [m/s], start angle [deg] or None: the planner picks it)
 FEASIBLE = [
     (NPS, -143, 0.015, 90), (NPS, 67, 0.02, 90), (NPS, 67, 0.05, 90),
-    (NPS, -143, 0.05, None), (NPS, -23, 0.05, None), (NPS, 127, 0.02, None), (NPS, 37, 0.02, None),
+    (NPS, -143, 0.03, None), (NPS, -23, 0.05, None), (NPS, 127, 0.02, None), (NPS, 37, 0.02, None),
     (AMES, -23, 0.02, -20), (AMES, -23, 0.05, -20),
     (AMES, -53, 0.05, None), (AMES, 127, 0.02, None), (AMES, 157, 0.02, None), (AMES, 7, 0.05, None),
 ]
@@ -178,8 +178,9 @@ def test_cli_writes_the_plan_files(tmp_path):
 
 @pytest.mark.parametrize(("path", "args", "binding"), [
     (NPS, ("--direction", -100, "--speed", 0.04, "--start-angle", 90), DIRECTION),  # direction out of reach
-    (NPS, ("--direction", 157, "--speed", 0.05, "--start-angle", 90), COMMAND_VELOCITY),  # too fast
-    (AMES, ("--direction", 157, "--speed", 0.5), COMMAND_VELOCITY),  # far too fast, start free
+    (NPS, ("--direction", 157, "--speed", 0.05, "--start-angle", 90), RUN_UP),  # too fast: ramp and cruise
+    (AMES, ("--direction", 157, "--speed", 0.5), RUN_UP),  # far too fast, start free
+    (NPS, ("--direction", -110, "--speed", 0.04), COMMAND_VELOCITY),  # too fast, start free
 ])
 def test_unreachable_target_is_exit_3_with_the_closest_launch(tmp_path, path, args, binding):
     result = run("plan", path, *args, "--out", tmp_path / "plan")
@@ -188,6 +189,18 @@ def test_unreachable_target_is_exit_3_with_the_closest_launch(tmp_path, path, ar
     assert err.count("\n") == 1 and "is not reachable" in err
     assert "the closest reachable launch is" in err and f"binding limit: {binding}" in err
     assert not (tmp_path / "plan").exists()
+
+
+def test_closest_launch_is_the_fastest_in_the_asked_direction(nps):
+    """-110 deg is reachable on NPS, but only up to ~0.025 m/s (start -120, release 5 deg): the
+    closest launch named is that one, in the asked direction, not a faster one elsewhere."""
+    with pytest.raises(UnreachableError) as exc:
+        P.plan(model_of(nps), P.Target.from_degrees(-110, 0.04))
+    words = str(exc.value).split("the closest reachable launch is ")[1].split()
+    speed, direction = float(words[0]), float(words[3])
+    assert abs(direction - -110) < 0.3 and 0.02 < speed < 0.03
+    near = P.plan(model_of(nps), P.Target.from_degrees(-110, 0.97 * speed))
+    assert abs(near.errors[1]) <= nps.defaults.plan.direction_tolerance_deg
 
 
 def test_unreachable_closest_launch_is_reachable(nps):

@@ -25,9 +25,10 @@ import casadi as ca
 import numpy as np
 
 from hopplan.errors import HopplanError
-from hopplan.limits import braking_room, distance_to_reach, rate_cap, torque_line
+from hopplan.limits import braking_room, distance_to_reach, rate_cap, run_up, torque_line
 from hopplan.model import HopModel
 from hopplan.plan.release_map import turn_table
+from hopplan.plan.robust import settle_time_s
 from hopplan.problem import Problem
 from hopplan.symbolic import TossMaps
 
@@ -94,7 +95,6 @@ class Solution:
     iterations: int
     return_status: str
     solve_time_s: float
-    toss_time_fixed: bool  # solved at a given toss time (the command's), not a free one
 
     @property
     def start_rad(self) -> float:
@@ -148,7 +148,7 @@ class TossProblem:
         self._dynamics(model.toss_maps)
         self._objective(model)
         self._boundary()
-        self._limits(problem)
+        self._limits(problem, settle_time_s(model))
         opti.solver("ipopt", IPOPT_OPTIONS)
 
     def _dynamics(self, maps: TossMaps) -> None:
@@ -185,10 +185,11 @@ class TossProblem:
         opti.subject_to(accel[N] == 0)
         opti.subject_to((self.launch[0] - self.aim) / self.aim_scale == 0)
 
-    def _limits(self, problem: Problem) -> None:
+    def _limits(self, problem: Problem, settle_s: float) -> None:
         """At every node: the joint limits, the rate cap toward the release, the command's
-        acceleration and jerk, the torque-speed curve; after release, room to brake; the toss
-        time inside [T_lo, T_hi] (parameters: a free or a fixed toss time)."""
+        acceleration and jerk, the torque-speed curve; before release, room for the command's
+        ramp and its settle cruise of `settle_s`; after release, room to brake; the toss time
+        inside [T_lo, T_hi] (parameters: a free or a fixed toss time)."""
         opti, q, qd, U, accel, N = self.opti, self.X[0, :], self.X[1, :], self.U, self.accel, self.nodes
         q4j, c, s, sign = problem.joints.q4, problem.command, problem.servo, self.sign
         margin = LIMIT_MARGIN_RAD  # joint limits; the start itself may sit on one
@@ -207,6 +208,8 @@ class TossProblem:
         opti.subject_to(lowest <= U)
         brake = distance_to_reach(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, ca)
         opti.subject_to(brake <= braking_room(q[N], sign, q4j.lower, q4j.upper) - LIMIT_MARGIN_RAD)
+        ramp = run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, settle_s, ca)
+        opti.subject_to(ramp <= sign * (q[N] - q[0]))
         self.T_lo, self.T_hi = opti.parameter(), opti.parameter()
         opti.subject_to(opti.bounded(self.T_lo, self.T, self.T_hi))
 
@@ -254,7 +257,6 @@ class TossProblem:
             time_cost=float(sol.value(self.time_cost)),
             iterations=int(stats["iter_count"]), return_status=str(stats["return_status"]),
             solve_time_s=elapsed,
-            toss_time_fixed=fixed,
         )
 
 

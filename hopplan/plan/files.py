@@ -25,7 +25,7 @@ PLAN_FILES = ("commands.csv", *HOP_FILES, "plan.json")  # and HOP_ANIMATION with
 
 def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
     """Every limit the plan is held to, its value and how close planned, commanded and flown came."""
-    prob, sol = p.problem, p.solution
+    prob, planned = p.problem, p.planned()
     c, s, q4 = prob.command, prob.servo, prob.joints.q4
     dt = 1.0 / c.rate_hz
     jerk = np.diff(commands["q4ddot_cmd"]) / dt
@@ -43,12 +43,12 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
             "simulated_min": deg(np.nanmin(cols["q4"])), "simulated_max": deg(np.nanmax(cols["q4"])),
         },
         "command_velocity_deg_s": {
-            "limit": deg(c.max_velocity_rad_s), "planned_peak": deg(peak(sol.q4dot)),
+            "limit": deg(c.max_velocity_rad_s), "planned_peak": deg(peak(planned["q4dot"])),
             "commanded_peak": deg(peak(commands["q4dot_cmd"])),
             "used_frac": peak(commands["q4dot_cmd"]) / c.max_velocity_rad_s,
         },
         "command_acceleration_deg_s2": {
-            "limit": deg(c.max_acceleration_rad_s2), "planned_peak": deg(peak(sol.q4ddot)),
+            "limit": deg(c.max_acceleration_rad_s2), "planned_peak": deg(peak(planned["q4ddot"])),
             "commanded_peak": deg(peak(commands["q4ddot_cmd"])),
             "used_frac": peak(commands["q4ddot_cmd"]) / c.max_acceleration_rad_s2,
         },
@@ -57,13 +57,13 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
             "used_frac": peak(jerk) / c.max_jerk_rad_s3,
         },
         "servo_speed_deg_s": {
-            "no_load": deg(s.no_load_speed_rad_s), "planned_peak": deg(peak(sol.q4dot)),
+            "no_load": deg(s.no_load_speed_rad_s), "planned_peak": deg(peak(planned["q4dot"])),
             "simulated_peak": deg(peak(cols["q4dot"])), "used_frac": peak(cols["q4dot"]) / s.no_load_speed_rad_s,
         },
         "servo_torque_speed": {
             "stall_torque_n_m": s.stall_torque_n_m,
-            "planned_peak_n_m": peak(sol.tau), "simulated_peak_n_m": peak(cols["tau4"]),
-            "planned_used_frac": torque_use(s, sol.q4dot, sol.tau),
+            "planned_peak_n_m": peak(planned["tau4"]), "simulated_peak_n_m": peak(cols["tau4"]),
+            "planned_used_frac": torque_use(s, planned["q4dot"], planned["tau4"]),
             "simulated_used_frac": torque_use(s, cols["q4dot"], cols["tau4"]),
         },
     }
@@ -78,7 +78,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     `animate`); joint.png redrawn with the planned, commanded and simulated q4; and
     plan.json, last.
     """
-    prob, cmd, sol = p.problem, p.command, p.solution
+    prob, cmd = p.problem, p.command
     hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / PLAN_FILES[0]]
@@ -86,7 +86,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     target = p.target
     title = (f"{prob.name}: plan for {target.speed_m_s:.3g} m/s toward "
              f"{math.degrees(target.direction_rad):.1f} deg, {p.servo.name} servo")
-    planned = {"planned (collocation)": {"t": sol.t, "q4": sol.q4, "q4dot": sol.q4dot, "tau4": sol.tau}}
+    planned = {"planned (the command, to release)": p.planned()}
     paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan", title=title, joint_series=planned)
     commands = cmd.sample(prob.command.rate_hz)
 

@@ -29,12 +29,11 @@ from hopplan.servo import ServoModel, make_servo
 
 @dataclass(frozen=True, eq=False)
 class _Start:
-    """Where the solves begin: the first aim [m/s], the seeds to try in turn, the toss time to
-    hold (None: free), and the error to raise if no seed solves (None: find the edge)."""
+    """Where the solves begin: the first aim [m/s], the seeds to try in turn, and the error to
+    raise if no seed solves (None: find the edge)."""
 
     aim: np.ndarray
     seeds: list[tuple[float, Guess]]
-    toss_time_s: float | None
     beyond: UnreachableError | None
 
 
@@ -70,23 +69,21 @@ def plan(
 
 
 def _from_neighbour(target: Target, warm: Plan) -> _Start:
-    """Start from a neighbour's toss, with its correction of the aim; a neighbour that had to
-    take Ruckig's duration starts from that duration."""
-    toss_time = warm.command.release_time_s if warm.solution.toss_time_fixed else None
-    return _Start(target.velocity + warm.correction, [(warm.solution.sign, warm.solution.guess())], toss_time, None)
+    """Start from a neighbour's toss, with its correction of the aim."""
+    return _Start(target.velocity + warm.correction, [(warm.solution.sign, warm.solution.guess())], None)
 
 
 def _from_map(model: HopModel, target: Target, start_rad: float | None) -> _Start:
     """Start from the release map's seeds, aiming at the target itself."""
     found, beyond = seeds(model, target, start_rad)
-    return _Start(target.velocity.copy(), found, None, beyond)
+    return _Start(target.velocity.copy(), found, beyond)
 
 
 def _first_solution(solver: TossSolver, start: _Start) -> tuple[Solution, JointCommand] | None:
     """The first seed's toss and command that IPOPT solves for the start's aim; None if none does."""
     for sign, guess in start.seeds:
         try:
-            return solver.solve(start.aim, sign, guess, start.toss_time_s)
+            return solver.solve(start.aim, sign, guess)
         except CollocationError:
             continue
     return None

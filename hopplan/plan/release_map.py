@@ -22,6 +22,7 @@ from scipy.integrate import cumulative_simpson
 
 from hopplan.limits import fastest_rate
 from hopplan.model import HopModel
+from hopplan.plan.robust import settle_time_s
 
 GRID_STEP_RAD = math.radians(0.25)  # of the q4 grid the map is tabulated on
 SEARCH_STEP = 4  # the free-start search uses every 4th grid angle (1 deg) for the start
@@ -77,7 +78,8 @@ class Pairs:
 
 def pairs(model: HopModel, start_rad: float | None) -> Pairs:
     """All (start, release) pairs on the release map's grid (the start fixed where given), with
-    the fastest toss of each; built once per start and kept on the model (the last PAIRS_KEPT)."""
+    the fastest toss of each (its run-up holding the settle cruise, `robust.settle_time_s`); built
+    once per start and kept on the model (the last PAIRS_KEPT)."""
     return model.cached(("plan.pairs", start_rad), lambda: _pairs(model, start_rad), size=PAIRS_KEPT)
 
 
@@ -103,7 +105,7 @@ def _pairs(model: HopModel, start_rad: float | None) -> Pairs:
     u = rm.u[r_idx]
     v = sign[:, None] * np.column_stack([c * u[:, 0] - s * u[:, 1], s * u[:, 0] + c * u[:, 1]])
     gain = np.hypot(v[:, 0], v[:, 1])
-    rate, binding = fastest_rate(model.problem, q_s, q_r)
+    rate, binding = fastest_rate(model.problem, q_s, q_r, settle_time_s(model))
     return Pairs(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
 
 

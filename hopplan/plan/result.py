@@ -10,6 +10,7 @@ import numpy as np
 from hopplan.commands import JointCommand
 from hopplan.model import HopModel
 from hopplan.plan.collocation import Solution
+from hopplan.plan.robust import Robustness, settle_time_s
 from hopplan.plan.target import Target, direction_deg, misses
 from hopplan.problem import Problem
 from hopplan.results import Launch, Release
@@ -30,7 +31,8 @@ class Plan:
     servo: ServoModel
     verifications: int
     iterations: int  # IPOPT iterations over all solves of this plan
-    timings_s: dict = field(default_factory=dict)  # solve, command, verify, total
+    timings_s: dict = field(default_factory=dict)  # solve, command, verify, family, total
+    robustness: Robustness | None = None  # the command flown by the servo family
 
     @property
     def problem(self) -> Problem:
@@ -46,6 +48,15 @@ class Plan:
     def correction(self) -> np.ndarray:
         """How far the aim had to move from the target for the servo to hit it [m/s]."""
         return self.aim - self.target.velocity
+
+    def planned(self) -> dict[str, np.ndarray]:
+        """The planned toss, which is the command: (t, q4, q4dot, q4ddot) at the [command] rate from
+        rest to the release, and the torque tau4 the zero-momentum stack needs to follow it [N m]."""
+        rate = self.problem.command.rate_hz
+        t = np.append(np.arange(int(self.command.release_time_s * rate) + 1) / rate, self.command.release_time_s)
+        q, qd, qdd = np.array([self.command.at(ti) for ti in t]).T
+        tau = np.asarray(self.model.toss_maps.inverse.map(len(t))(q, qd, qdd)).ravel()
+        return {"t": t, "q4": q, "q4dot": qd, "q4ddot": qdd, "tau4": tau}
 
     def to_json(self) -> dict:
         """plan.json: the fixed keys other tools read, then the details."""
@@ -74,6 +85,8 @@ class Plan:
             },
             "aim": {"direction_deg": direction_deg(self.aim), "speed": float(np.hypot(*self.aim))},
             "servo": self.servo.name,
+            "robustness": None if self.robustness is None else self.robustness.to_json(
+                d.family_speed_tolerance_frac, d.family_direction_tolerance_deg, settle_time_s(self.model)),
             "simulated_release": {"time_s": rel.time_s, "angle_deg": math.degrees(rel.angle_rad),
                                   "rate_deg_s": math.degrees(rel.rate_rad_s)},
             "planned_toss": {

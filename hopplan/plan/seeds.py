@@ -66,8 +66,8 @@ def seeds(model: HopModel, target: Target,
     ok, rate, miss = _meeting(pairs, target)
     beyond = None
     if not ok.any():
-        k, point = rmap.closest(pairs, target.velocity)
-        beyond = _unreachable(model, target, start_rad, rm, pairs, k, point)
+        k, point, in_direction = _closest(pairs, target, miss)
+        beyond = _unreachable(model, target, start_rad, rm, pairs, k, point, in_direction)
         if np.hypot(*(point - target.velocity)) > SCREEN_MARGIN * target.speed_m_s:
             raise beyond
         ok[k] = True  # at the edge of the map's reach: let the exact problem decide
@@ -87,14 +87,31 @@ def _meeting(pairs: rmap.Pairs, target: Target) -> tuple[np.ndarray, np.ndarray,
     miss = np.remainder(turn + math.pi, math.tau) - math.pi
     gain = pairs.max_speed / np.maximum(pairs.max_rate, 1e-300)  # launch speed per q4 rate
     rate = target.speed_m_s / np.maximum(gain, 1e-300)
+    j = _crossings(pairs, miss)
+    ok = np.zeros(len(miss), bool)
+    ok[j] = rate[j] <= pairs.max_rate[j]
+    return ok, rate, miss
+
+
+def _crossings(pairs: rmap.Pairs, miss: np.ndarray) -> np.ndarray:
+    """The pairs that meet the target direction: of two neighbouring release angles between which
+    the signed direction miss [rad] changes sign, the one with the smaller miss."""
     neighbours = ((pairs.start[1:] == pairs.start[:-1]) & (pairs.release[1:] == pairs.release[:-1] + 1)
                   & (np.sign(miss[1:]) != np.sign(miss[:-1]))
                   & (np.abs(miss[1:]) + np.abs(miss[:-1]) < SCREEN_DIRECTION_RAD))
     j = np.flatnonzero(neighbours)
-    j = np.where(np.abs(miss[j]) <= np.abs(miss[j + 1]), j, j + 1)
-    ok = np.zeros(len(miss), bool)
-    ok[j] = rate[j] <= pairs.max_rate[j]
-    return ok, rate, miss
+    return np.where(np.abs(miss[j]) <= np.abs(miss[j + 1]), j, j + 1)
+
+
+def _closest(pairs: rmap.Pairs, target: Target, miss: np.ndarray) -> tuple[int, np.ndarray, bool]:
+    """The closest reachable launch to a target out of reach, its pair, and whether it is in the
+    target's direction: the fastest launch in that direction where some pair meets it, else the
+    reachable launch closest to the target (`release_map.closest`)."""
+    meets = _crossings(pairs, miss)
+    if meets.size == 0:
+        return (*rmap.closest(pairs, target.velocity), False)
+    k = int(meets[np.argmax(pairs.max_speed[meets])])
+    return k, pairs.max_speed[k] * pairs.unit[k], True
 
 
 def _ranked(model: HopModel, rm: rmap.ReleaseMap, pairs: rmap.Pairs, start_rad: float | None,
@@ -123,13 +140,13 @@ def _ranked(model: HopModel, rm: rmap.ReleaseMap, pairs: rmap.Pairs, start_rad: 
 
 
 def _unreachable(model: HopModel, target: Target, start_rad: float | None, rm: rmap.ReleaseMap,
-                 pairs: rmap.Pairs, k: int, point: np.ndarray) -> UnreachableError:
-    """The map's verdict: the closest reachable launch (pair k, `point`) and what binds there."""
+                 pairs: rmap.Pairs, k: int, point: np.ndarray, in_direction: bool) -> UnreachableError:
+    """The map's verdict: the closest reachable launch (pair k, `point`) and what binds there (the
+    pair's speed limit where it is in the target's direction, else the joint limits)."""
     q_s = rm.q[pairs.start[k]] if start_rad is None else start_rad
     q_r = rm.q[pairs.release[k]]
     speed = float(np.hypot(*point))
-    speed_limited = float(pairs.unit[k] @ target.velocity) > pairs.max_speed[k]
-    binding = str(pairs.binding[k]) if speed_limited else DIRECTION
+    binding = str(pairs.binding[k]) if in_direction else DIRECTION
     rate = math.copysign(speed / max(pairs.max_speed[k] / pairs.max_rate[k], 1e-300), q_r - q_s)
     start = "with the start angle free"
     if start_rad is not None:

@@ -1,4 +1,13 @@
-"""One solve of the toss and the Ruckig command made from it, timed for the plan's report."""
+"""One solve of the toss and the Ruckig command made from it, timed for the plan's report.
+
+The collocation decides the command's parameters: the start angle, the release angle and the
+release rate. The command flown is Ruckig's time-optimal toss between them with the release
+rate as its velocity limit: a jerk-limited ramp to the rate, then a cruise at the rate until
+the release (the collocation keeps room for the ramp and the settle cruise,
+`limits.run_up`), then the brake. At zero momentum with only q4 moving, the launch depends
+on those three values only, not on the path between them (docs/physics.md), so the
+command launches at the collocation's launch.
+"""
 
 from __future__ import annotations
 
@@ -12,19 +21,17 @@ from hopplan.model import HopModel
 from hopplan.plan.collocation import Guess, Solution, toss_problem
 from hopplan.problem import Problem
 
-TOSS_TIME_MATCH_S = 1e-3  # a command this much longer than the plan gets the plan re-solved
-
 
 def command_for(problem: Problem, sol: Solution, start_rad: float | None) -> JointCommand:
     """The Ruckig command for a solved toss (a fixed start exactly; the rest clipped onto the
-    limits, which IPOPT meets to its tolerance)."""
+    limits, which IPOPT meets to its tolerance): ramp to the release rate, cruise, release, brake."""
     q4 = problem.joints.q4
     cap, _ = rate_cap(problem)
     start, release = (float(np.clip(a, q4.lower, q4.upper)) for a in (sol.start_rad, sol.release_rad))
     if start_rad is not None:
         start = start_rad
     rate = float(np.clip(sol.release_rate_rad_s, -cap, cap))
-    return make_command(problem, start, release, rate, toss_time_s=sol.toss_time_s)
+    return make_command(problem, start, release, rate)
 
 
 class TossSolver:
@@ -37,25 +44,14 @@ class TossSolver:
         self.timings_s = {"solve": 0.0, "command": 0.0, "verify": 0.0}
         self.iterations = 0
 
-    def solve(self, aim: np.ndarray, sign: float, guess: Guess,
-              toss_time_s: float | None) -> tuple[Solution, JointCommand]:
-        """Solve for AB1 launch velocity `aim` [m/s] (at `toss_time_s` where given) and make the
-        command. Ruckig may only find a toss longer than planned (its profiles cannot take every
-        duration); then the toss is planned again at the command's duration, so that plan and
-        command are one motion. Raises CollocationError where IPOPT finds no toss."""
-        start_rad, tp = self.start_rad, self.toss
+    def solve(self, aim: np.ndarray, sign: float, guess: Guess) -> tuple[Solution, JointCommand]:
+        """Solve for AB1 launch velocity `aim` [m/s] and make the command. Raises
+        CollocationError where IPOPT finds no toss."""
         t0 = time.perf_counter()
-        sol = tp.solve(aim, sign, guess, start_rad, toss_time_s=toss_time_s)
+        sol = self.toss.solve(aim, sign, guess, self.start_rad)
         self.iterations += sol.iterations
         t1 = time.perf_counter()
-        cmd = command_for(self.model.problem, sol, start_rad)
-        t2 = time.perf_counter()
-        if cmd.release_time_s > sol.toss_time_s + TOSS_TIME_MATCH_S:
-            sol = tp.solve(aim, sign, sol.guess(), start_rad, toss_time_s=cmd.release_time_s)
-            self.iterations += sol.iterations
-            t3 = time.perf_counter()
-            cmd = command_for(self.model.problem, sol, start_rad)
-            t1, t2 = t1 + (t3 - t2), time.perf_counter()
+        cmd = command_for(self.model.problem, sol, self.start_rad)
         self.timings_s["solve"] += t1 - t0
-        self.timings_s["command"] += t2 - t1
+        self.timings_s["command"] += time.perf_counter() - t1
         return sol, cmd

@@ -1,9 +1,14 @@
-"""The verification loop: fly the command through the servo model, correct the aim by the miss.
+"""The verification loop: fly the command through the servo model, correct the aim by the miss,
+then fly the accepted command through the whole servo family.
 
 A plan is accepted once the simulated launch is within the problem's tolerances
-([defaults.plan] speed_tolerance_frac, direction_tolerance_deg). Otherwise the aim moves by
-the miss and the toss is solved again from the last one, up to MAX_VERIFICATIONS simulator
-runs; then VerificationError (exit 4) with the best miss.
+([defaults.plan] speed_tolerance_frac, direction_tolerance_deg) on the problem's own servo.
+Otherwise the aim moves by the miss and the toss is solved again from the last one, up to
+MAX_VERIFICATIONS simulator runs; then VerificationError (exit 4) with the best miss. The
+accepted command is then flown by every member of the servo family (`robust.family`); if
+the worst member misses by more than family_speed_tolerance_frac or
+family_direction_tolerance_deg, the plan is fragile: VerificationError (exit 4) with the
+spread, never a plan kept silently.
 """
 
 from __future__ import annotations
@@ -17,13 +22,14 @@ from hopplan.commands import JointCommand
 from hopplan.errors import VerificationError
 from hopplan.plan.collocation import CollocationError, Solution
 from hopplan.plan.result import Plan
+from hopplan.plan.robust import fly_family
 from hopplan.plan.solve import TossSolver
 from hopplan.plan.target import Target, misses
 from hopplan.problem import Problem
 from hopplan.servo import ServoModel
 from hopplan.simulate import launch
 
-MAX_VERIFICATIONS = 5  # simulator runs per plan: the first aim and up to 4 corrections
+MAX_VERIFICATIONS = 6  # simulator runs per plan: the first aim and up to 5 corrections
 
 
 def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarray,
@@ -46,14 +52,25 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
         if best is None or score < best[2]:
             best = (speed_err, dir_err, score)
         if score <= 1.0:
+            t0 = time.perf_counter()
+            robustness = fly_family(model, cmd, target, cmd.release_time_s)
+            solver.timings_s["family"] = time.perf_counter() - t0
+            if (robustness.worst_speed_frac > d.family_speed_tolerance_frac
+                    or robustness.worst_direction_deg > d.family_direction_tolerance_deg):
+                raise VerificationError(
+                    f"no robust plan for {target.speed_m_s:.4g} m/s toward "
+                    f"{math.degrees(target.direction_rad):.2f} deg: on its own {servo.name} servo it "
+                    f"hits ({100 * speed_err:+.2f} %, {dir_err:+.2f} deg), but the servo family spreads "
+                    f"({robustness.spread()}; tolerance {100 * d.family_speed_tolerance_frac:g} % and "
+                    f"{d.family_direction_tolerance_deg:g} deg)")
             solver.timings_s["total"] = time.perf_counter() - started_s
             return Plan(model, target, solver.start_rad is None, sol, cmd, rel, aim.copy(), servo, k,
-                        solver.iterations, solver.timings_s)
+                        solver.iterations, solver.timings_s, robustness)
         if k == MAX_VERIFICATIONS:
             break
         aim = aim + (tv - v_sim)  # move the aim by the miss and plan again from this toss
         try:
-            sol, cmd = solver.solve(aim, sol.sign, sol.guess(), cmd.release_time_s if sol.toss_time_fixed else None)
+            sol, cmd = solver.solve(aim, sol.sign, sol.guess())
         except CollocationError as exc:
             why = f"; the corrected aim cannot be planned ({exc})"
             raise _missed(target, best, k, problem, servo.name, why) from None
