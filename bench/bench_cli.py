@@ -126,6 +126,8 @@ def main() -> None:
                 verdict = (f"{ratio:.2f}x the peer's wall ({cpu / peer_cpu:.2f}x its cpu); target <= "
                            f"{SIMULATE_RATIO_TARGET:g}x: {'met' if ratio <= SIMULATE_RATIO_TARGET else 'NOT MET'}")
             print(line(label, wall, cpu, verdict))
+        print(f"load at the end {os.getloadavg()[0]:.1f} (on {os.cpu_count()} cores: a load above it slows the walls, "
+              f"and the figure worker's overlap needs a free core; cpu counts the command's worker processes too)")
         if args.imports:
             for label, argv in (*cases.items(), *((("peer", peer),) if peer else ())):
                 print(f"  imports of {label}:\n{imports(argv)}")
