@@ -22,20 +22,21 @@ def command(
 ) -> None:
     """Plan a hop toward a launch velocity, verify it in the simulator, and write plan.json and commands.csv."""
     from hopplan.figures import worker
+    from hopplan.io.hopfiles import HOP_ANIMATION
+    from hopplan.model import HopModel
+    from hopplan.problem import load_problem
 
-    with worker.started():  # matplotlib loads in the figure worker meanwhile
-        from hopplan.io.hopfiles import HOP_ANIMATION
-        from hopplan.model import HopModel
+    # Forked once numpy, pydantic and Pinocchio are loaded (shared, not loaded twice): matplotlib loads
+    # in the figure worker while CasADi and scipy load here and the plan is made.
+    with worker.started():
         from hopplan.plan import Target, plan
         from hopplan.plan.files import PLAN_FILES, write_plan
-        from hopplan.problem import load_problem
 
         folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)
         prob = load_problem(problem)
         result = plan(HopModel(prob), Target.from_degrees(direction_deg, speed_m_s), start_rad=deg_opt(start_angle_deg))
         written = write_plan(result, out_dir(folder), animate=animate)
         _print(result.to_json(), written)
-
 
 def _print(j: dict, written: list[Path]) -> None:
     v, e = j["verified"], j["errors"]

@@ -29,17 +29,19 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
+    from hopplan.commands import default_command
     from hopplan.figures import worker
+    from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
+    from hopplan.model import HopModel
+    from hopplan.problem import load_problem
+    from hopplan.servo import make_servo
 
-    with worker.started():  # matplotlib loads in the figure worker meanwhile
-        from hopplan.commands import default_command
-        from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
-        from hopplan.model import HopModel
-        from hopplan.problem import load_problem
-        from hopplan.servo import make_servo
+    folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
+    # Forked once numpy, pydantic and Pinocchio are loaded (shared, not loaded twice): matplotlib loads
+    # in the figure worker while scipy loads here and the hop flies.
+    with worker.started():
         from hopplan.simulate import simulate
 
-        folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
         prob = load_problem(problem)
         cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg),
                               deg_opt(release_rate_deg_s))
@@ -47,7 +49,6 @@ def command(
                        release_time_s=release_time_s)
         written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
         _print(hop.summary(), written)
-
 
 def _print(s: dict, written: list[Path]) -> None:
     a1, a2 = s["ab1"], s["ab2"]
