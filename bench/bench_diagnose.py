@@ -18,23 +18,24 @@ from hopplan.diagnose import diagnose
 from hopplan.diagnose.study import PROBLEM, draw
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 
 def main() -> None:
     import numpy as np
 
-    problem = load_problem(PROBLEM)
+    model = HopModel(load_problem(PROBLEM))
     for name in ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag"):
         rng = np.random.default_rng(7)
-        effects = [e for part in name.split("+") for e in draw(part, rng, problem)]
-        cols, meta = synthesize(problem, effects, 7, duration_s=20.0)
+        effects = [e for part in name.split("+") for e in draw(part, rng, model)]
+        cols, meta = synthesize(model, effects, 7, duration_s=20.0)
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "run.csv"
             write_recording(path, cols, meta)
             rec = read_recording(path)
             t0, c0 = time.perf_counter(), time.process_time()
-            d = diagnose(rec, problem)
+            d = diagnose(rec, model)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         n_fits = 1 + len(d.singles) + len(d.pairs)
         print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "

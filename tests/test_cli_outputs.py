@@ -13,6 +13,7 @@ from hopplan.commands import default_command
 from hopplan.diagnose.synth import min_duration_s, synthesize
 from hopplan.errors import InputError
 from hopplan.io.recording import read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 from .conftest import NPS
@@ -39,8 +40,7 @@ def refused(result, *words: str) -> str:
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory) -> Path:
-    p = load_problem(NPS)
-    cols, meta = synthesize(p, [], 1, duration_s=2.0)
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 1, duration_s=2.0)
     path = tmp_path_factory.mktemp("rec") / "r.csv"
     write_recording(path, cols, meta)
     return path
@@ -61,7 +61,7 @@ def test_synth_refuses_a_negative_or_too_short_duration(tmp_path):
 
 def test_synth_library_refuses_a_too_short_duration():
     with pytest.raises(InputError, match="end before the release"):
-        synthesize(load_problem(NPS), [], 0, duration_s=0.5)
+        synthesize(HopModel(load_problem(NPS)), [], 0, duration_s=0.5)
 
 
 def test_synth_at_the_minimum_duration_has_samples_after_the_release(tmp_path):

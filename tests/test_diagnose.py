@@ -16,6 +16,7 @@ from hopplan.diagnose.effects import parse
 from hopplan.diagnose.study import run_one
 from hopplan.diagnose.synth import REST_S, synthesize
 from hopplan.io.recording import POSE_COLUMNS, read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import Problem, load_problem
 
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
@@ -26,8 +27,9 @@ def _recording(path: Path, specs: tuple[str, ...], seed: int, duration_s: float,
                engine: Problem | None = None, edit: Callable[[dict], None] | None = None) -> Path:
     """A synthetic recording with the effects `specs` (NAME=PARAMS) written to `path`: flown on
     `engine` (a problem; default PROBLEM), without the column `drop`, its columns changed by `edit`."""
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(engine or p, [parse(x, p) for x in specs], seed, duration_s=duration_s)
+    model = HopModel(load_problem(PROBLEM))
+    cols, meta = synthesize(HopModel(engine) if engine else model, [parse(x, model) for x in specs], seed,
+                            duration_s=duration_s)
     if drop:
         del cols[drop]
     if edit:
@@ -39,7 +41,7 @@ def _recording(path: Path, specs: tuple[str, ...], seed: int, duration_s: float,
 def _diagnosed(tmp_path: Path, *specs: str, seed: int, duration_s: float, **kw: object) -> Diagnosis:
     """The diagnosis of such a recording (against PROBLEM)."""
     rec = _recording(tmp_path / "rec.csv", specs, seed, duration_s, **kw)
-    return diagnose(read_recording(rec), load_problem(PROBLEM))
+    return diagnose(read_recording(rec), HopModel(load_problem(PROBLEM)))
 
 
 CASES = [("table_tilt", 11), ("drag", 12), ("release_impulse", 13), ("release_delay", 14),
@@ -92,8 +94,7 @@ def test_json_names_the_effect_in_the_issue_shape(tmp_path: Path) -> None:
 
 
 def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
-    p = load_problem(PROBLEM)
-    cols, meta = synthesize(p, [], 21, duration_s=6.0)
+    cols, meta = synthesize(HopModel(load_problem(PROBLEM)), [], 21, duration_s=6.0)
     rec = tmp_path / "nominal.csv"
     write_recording(rec, cols, meta)
     out, js = tmp_path / "out", tmp_path / "d.json"
@@ -115,7 +116,7 @@ def _write(path: Path, header: str, rows: list[str]) -> Path:
 
 
 def _columns_file(tmp_path: Path, edit) -> Path:
-    cols, meta = synthesize(load_problem(PROBLEM), [], 5, duration_s=3.0)
+    cols, meta = synthesize(HopModel(load_problem(PROBLEM)), [], 5, duration_s=3.0)
     edit(cols)
     path = tmp_path / "edited.csv"
     write_recording(path, cols, meta)

@@ -26,6 +26,7 @@ from typer.testing import CliRunner
 from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def run(*args: object):
 @pytest.fixture(scope="module")
 def hop() -> tuple[dict[str, np.ndarray], dict[str, object]]:
     """A nominal synthetic recording of the Ames set-up (AB1 tosses off AB2)."""
-    return synthesize(load_problem(PROBLEM), [], seed=7, duration_s=3.0)
+    return synthesize(HopModel(load_problem(PROBLEM)), [], seed=7, duration_s=3.0)
 
 
 # The table frame of the recording in the granite world (z down): AB1's joint axis (body -y)

@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 PROBLEM = str(Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml")
@@ -35,7 +36,7 @@ def test_synth_writes_a_concealed_measured_recording(tmp_path: Path) -> None:
     k = rec.columns["q4"] / res
     assert np.allclose(k, np.round(k), atol=1e-6)  # encoder quantised at 0.088 deg
     # The tilt is in there: against the same run without it, AB1 is a t^2 / 2 further along.
-    nominal, _ = synthesize(load_problem(PROBLEM), [], 3, duration_s=4)
+    nominal, _ = synthesize(HopModel(load_problem(PROBLEM)), [], 3, duration_s=4)
     assert rec.columns["ab1_x"][-1] - nominal["ab1_x"][-1] == pytest.approx(0.5 * 0.002 * 4.0**2, rel=0.05)
     assert rec.columns["ab1_y"][-1] - nominal["ab1_y"][-1] == pytest.approx(-0.5 * 0.001 * 4.0**2, rel=0.05)
 

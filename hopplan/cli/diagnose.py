@@ -31,6 +31,7 @@ def command(
     from hopplan.figures.diagnosis import FIGURES, figures, report
     from hopplan.io.output import check_output, write_json
     from hopplan.io.recording import check_problem, read_recording
+    from hopplan.model import HopModel
     from hopplan.problem import load_problem
 
     folder = out_folder(out, "diagnose", (*FIGURES, ANIMATION) if animate else FIGURES)
@@ -48,7 +49,7 @@ def command(
         problem = found[0]
     prob = load_problem(problem)
     warnings = check_problem(rec, prob, other_problem=other_problem)
-    d = diagnose(rec, prob)
+    d = diagnose(rec, HopModel(prob))
     written = figures(d, d.nominal_columns, d.refit_columns, out_dir(folder))
     if json_path is not None:
         doc = d.to_json()

@@ -36,6 +36,7 @@ def command(
     from hopplan.errors import InputError
     from hopplan.io.output import check_output
     from hopplan.io.recording import write_recording
+    from hopplan.model import HopModel
     from hopplan.problem import load_problem
 
     if engine not in ENGINES:
@@ -43,21 +44,19 @@ def command(
     if measure is not None and engine != "mujoco":
         raise InputError("--measure is for --engine mujoco")
     check_output(out, "--out")
-    prob = load_problem(problem)
+    model = HopModel(load_problem(problem))
     if engine == "mujoco":
         try:
             from hopplan.engines import mujoco as engine_
         except ImportError as exc:
             raise InputError(f"--engine mujoco needs MuJoCo ({exc}): pip install 'hopplan[validation]'") from None
-        from hopplan.model import HopModel
 
-        model = HopModel(prob)
         columns, meta = engine_.synthesize(model, [engine_.parse_effect(s, model) for s in effect or []], seed,
                                            duration_s=duration_s, measurement=engine_.parse_measurement(measure))
     else:
         from hopplan.diagnose.effects import parse
         from hopplan.diagnose.synth import synthesize
 
-        columns, meta = synthesize(prob, [parse(spec, prob) for spec in effect or []], seed, duration_s=duration_s)
+        columns, meta = synthesize(model, [parse(spec, model) for spec in effect or []], seed, duration_s=duration_s)
     write_recording(out, columns, meta)
     print(f"wrote {out} ({columns['t'].size} samples, {columns['t'][-1]:.2f} s)")

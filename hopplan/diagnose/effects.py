@@ -1,12 +1,15 @@
 """The library of candidate effects: physics the nominal model leaves out.
 
-Each effect is one small object: a name, its parameters (unit, bounds, a typical
-size) and how it changes the simulation, as a function from a `Scenario` and
-parameter values to a new `Scenario`. A scenario is everything a run adds to the
-nominal model: simulate.Physics fields, a changed body mass, the joint columns'
-clock offset, a servo that slows down. Synthesis (synth.py) and diagnosis
-(diagnose.py) both read scenarios, so adding an effect is adding one `Effect`
-to `LIBRARY`.
+An effect is ONE object (`Effect`): its name, its parameters (unit, bounds, a typical size),
+how it changes a run (a function from a `Scenario` and parameter values to a new `Scenario`),
+where its fits start, how the blind study draws it, which recording columns it needs, whether
+it is slow enough to be fitted only on demand, and the nuisances it brings into its fits. A
+scenario is everything a run adds to the nominal model: `Physics` fields, a changed body
+mass, the joint columns' clock offset, a servo that slows down, and the replay's corrections
+that every fit estimates (the nuisances). Synthesis (synth.py), the diagnosis (fit.py,
+search.py) and the study (study.py) read effects only through these fields, so a new effect
+is one `Effect` (in `LIBRARY`, or in a library passed to `diagnose`) plus its physics in the
+two simulators.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 from hopplan.errors import InputError
 from hopplan.model import BODY_LINK as BODY
-from hopplan.problem import Problem
+from hopplan.model import HopModel
 from hopplan.scenario import Physics
 
 
@@ -46,16 +49,20 @@ class Scenario:
     masses_kg: tuple[tuple[str, float], ...] = ()  # (link, mass) overrides
     joint_delay_s: float = 0.0  # the joint columns are this late against the mocap clock
     slowdown: Slowdown | None = None
+    rate_offset_rad_s: float = 0.0  # nuisance: added to the replayed joint rate where the momenta are taken
+    ringing_offset: tuple[float, float] = (0.0, 0.0)  # nuisance: (q6 [rad], q6' [rad/s]) added after separation
 
-    def problem(self, problem: Problem) -> Problem:
-        """The problem with this scenario's masses."""
+    def model(self, model: HopModel) -> HopModel:
+        """The model with this scenario's masses."""
         for link, kg in self.masses_kg:
-            problem = problem.with_mass(link, kg)
-        return problem
+            model = model.with_mass(link, kg)
+        return model
 
 
 @dataclass(frozen=True)
 class Param:
+    """One parameter of an effect, in SI units (`unit` says which; `meaning` what it is)."""
+
     name: str
     unit: str
     lo: float
@@ -63,42 +70,112 @@ class Param:
     scale: float  # typical size: the fit's step scale and starting offset
     null: float | None = 0.0  # the value that means "no effect" (None: no finite such value)
     floor_samples: float = 0.0  # below this many sample intervals a time is not resolved
+    meaning: str = ""
 
     def check(self, effect: str, value: float) -> None:
+        """An InputError unless `value` lies within the bounds."""
         if not self.lo <= value <= self.hi:
             raise InputError(f"--effect {effect}: {self.name} = {value:g} {self.unit} is outside "
                              f"[{self.lo:g}, {self.hi:g}] {self.unit}")
 
 
 @dataclass(frozen=True)
+class Uncertainty:
+    """The replay's uncertainty that the nuisances' priors are sized by."""
+
+    joint_rad: float  # the joint's noise
+    rate_rad_s: float  # the replayed joint rate at release
+
+
+@dataclass(frozen=True)
+class Nuisance:
+    """A variable fitted besides the effects' parameters, held near 0 by a Gaussian prior: one of
+    the replay's least certain numbers. Reported with the fit, never as an effect."""
+
+    name: str
+    unit: str  # "rad" or "rad/s"
+    prior: Callable[[Uncertainty], float]  # the prior's standard deviation [unit]
+    change: Callable[[Scenario, float], Scenario]
+
+
+RINGING_PRIOR = 10.0  # the ringing offsets' priors: this many times the joint's noise and rate prior
+
+# Every fit estimates the joint rate at separation (the encoder's rate is the replay's least certain number).
+RATE_OFFSET = Nuisance("rate_offset", "rad/s", lambda u: u.rate_rad_s,
+                       lambda s, v: dataclasses.replace(s, rate_offset_rad_s=v))
+# With a compliant q6, the ringing's state just after separation: its phase hangs on the last
+# milliseconds of the joint's release transient, which a smoothed replay rounds off.
+RINGING = (
+    Nuisance("ringing_q6", "rad", lambda u: RINGING_PRIOR * u.joint_rad,
+             lambda s, v: dataclasses.replace(s, ringing_offset=(v, s.ringing_offset[1]))),
+    Nuisance("ringing_q6_rate", "rad/s", lambda u: RINGING_PRIOR * u.rate_rad_s,
+             lambda s, v: dataclasses.replace(s, ringing_offset=(s.ringing_offset[0], v))),
+)
+
+
+@dataclass(frozen=True)
+class OnDemand:
+    """A slow effect (an ODE integrated per evaluation) is fitted only where the search of the
+    others leaves `channel` out of its noise band, with wider tolerances."""
+
+    channel: str  # a pose channel, e.g. "ab2_theta"
+    shows: str  # what the channel is, for the report: "AB2's heading"
+    sign: str  # what the effect would show there: "a compliant q6"
+
+
+Draw = Callable[[np.random.Generator, "Effect"], dict[str, float]]
+
+
+@dataclass(frozen=True)
 class Effect:
-    """One candidate effect: its parameters and how it changes a scenario."""
+    """One candidate effect: its parameters, how it changes a scenario, and how it is fitted and drawn."""
 
     name: str
     summary: str
     params: tuple[Param, ...]
     change: Callable[[Scenario, dict[str, float]], Scenario]
     start: tuple[float, ...]  # where a fit starts
-    vehicle: str | None = None  # mass_error: which vehicle's body
+    draw: Draw  # the study's random values: the effect clearly present (rng, this effect bounded)
+    more_starts: tuple[tuple[float, ...], ...] = ()  # further starts where the misfit has several minima
+    scan: tuple[tuple[float, ...], ...] = ()  # a grid scanned on the toss's first second for the start
+    needs: tuple[str, ...] = ()  # recording columns without which it cannot be told from the nominal model
+    needs_why: str = ""  # why, for the report
+    on_demand: OnDemand | None = None  # slow: fitted only where a channel asks
+    nuisances: tuple[Nuisance, ...] = ()  # brought into every fit that has this effect
+    vehicle: str | None = None  # an effect on one vehicle's body (mass_error)
+    for_model: Callable[[Effect, HopModel], Effect] | None = None  # bounds that depend on the model
 
     @property
     def label(self) -> str:
+        """The name, with the vehicle where the effect is on one."""
         return self.name if self.vehicle is None else f"{self.name}({self.vehicle})"
 
-    def bounded(self, problem: Problem) -> Effect:
-        """The effect with bounds that depend on the problem (a body mass's nominal value)."""
-        if self.vehicle is None:
-            return self
-        m = getattr(problem.links, BODY[self.vehicle]).mass_kg
-        p = dataclasses.replace(self.params[0], lo=0.5 * m, hi=2.0 * m, scale=0.05 * m, null=m)
-        return dataclasses.replace(self, params=(p,), start=(1.02 * m,))
+    def bounded(self, model: HopModel) -> Effect:
+        """The effect with bounds that depend on the model (a body mass's nominal value)."""
+        return self if self.for_model is None else self.for_model(self, model)
 
     def apply(self, scenario: Scenario, values: dict[str, float]) -> Scenario:
+        """`scenario` with this effect at `values` (parameter name -> value)."""
         return self.change(scenario, values)
+
+    def sample(self, rng: np.random.Generator) -> dict[str, float]:
+        """Random values for the study (an effect already bounded for its model)."""
+        return {k: float(v) for k, v in self.draw(rng, self).items()}
+
+
+def signed(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """A random magnitude in [lo, hi] with a random sign."""
+    return float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi))
 
 
 def _physics(scenario: Scenario, **fields: object) -> Scenario:
     return dataclasses.replace(scenario, physics=dataclasses.replace(scenario.physics, **fields))
+
+
+def _mass_bounds(effect: Effect, model: HopModel) -> Effect:
+    m = model.mass[BODY[effect.vehicle]]
+    p = dataclasses.replace(effect.params[0], lo=0.5 * m, hi=2.0 * m, scale=0.05 * m, null=m)
+    return dataclasses.replace(effect, params=(p,), start=(1.02 * m,))
 
 
 def _mass(vehicle: str) -> Effect:
@@ -106,66 +183,119 @@ def _mass(vehicle: str) -> Effect:
         return dataclasses.replace(s, masses_kg=(*s.masses_kg, (BODY[vehicle], p["mass_kg"])))
 
     return Effect("mass_error", f"{vehicle}'s body mass differs from the problem file",
-                  (Param("mass_kg", "kg", 0.0, math.inf, 0.5),), change, (1.0,), vehicle)
+                  (Param("mass_kg", "kg", 0.0, math.inf, 0.5, meaning="the body's true mass"),), change, (1.0,),
+                  lambda rng, e: {"mass_kg": e.params[0].null * (1.0 + signed(rng, 0.1, 0.3))},
+                  vehicle=vehicle, for_model=_mass_bounds)
 
 
-LIBRARY: tuple[Effect, ...] = (
-    Effect("table_tilt", "a uniform in-plane acceleration on every body (a tilted table)",
-           (Param("ax", "m/s^2", -0.05, 0.05, 1e-3), Param("ay", "m/s^2", -0.05, 0.05, 1e-3)),
-           lambda s, p: _physics(s, accel_m_s2=(p["ax"], p["ay"])), (0.0, 0.0)),
-    Effect("drag", "a linear viscous force F = -c m v on each vehicle",
-           (Param("c", "1/s", 0.0, 2.0, 0.02),),
-           lambda s, p: _physics(s, drag_per_s=p["c"]), (0.02,)),
-    Effect("release_impulse", "an impulse on AB1 at the grasp at release, the opposite on AB2",
-           (Param("jx", "N s", -0.5, 0.5, 0.005), Param("jy", "N s", -0.5, 0.5, 0.005)),
-           lambda s, p: _physics(s, release_impulse_n_s=(p["jx"], p["jy"])), (0.0, 0.0)),
-    Effect("release_delay", "the vehicles separate dt after the recorded release time",
-           (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25),),
-           lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,)),
-    _mass("AB1"),
-    _mass("AB2"),
-    Effect("coupling_compliance", "the passive joint q6 is a torsional spring-damper, not rigid",
-           (Param("k", "N m/rad", 2.0, 5000.0, 20.0, null=None), Param("c", "N m s/rad", 0.0, 20.0, 0.2, null=None)),
-           lambda s, p: _physics(s, q6_spring=(p["k"], p["c"])), (50.0, 0.5)),
-    Effect("servo_slowdown", "the joint slows toward the release angle instead of tracking its command",
-           (Param("gain", "1/s", 0.2, 50.0, 1.0, null=None), Param("max_rate", "rad/s", 0.02, 5.0, 0.1, null=None)),
-           lambda s, p: dataclasses.replace(s, slowdown=Slowdown(p["gain"], p["max_rate"])), (3.0, 0.6)),
-    Effect("time_offset", "the joint columns are late against the motion-capture clock",
-           (Param("dt", "s", -0.3, 0.3, 0.01, floor_samples=0.25),),
-           lambda s, p: dataclasses.replace(s, joint_delay_s=p["dt"]), (0.0,)),
-)
+def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+TABLE_TILT = Effect(
+    "table_tilt", "a uniform in-plane acceleration on every body (a tilted table)",
+    (Param("ax", "m/s^2", -0.05, 0.05, 1e-3, meaning="acceleration along the table's x"),
+     Param("ay", "m/s^2", -0.05, 0.05, 1e-3, meaning="acceleration along the table's y")),
+    lambda s, p: _physics(s, accel_m_s2=(p["ax"], p["ay"])), (0.0, 0.0),
+    lambda rng, e: {"ax": signed(rng, 3e-4, 2e-3), "ay": signed(rng, 3e-4, 2e-3)})
+DRAG = Effect(
+    "drag", "a linear viscous force F = -c m v on each vehicle",
+    (Param("c", "1/s", 0.0, 2.0, 0.02, meaning="drag per unit mass and speed"),),
+    lambda s, p: _physics(s, drag_per_s=p["c"]), (0.02,),
+    lambda rng, e: {"c": rng.uniform(0.02, 0.1)})
+RELEASE_IMPULSE = Effect(
+    "release_impulse", "an impulse on AB1 at the grasp at release, the opposite on AB2",
+    (Param("jx", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's x"),
+     Param("jy", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's y")),
+    lambda s, p: _physics(s, release_impulse_n_s=(p["jx"], p["jy"])), (0.0, 0.0),
+    lambda rng, e: {"jx": signed(rng, 3e-3, 2e-2), "jy": signed(rng, 3e-3, 2e-2)})
+RELEASE_DELAY = Effect(
+    "release_delay", "the vehicles separate dt after the recorded release time",
+    (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25, meaning="separation after the release time"),),
+    lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,),
+    lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),))
+COUPLING_COMPLIANCE = Effect(
+    "coupling_compliance", "the passive joint q6 is a torsional spring-damper, not rigid",
+    (Param("k", "N m/rad", 2.0, 5000.0, 20.0, null=None, meaning="q6's stiffness"),
+     Param("c", "N m s/rad", 0.0, 20.0, 0.2, null=None, meaning="q6's damping")),
+    lambda s, p: _physics(s, q6_spring=(p["k"], p["c"])), (50.0, 0.5),
+    lambda rng, e: {"k": _log_uniform(rng, 4.0, 40.0), "c": rng.uniform(0.05, 0.4)},
+    # Over a long run the ringing's phase makes the misfit a comb of narrow valleys in k: scan
+    # (k, c) with c from a damping-ratio-like factor.
+    scan=tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 40)
+               for z in (0.3, 1.0, 3.0)),
+    on_demand=OnDemand("ab2_theta", "AB2's heading", "a compliant q6"), nuisances=RINGING)
+SERVO_SLOWDOWN = Effect(
+    "servo_slowdown", "the joint slows toward the release angle instead of tracking its command",
+    (Param("gain", "1/s", 0.2, 50.0, 1.0, null=None,
+           meaning="the loop's gain: its rate toward the release angle per radian of error [rad/s per rad]"),
+     Param("max_rate", "rad/s", 0.02, 5.0, 0.1, null=None, meaning="the loop's saturated rate")),
+    lambda s, p: dataclasses.replace(s, slowdown=Slowdown(p["gain"], p["max_rate"])), (3.0, 0.6),
+    lambda rng, e: {"gain": rng.uniform(2.0, 8.0), "max_rate": rng.uniform(0.6, 1.2)},
+    more_starts=((1.0, 1.0), (10.0, 0.3)), needs=("q4_cmd",),
+    needs_why="the measured q4 is replayed as it is, so a slowing joint is already in the prediction and "
+              "cannot be told from its command")
+TIME_OFFSET = Effect(
+    "time_offset", "the joint columns are late against the motion-capture clock",
+    (Param("dt", "s", -0.3, 0.3, 0.01, floor_samples=0.25, meaning="the joint columns' lateness"),),
+    lambda s, p: dataclasses.replace(s, joint_delay_s=p["dt"]), (0.0,),
+    lambda rng, e: {"dt": signed(rng, 0.03, 0.1)}, more_starts=((0.05,), (-0.05,)))
+
+LIBRARY: tuple[Effect, ...] = (TABLE_TILT, DRAG, RELEASE_IMPULSE, RELEASE_DELAY, _mass("AB1"), _mass("AB2"),
+                               COUPLING_COMPLIANCE, SERVO_SLOWDOWN, TIME_OFFSET)
 NAMES = tuple(dict.fromkeys(e.name for e in LIBRARY))
 
+
+def _stiff(rng: np.random.Generator, e: Effect) -> dict[str, float]:
+    return {"k": rng.uniform(1000.0, 5000.0), "c": rng.uniform(1.0, 10.0)}
+
+
 # What any real engine has and the diagnosis must not name: synth can conceal these too.
-IMPERFECTIONS: tuple[Effect, ...] = (
-    Effect("grasp_compliance", "the grasp q5 is a stiff torsional spring-damper in the toss, not rigid",
-           (Param("k", "N m/rad", 2.0, 1e5, 1000.0, null=None), Param("c", "N m s/rad", 0.0, 100.0, 5.0, null=None)),
-           lambda s, p: _physics(s, grasp_spring=(p["k"], p["c"])), (1000.0, 5.0)),
-)
+GRASP_COMPLIANCE = Effect(
+    "grasp_compliance", "the grasp q5 is a stiff torsional spring-damper in the toss, not rigid",
+    (Param("k", "N m/rad", 2.0, 1e5, 1000.0, null=None, meaning="q5's stiffness"),
+     Param("c", "N m s/rad", 0.0, 100.0, 5.0, null=None, meaning="q5's damping")),
+    lambda s, p: _physics(s, grasp_spring=(p["k"], p["c"])), (1000.0, 5.0), _stiff)
+IMPERFECTIONS: tuple[Effect, ...] = (GRASP_COMPLIANCE,)
+# An engine's imperfection as the study draws it: a stiff, not rigid, grasp and q6.
+IMPERFECT_ENGINE: tuple[tuple[Effect, Draw], ...] = ((GRASP_COMPLIANCE, _stiff), (COUPLING_COMPLIANCE, _stiff))
 
 
-def parse(spec: str, problem: Problem) -> tuple[Effect, dict[str, float]]:
-    """'NAME=k:v,k:v' or 'NAME=v,v' (mass_error: 'mass_error=AB2:10.5' or 'vehicle:AB2,mass_kg:10.5')."""
+def parse(spec: str, model: HopModel,
+          library: tuple[Effect, ...] = LIBRARY + IMPERFECTIONS) -> tuple[Effect, dict[str, float]]:
+    """'NAME=k:v,k:v' or 'NAME=v,v'; an effect on one vehicle: 'NAME=AB2:v' or 'vehicle:AB2,k:v'."""
     name, _, body = spec.partition("=")
     name = name.strip()
-    known = NAMES + tuple(e.name for e in IMPERFECTIONS)
+    known = tuple(dict.fromkeys(e.name for e in library))
     if name not in known:
         raise InputError(f"--effect {spec!r}: unknown effect {name!r}; choose one of {', '.join(known)}")
+    variants = [e for e in library if e.name == name]
     items = [x.strip() for x in body.split(",") if x.strip()]
-    if name == "mass_error":
-        kv = dict(x.split(":", 1) if ":" in x else ("mass_kg", x) for x in items)
-        vehicle = kv.pop("vehicle", None)
-        if vehicle is None:  # 'AB2:10.5'
-            vehicle = next((k for k in kv if k in BODY), None)
-            if vehicle is not None:
-                kv["mass_kg"] = kv.pop(vehicle)
-        if vehicle not in BODY:
-            raise InputError(f"--effect {spec!r}: mass_error needs vehicle AB1 or AB2, e.g. "
-                             f"mass_error=vehicle:AB2,mass_kg:10.5")
-        items = [f"{k}:{v}" for k, v in kv.items()]
-        effect = next(e for e in LIBRARY if e.vehicle == vehicle).bounded(problem)
+    if variants[0].vehicle is not None:
+        effect, items = _vehicle_variant(spec, variants, items)
     else:
-        effect = next(e for e in LIBRARY + IMPERFECTIONS if e.name == name)
+        effect = variants[0]
+    effect = effect.bounded(model)
+    return effect, _values(spec, effect, items)
+
+
+def _vehicle_variant(spec: str, variants: list[Effect], items: list[str]) -> tuple[Effect, list[str]]:
+    """The variant for the vehicle that `items` names ('vehicle:AB2' or 'AB2:v'), and the other items."""
+    first = variants[0].params[0].name
+    vehicles = [e.vehicle for e in variants]
+    kv = dict(x.split(":", 1) if ":" in x else (first, x) for x in items)
+    vehicle = kv.pop("vehicle", None)
+    if vehicle is None:  # 'AB2:10.5'
+        vehicle = next((k for k in kv if k in vehicles), None)
+        if vehicle is not None:
+            kv[first] = kv.pop(vehicle)
+    if vehicle not in vehicles:
+        raise InputError(f"--effect {spec!r}: {variants[0].name} needs vehicle {' or '.join(vehicles)}, e.g. "
+                         f"{variants[0].name}=vehicle:{vehicles[-1]},{first}:VALUE")
+    return variants[vehicles.index(vehicle)], [f"{k}:{v}" for k, v in kv.items()]
+
+
+def _values(spec: str, effect: Effect, items: list[str]) -> dict[str, float]:
     names = [p.name for p in effect.params]
     values: dict[str, float] = {}
     for k, item in enumerate(items):
@@ -173,7 +303,7 @@ def parse(spec: str, problem: Problem) -> tuple[Effect, dict[str, float]]:
         if not sep:
             key, raw = (names[k] if k < len(names) else "?"), item
         if key not in names:
-            raise InputError(f"--effect {spec!r}: {name} has parameters {', '.join(names)}, not {key!r}")
+            raise InputError(f"--effect {spec!r}: {effect.name} has parameters {', '.join(names)}, not {key!r}")
         try:
             values[key] = float(raw)
         except ValueError:
@@ -183,11 +313,12 @@ def parse(spec: str, problem: Problem) -> tuple[Effect, dict[str, float]]:
         raise InputError(f"--effect {spec!r}: give {', '.join(missing)} "
                          f"({', '.join(f'{p.name} [{p.unit}]' for p in effect.params)})")
     for p in effect.params:
-        p.check(name, values[p.name])
-    return effect, values
+        p.check(effect.name, values[p.name])
+    return values
 
 
 def scenario_of(effects: list[tuple[Effect, dict[str, float]]]) -> Scenario:
+    """The scenario of several effects at their values."""
     s = Scenario()
     for effect, values in effects:
         s = effect.apply(s, values)
@@ -246,6 +377,7 @@ class SlowdownProfile:
         return q, qd
 
     def at(self, t: float) -> tuple[float, float, float]:
+        """Angle [rad], rate [rad/s] and acceleration [rad/s^2] at time t [s] (simulate's Profile)."""
         q, qd = self.values(np.array([t]))
         h = 1e-4
         qdd = (self.values(np.array([t + h]))[1][0] - self.values(np.array([t - h]))[1][0]) / (2 * h)

@@ -18,41 +18,25 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.diagnose.effects import IMPERFECTIONS, LIBRARY, NAMES, Effect
-from hopplan.model import BODY_LINK
-from hopplan.problem import Problem, load_problem
+from hopplan.diagnose.effects import IMPERFECT_ENGINE, LIBRARY, NAMES, Effect
+from hopplan.model import HopModel
+from hopplan.problem import load_problem
 
 PROBLEM = Path(__file__).resolve().parents[2] / "problems" / "nps_fss_s3.toml"
 
 
-def _signed(rng: np.random.Generator, lo: float, hi: float) -> float:
-    return float(rng.choice([-1.0, 1.0]) * rng.uniform(lo, hi))
-
-
-def draw(name: str, rng: np.random.Generator, problem: Problem) -> list[tuple[Effect, dict[str, float]]]:
-    """Random parameters of effect `name` (or [] for 'nominal'), clearly above the noise."""
+def draw(name: str, rng: np.random.Generator, model: HopModel) -> list[tuple[Effect, dict[str, float]]]:
+    """Random values of the study class `name`: an effect of the library (one of its variants,
+    e.g. a vehicle, at random) at its `Effect.draw`, clearly above the noise; 'nominal': none;
+    'engine_imperfection': what any other engine has (`effects.IMPERFECT_ENGINE`)."""
     if name == "nominal":
         return []
-    if name == "engine_imperfection":  # what any other engine has: a stiff, not rigid, grasp and q6
-        return [(e, {"k": float(rng.uniform(1000.0, 5000.0)), "c": float(rng.uniform(1.0, 10.0))})
-                for e in (IMPERFECTIONS[0], next(x for x in LIBRARY if x.name == "coupling_compliance"))]
-    if name == "mass_error":
-        vehicle = str(rng.choice(["AB1", "AB2"]))
-        e = next(x for x in LIBRARY if x.vehicle == vehicle).bounded(problem)
-        m = getattr(problem.links, BODY_LINK[vehicle]).mass_kg
-        return [(e, {"mass_kg": m * (1.0 + _signed(rng, 0.1, 0.3))})]
-    e = next(x for x in LIBRARY if x.name == name)
-    values = {
-        "table_tilt": lambda: {"ax": _signed(rng, 3e-4, 2e-3), "ay": _signed(rng, 3e-4, 2e-3)},
-        "drag": lambda: {"c": rng.uniform(0.02, 0.1)},
-        "release_impulse": lambda: {"jx": _signed(rng, 3e-3, 2e-2), "jy": _signed(rng, 3e-3, 2e-2)},
-        "release_delay": lambda: {"dt": rng.uniform(0.03, 0.15)},
-        "servo_slowdown": lambda: {"gain": rng.uniform(2.0, 8.0), "max_rate": rng.uniform(0.6, 1.2)},
-        "time_offset": lambda: {"dt": _signed(rng, 0.03, 0.1)},
-        "coupling_compliance": lambda: {"k": float(np.exp(rng.uniform(np.log(4.0), np.log(40.0)))),
-                                        "c": rng.uniform(0.05, 0.4)},
-    }[name]()
-    return [(e, {k: float(v) for k, v in values.items()})]
+    if name == "engine_imperfection":
+        return [(e, {k: float(v) for k, v in d(rng, e).items()}) for e, d in IMPERFECT_ENGINE]
+    variants = [e for e in LIBRARY if e.name == name]
+    e = variants[int(rng.choice(len(variants)))] if len(variants) > 1 else variants[0]
+    e = e.bounded(model)
+    return [(e, e.sample(rng))]
 
 
 STUDIED = ("nominal", "engine_imperfection", *NAMES)
@@ -60,6 +44,7 @@ NOTHING = ("nominal", "engine_imperfection")  # recordings that must name no eff
 
 
 def expected(name: str) -> str:
+    """What the diagnosis should name for the study class `name`."""
     return "nothing" if name in NOTHING else name
 
 
@@ -69,14 +54,14 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
     from hopplan.diagnose.synth import synthesize
     from hopplan.io.recording import read_recording, write_recording
 
-    problem = load_problem(PROBLEM)
+    model = HopModel(load_problem(PROBLEM))
     rng = np.random.default_rng(seed)
-    effects = draw(name, rng, problem)
-    cols, meta = synthesize(problem, effects, seed, duration_s=duration_s)
+    effects = draw(name, rng, model)
+    cols, meta = synthesize(model, effects, seed, duration_s=duration_s)
     with tempfile.TemporaryDirectory() as scratch:  # a private folder: parallel runs never share a file
         path = (folder or Path(scratch)) / f"study_{name}_{seed}.csv"
         write_recording(path, cols, meta)
-        d = diagnose(read_recording(path), problem)
+        d = diagnose(read_recording(path), model)
     truth = effects[0] if effects and name not in NOTHING else None
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
            "alternatives": [x.split("(")[0] for x in d.alternatives], "params": []}

@@ -1,6 +1,6 @@
 """Synthetic recordings: the simulator with concealed effects, measured like a testbed.
 
-The hop is flown with simulate.simulate (the problem's servo on the nominal
+The hop is flown with the reference simulator (the problem's servo on the nominal
 command, or a slowed servo) with the effects' physics; the gripper is commanded
 open at the end of the command's toss segment. Before the toss the stack is held
 still for a rest segment. Then it is measured: motion capture with Gaussian noise
@@ -12,15 +12,16 @@ what a testbed would: problem, commanded angles, the commanded release time.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
-from hopplan.commands import default_command
-from hopplan.diagnose.effects import Effect, SlowdownProfile, scenario_of
+from hopplan.commands import JointCommand, default_command
+from hopplan.diagnose import simulators
+from hopplan.diagnose.effects import Effect, Scenario, SlowdownProfile, scenario_of
 from hopplan.errors import InputError
-from hopplan.model import model_of
+from hopplan.model import HopModel
 from hopplan.problem import Problem, check_run_length
-from hopplan.simulate import simulate
 
 MOCAP_POSITION_NOISE_M = 0.5e-3
 MOCAP_ANGLE_NOISE_RAD = 0.003
@@ -48,7 +49,7 @@ def check_duration(duration_s: float, release_time_s: float, rest_s: float = RES
 
 
 def synthesize(
-    problem: Problem,
+    model: HopModel,
     effects: list[tuple[Effect, dict[str, float]]],
     seed: int,
     *,
@@ -64,49 +65,69 @@ def synthesize(
     """
     if seed < 0:
         raise InputError(f"--seed {seed}: the seed of the noise must be 0 or above")
-    d = problem.defaults.simulate
+    problem = model.problem
     command = default_command(problem)
     if duration_s is None:
-        duration_s = d.duration_s
+        duration_s = problem.defaults.simulate.duration_s
     check_duration(duration_s, command.release_time_s, rest_s)
     scenario = scenario_of(effects)
-    flown = scenario.problem(problem)
-    t_rel = command.release_time_s
+    dt = 1.0 / RATE_HZ
+    t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
+    # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.
+    t_joint = t_toss - scenario.joint_delay_s
+    truth = _fly(model, command, scenario, duration_s, np.concatenate([t_toss, t_joint]))
+    n_rest = round(rest_s * RATE_HZ)
+    t = np.concatenate([np.arange(n_rest) * dt, rest_s + t_toss])
+    toss = np.concatenate([np.zeros(n_rest), t_toss])  # the toss clock (held at 0 while at rest)
+    joint = np.concatenate([np.full(n_rest, -1.0), t_joint])
+    cols = _measure(truth, t, toss, joint, np.random.default_rng(seed), position_noise_m, angle_noise_rad,
+                    math.radians(problem.servo.encoder_resolution_deg))
+    cols["q4_cmd"] = np.array([command.at(x)[0] for x in joint])
+    return cols, _header(problem, rest_s + command.release_time_s, seed)
+
+
+Truth = Callable[[str, np.ndarray], np.ndarray]  # column, toss-clock times -> the simulated values
+
+
+def _fly(model: HopModel, command: JointCommand, scenario: Scenario, duration_s: float, needed: np.ndarray) -> Truth:
+    """The hop flown with the scenario (the problem's servo on the command, or a slowed servo),
+    as a function of the column and the toss-clock times (held at the ends)."""
     profile = None
     if scenario.slowdown is not None:
         grid = np.arange(0.0, duration_s + 1.0, 0.001)
         cq, cqd, _ = np.array([command.at(x) for x in grid]).T
         profile = SlowdownProfile(scenario.slowdown, command.release_rad, grid, cq, cqd)
-    dt = 1.0 / RATE_HZ
-    t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
-    # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.
-    t_joint = t_toss - scenario.joint_delay_s
-    times = np.unique(np.clip(np.concatenate([t_toss, t_joint]), 0.0, duration_s))
-    hop = simulate(model_of(flown), command, profile=profile, physics=scenario.physics, release_time_s=t_rel,
-                   times=times)
+    times = np.unique(np.clip(needed, 0.0, duration_s))
+    hop = simulators.fly(scenario.model(model), command, profile=profile, physics=scenario.physics,
+                         release_time_s=command.release_time_s, times=times)
     c = hop.columns
 
     def at(name: str, tt: np.ndarray) -> np.ndarray:
         return np.interp(np.clip(tt, 0.0, duration_s), c["t"], c[name])
 
-    n_rest = round(rest_s * RATE_HZ)
-    t = np.concatenate([np.arange(n_rest) * dt, rest_s + t_toss])
-    toss = np.concatenate([np.zeros(n_rest), t_toss])  # the toss clock (held at 0 while at rest)
-    joint = np.concatenate([np.full(n_rest, -1.0), t_joint])
-    rng = np.random.default_rng(seed)
+    return at
+
+
+def _measure(truth: Truth, t: np.ndarray, toss: np.ndarray, joint: np.ndarray, rng: np.random.Generator,
+             position_noise_m: float, angle_noise_rad: float, encoder_rad: float) -> dict[str, np.ndarray]:
+    """The testbed's measurement at recording times t: mocap with Gaussian noise (poses at the
+    toss-clock times `toss`), the encoder quantised (q4 at the joint clock's times `joint`)."""
     cols: dict[str, np.ndarray] = {"t": t}
     for name in POSITIONS:
-        cols[name] = at(name, toss) + rng.normal(0.0, position_noise_m, t.size)
+        cols[name] = truth(name, toss) + rng.normal(0.0, position_noise_m, t.size)
     for name in HEADINGS:
-        cols[name] = at(name, toss) + rng.normal(0.0, angle_noise_rad, t.size)
-    res = math.radians(problem.servo.encoder_resolution_deg)
-    cols["q4"] = np.round(at("q4", joint) / res) * res
-    cols["q4_cmd"] = np.array([command.at(x)[0] for x in joint])
-    meta = {
+        cols[name] = truth(name, toss) + rng.normal(0.0, angle_noise_rad, t.size)
+    cols["q4"] = np.round(truth("q4", joint) / encoder_rad) * encoder_rad
+    return cols
+
+
+def _header(problem: Problem, release_time_s: float, seed: int) -> dict[str, object]:
+    """What a testbed's header would say: problem, commanded angles, the commanded release time."""
+    d = problem.defaults.simulate
+    return {
         "problem": problem.name,
         "start_angle_deg": f"{d.start_angle_deg:g}",
         "release_angle_deg": f"{d.release_angle_deg:g}",
-        "release_time": f"{rest_s + t_rel:.3f}",
+        "release_time": f"{release_time_s:.3f}",
         "source": f"hopplan synth (seed {seed})",
     }
-    return cols, meta

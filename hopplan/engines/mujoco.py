@@ -153,7 +153,7 @@ def parse_effect(spec: str, model: HopModel) -> tuple:
     if name.strip() != "servo_gains":
         from hopplan.diagnose.effects import parse
 
-        return parse(spec, model.problem)
+        return parse(spec, model)
     values: dict[str, float] = {}
     for item in (x.strip() for x in body.split(",") if x.strip()):
         key, _, raw = item.partition(":")

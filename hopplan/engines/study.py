@@ -51,7 +51,7 @@ def draw_effects(name: str, rng: np.random.Generator, model: HopModel, scale: fl
     if name == "servo_gains":
         return [("servo_gains", {"kp": float(rng.uniform(100.0, 220.0)), "kd": float(rng.uniform(5.0, 12.0))})]
     out = []
-    for effect, values in draw(name, rng, model.problem):
+    for effect, values in draw(name, rng, model):
         if all(p.null is not None for p in effect.params):
             values = {p.name: p.null + scale * (values[p.name] - p.null) for p in effect.params}
         out.append((effect, values))
@@ -71,7 +71,7 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
-        d = diagnose(read_recording(path), model.problem)
+        d = diagnose(read_recording(path), model)
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
            "alternatives": [x.split("(")[0] for x in d.alternatives], "params": [],
            "rate_hz": measurement.rate_hz, "position_mm": measurement.position_noise_m * 1e3,

@@ -1,0 +1,352 @@
+"""Fit a hypothesis (a set of effects, none: the nominal model) to a prepared recording.
+
+Least squares (scipy, bounded, scaled variables) over the effects' parameters and the
+nuisances (`effects.Nuisance`: the joint rate at separation in every fit, and what the
+effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too.
+The 95 % intervals come from the Jacobian, widened by the fit's reduced chi-square when
+above 1 and combined with MODEL_REL_ERROR of the value or the parameter's typical size (the
+replayed joint's own error, which the study measures); a confounded parameter's interval is
+widened to its profile likelihood's (`profiled`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import OptimizeResult, least_squares
+
+from hopplan.diagnose import simulators
+from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
+from hopplan.diagnose.prepare import JOINT, Prepared
+
+MODEL_REL_ERROR = 0.04  # error the replayed-joint model adds, relative to the value or at least the
+#                        parameter's typical size (calibrated on the study, results/diagnose)
+CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
+SCAN_WINDOWS_S = (1.0, 2.0, 4.0, 8.0, 16.0)  # from the toss start: a scan sees the first, the fits
+#                                              that follow it each next one
+# A slow effect's misfit (a ringing ODE's) is smooth only to about its integrator's tolerance: its
+# fits take finite differences ten times wider and stop where the cost changes by less than 3e-6
+# of itself (a small share of one unit of chi-square, about the integrator's noise).
+SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0}
+PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
+PROFILE_BISECTIONS = 5
+
+
+@dataclass(frozen=True, eq=False)
+class Hypothesis:
+    """A set of effects fitted together (none: the nominal model), with the nuisances they bring."""
+
+    effects: tuple[Effect, ...]
+
+    @property
+    def label(self) -> str:
+        return " + ".join(e.label for e in self.effects) or "nominal"
+
+    @property
+    def params(self) -> list[tuple[Effect, Param]]:
+        """Every effect's parameters, in order (the first part of a fit's variables)."""
+        return [(e, p) for e in self.effects for p in e.params]
+
+    @property
+    def nuisances(self) -> tuple[Nuisance, ...]:
+        """The rate offset, then what the effects bring (once each): the rest of the variables."""
+        return tuple(dict.fromkeys((RATE_OFFSET, *(n for e in self.effects for n in e.nuisances))))
+
+    @property
+    def slow(self) -> bool:
+        """Some effect is slow to evaluate (fitted on demand, with SLOW_TOLERANCES)."""
+        return any(e.on_demand is not None for e in self.effects)
+
+    def scenario(self, x: np.ndarray) -> Scenario:
+        """The scenario at variables x: the effects' parameters, then the nuisances."""
+        s, k = Scenario(), 0
+        for e in self.effects:
+            n = len(e.params)
+            s = e.apply(s, {p.name: float(v) for p, v in zip(e.params, x[k:k + n], strict=True)})
+            k += n
+        for nuisance, v in zip(self.nuisances, x[k:], strict=True):
+            s = nuisance.change(s, float(v))
+        return s
+
+
+def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Pose channels (and q4 where it is a channel) at recording times t [s] under a scenario."""
+    t = prep.t if t is None else t
+    origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
+    slowdown = (SlowdownProfile(scenario.slowdown, prep.release_angle_rad, *prep.command_grid)
+                if scenario.slowdown is not None else None)
+    profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
+    if slowdown is not None and prep.joint_source == "q4_cmd":
+        profile = slowdown
+    out = simulators.poses(prep.model_for(scenario.masses_kg), prep.stack, profile, t - origin,
+                           prep.release_time_s - origin, scenario)
+    if prep.has_joint_channel:  # q4 from its command: the fitted linear tracker, or the slowed servo's motion
+        out[JOINT] = (slowdown.values(t - prep.toss_start_s)[0] if slowdown is not None
+                      else np.interp(t, prep.t, prep.tracking))
+    return out
+
+
+def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
+    """Prior standard deviations of the hypothesis's nuisances."""
+    return np.array([n.prior(prep.uncertainty) for n in hyp.nuisances])
+
+
+def residuals(prep: Prepared, hyp: Hypothesis, x: np.ndarray, until_s: float | None = None) -> np.ndarray:
+    """Weighted residuals of every channel (up to `until_s` [s] where given), then the nuisances'
+    priors; x: the hypothesis's parameters, then its nuisances."""
+    t = prep.t if until_s is None else prep.t[prep.t <= until_s]
+    k = len(hyp.params)
+    pred = predict(prep, hyp.scenario(x), t)
+    parts = []
+    for c in prep.channels:
+        y = prep.observed[c][: t.size]
+        ok = np.isfinite(y)
+        parts.append((y[ok] - pred[c][ok]) / prep.sigma[c])
+    parts.append(x[k:] / _priors(prep, hyp))
+    return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One hypothesis fitted to the recording."""
+
+    label: str
+    effects: tuple[str, ...]
+    values: dict[str, dict[str, float]]  # effect label -> parameter -> value
+    ci95: dict[str, dict[str, tuple[float, float]]]
+    units: dict[str, dict[str, str]]
+    chi2: float
+    n: int
+    k: int
+    nuisance: dict[str, tuple[float, str]]  # name -> (value, unit)
+    warnings: tuple[str, ...]
+    x: tuple[float, ...] = field(repr=False)
+    confounded: tuple[int, ...] = ()  # effect parameters nearly confounded with another variable
+
+    @property
+    def bic(self) -> float:
+        """chi2 + k ln N."""
+        return self.chi2 + self.k * math.log(self.n)
+
+    def to_json(self) -> dict:
+        """The fit for the diagnosis's JSON (nuisances in degrees)."""
+        return {"label": self.label, "params": self.values, "ci95": {e: {p: interval(v) for p, v in d.items()}
+                                                                       for e, d in self.ci95.items()},
+                "units": self.units, "chi2": self.chi2, "n": self.n, "k": self.k, "bic": self.bic,
+                **{f"{name}_deg" + ("_s" if unit == "rad/s" else ""): math.degrees(v)
+                   for name, (v, unit) in self.nuisance.items()},
+                "warnings": list(self.warnings)}
+
+
+def interval(v: tuple[float, float]) -> list[float] | None:
+    """A 95 % interval for JSON; None where the parameter is not determined."""
+    return list(v) if all(math.isfinite(x) for x in v) else None
+
+
+def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None) -> Fit:
+    """Least squares over the hypothesis's parameters and its nuisances (scaled variables), from
+    `start` (parameters) where given and from the effects' own starts; a slow hypothesis only
+    from `start` where given."""
+    scale, lo, hi = _layout(prep, hyp)
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        return residuals(prep, hyp, z * scale)
+
+    best = _solve(prep, hyp, fun, scale, lo, hi, start)
+    return _summary(hyp, best, scale)
+
+
+def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarray], scale: np.ndarray,
+           lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None) -> OptimizeResult:
+    """The best of the least-squares runs from each start (scaled variables)."""
+    n_nuisance = len(hyp.nuisances)
+    starts = [] if start is None else [start]
+    if start is None or not hyp.slow:
+        starts += starts_of(prep, hyp)
+    # A slow fit first frees all the rest with the slow effects' parameters held: those evaluations reuse the toss.
+    held = np.array([e.on_demand is not None for e, _ in hyp.params] + [False] * n_nuisance)
+    best = None
+    for s in starts:
+        z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+        if hyp.slow:
+            z0 = _refit(fun, z0, ~held, lo, hi, **SLOW_TOLERANCES).x
+        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=(10 if hyp.slow else 40) * (len(z0) + 1),
+                            **(SLOW_TOLERANCES if hyp.slow else {"diff_step": 1e-4, "x_scale": 1.0}))
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return best
+
+
+def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray) -> Fit:
+    """The fit's values, 95 % intervals, BIC terms and warnings from the solver's result."""
+    k, n_nuisance = len(hyp.params), len(hyp.nuisances)
+    x, r = best.x * scale, best.fun
+    chi2 = float(np.sum(r[:-n_nuisance] ** 2))
+    n = r.size - n_nuisance
+    k_bic = k + n_nuisance - 1  # every model fits the rate; the others count
+    cov = _covariance(best.jac, scale, chi2 / max(n - k_bic - 1, 1))
+    values: dict[str, dict[str, float]] = {}
+    ci: dict[str, dict[str, tuple[float, float]]] = {}
+    units: dict[str, dict[str, str]] = {}
+    warnings: list[str] = []
+    for i, (e, p) in enumerate(hyp.params):
+        stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
+        half = math.hypot(stat, MODEL_REL_ERROR * max(abs(x[i]), p.scale))
+        values.setdefault(e.label, {})[p.name] = float(x[i])
+        ci.setdefault(e.label, {})[p.name] = (float(x[i] - half), float(x[i] + half))
+        units.setdefault(e.label, {})[p.name] = p.unit
+        if np.isclose(x[i], p.lo, atol=1e-6 * p.scale) or np.isclose(x[i], p.hi, atol=1e-6 * p.scale):
+            warnings.append(f"{e.label}: {p.name} ended at its bound {x[i]:.4g} {p.unit}")
+    names = [f"{e.label}.{p.name}" for e, p in hyp.params] + [nu.name for nu in hyp.nuisances]
+    confounded = _confounded(hyp, cov, names, k, warnings)
+    nuisance = {nu.name: (float(v), nu.unit) for nu, v in zip(hyp.nuisances, x[k:], strict=True)}
+    return Fit(hyp.label, tuple(e.label for e in hyp.effects), values, ci, units, chi2, n, k_bic, nuisance,
+               tuple(warnings), tuple(float(v) for v in x), confounded)
+
+
+def _confounded(hyp: Hypothesis, cov: np.ndarray | None, names: list[str], k: int,
+                warnings: list[str]) -> tuple[int, ...]:
+    """The effect parameters (indices below k) correlated beyond CORRELATED with another variable;
+    a warning for each such pair."""
+    if cov is None:
+        warnings.append(f"{hyp.label}: the parameters cannot be told apart (singular Jacobian)")
+        return ()
+    confounded: set[int] = set()
+    d = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr = cov / np.outer(d, d)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            if abs(corr[i, j]) > CORRELATED:
+                warnings.append(f"{names[i]} and {names[j]} cannot be told apart "
+                                f"(correlation {corr[i, j]:+.3f})")
+                confounded |= {m for m in (i, j) if m < k}
+    return tuple(sorted(confounded))
+
+
+def starts_of(prep: Prepared, hyp: Hypothesis) -> list[np.ndarray]:
+    """Starting points of the parameters: each effect's own (a scan's best where it has a scan),
+    and its further starts where its misfit has several minima."""
+    base = [s for e in hyp.effects for s in e.start]
+    starts = [np.array(base, dtype=float)]
+    k = 0
+    for e in hyp.effects:
+        n = len(e.params)
+        if e.scan:
+            if e.label not in prep.scans:
+                prep.scans[e.label] = _scan(prep, e)
+            starts[0][k:k + n] = prep.scans[e.label]
+        for extra in e.more_starts:
+            s = starts[0].copy()
+            s[k:k + len(extra)] = extra
+            starts.append(s)
+        k += n
+    return starts
+
+
+def _scan(prep: Prepared, effect: Effect) -> tuple[float, ...]:
+    """Where to start the fit of an effect whose misfit has many narrow minima (a q6 spring: over
+    a long run the ringing's phase makes it a comb of valleys in k, one per period gained): the
+    best of its scan grid on the toss's first second, where the valleys are wide, then followed
+    while the window doubles, up to the release."""
+    hyp = Hypothesis((effect,))
+    scale, lo, hi = _layout(prep, hyp)
+    n = len(effect.params)
+    nuisances = np.zeros(len(scale) - n)
+
+    def cost(v: np.ndarray, until: float) -> np.ndarray:
+        return residuals(prep, hyp, np.append(v, nuisances), until)
+
+    until = prep.toss_start_s + SCAN_WINDOWS_S[0]
+    z = np.array(min(effect.scan, key=lambda v: float(np.sum(cost(np.array(v), until) ** 2)))) / scale[:n]
+    for window in SCAN_WINDOWS_S[1:]:  # up to the release: the coast needs the nuisances
+        until = min(prep.toss_start_s + window, prep.release_time_s)
+        z = least_squares(lambda zz, until=until: cost(zz * scale[:n], until), z, bounds=(lo[:n], hi[:n]),
+                          diff_step=1e-4, max_nfev=20).x
+        if until >= prep.release_time_s:
+            break
+    return tuple(float(v) for v in z * scale[:n])
+
+
+def _layout(prep: Prepared, hyp: Hypothesis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Scale, lower and upper bounds (in scales) of a fit's variables: parameters, then nuisances."""
+    specs = [p for _, p in hyp.params]
+    priors = _priors(prep, hyp)
+    scale = np.array([p.scale for p in specs] + list(priors))
+    lo = np.array([p.lo for p in specs] + list(-20 * priors)) / scale
+    hi = np.array([p.hi for p in specs] + list(20 * priors)) / scale
+    return scale, lo, hi
+
+
+def profiled(prep: Prepared, hyp: Hypothesis, f: Fit) -> Fit:
+    """A confounded parameter's linear interval can be far too narrow where the misfit is not
+    quadratic: widen it to the profile-likelihood interval (the parameter held at a value, all
+    the rest refitted, out to where the objective has risen by PROFILE_LEVEL reduced chi2)."""
+    if not f.confounded:
+        return f
+    scale, lo, hi = _layout(prep, hyp)
+    z_best = np.array(f.x) / scale
+    s2 = max(f.chi2 / max(f.n - f.k - 1, 1), 1.0)
+    level = float(np.sum(residuals(prep, hyp, z_best * scale) ** 2)) + PROFILE_LEVEL * s2
+
+    def objective(i: int, zi: float) -> float:
+        z = z_best.copy()
+        z[i] = zi
+        return 2.0 * _refit(lambda zz: residuals(prep, hyp, zz * scale), z, np.arange(z.size) != i, lo, hi,
+                            diff_step=1e-4).cost
+
+    ci = {e: dict(v) for e, v in f.ci95.items()}
+    for i in f.confounded:
+        e, p = hyp.params[i]
+        a_lo, a_hi = ci[e.label][p.name]
+        ends = [_profile_end(objective, i, sign, z_best[i], a / scale[i], bound, level) * scale[i]
+                for sign, a, bound in ((-1.0, a_lo, lo[i]), (1.0, a_hi, hi[i]))]
+        ci[e.label][p.name] = (float(min(a_lo, ends[0])), float(max(a_hi, ends[1])))
+    return dataclasses.replace(f, ci95=ci)
+
+
+def _profile_end(objective: Callable[[int, float], float], i: int, sign: float, best: float, linear: float,
+                 bound: float, level: float) -> float:
+    """Where variable i's profile objective reaches `level` from its best value toward `bound`
+    (on the side `sign`, scaled): bracketed by doubling steps from the linear interval's end, then bisected."""
+    inside, step = best, max(abs(linear - best), 1e-6)
+    outside = best + sign * step
+    while sign * (bound - outside) > 0 and objective(i, outside) < level:  # expand to bracket
+        inside, outside, step = outside, outside + sign * 2 * step, 2 * step
+    outside = bound if sign * (outside - bound) > 0 else outside
+    for _ in range(PROFILE_BISECTIONS):
+        mid = 0.5 * (inside + outside)
+        inside, outside = (mid, outside) if objective(i, mid) < level else (inside, mid)
+    return outside
+
+
+def _refit(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, free: np.ndarray, lo: np.ndarray,
+           hi: np.ndarray, **opts: object) -> OptimizeResult:
+    """Least squares over the variables `free` (a mask) only, the others held at z; the result's
+    x is the whole vector."""
+
+    def sub(zf: np.ndarray) -> np.ndarray:
+        zz = z.copy()
+        zz[free] = zf
+        return fun(zz)
+
+    sol = least_squares(sub, z[free], bounds=(lo[free], hi[free]), **opts)
+    whole = z.copy()
+    whole[free] = sol.x
+    sol.x = whole
+    return sol
+
+
+def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
+    """Parameter covariance from the Jacobian (scaled variables), widened if the fit is poor."""
+    jtj = jac.T @ jac
+    try:
+        cov_z = np.linalg.inv(jtj)
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(cov_z)) or np.linalg.cond(jtj) > 1e14:
+        return None
+    return cov_z * np.outer(scale, scale) * max(reduced_chi2, 1.0)

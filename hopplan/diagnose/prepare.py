@@ -1,0 +1,312 @@
+"""Prepare a recording for the fits: everything the diagnosis reads off the recording itself.
+
+The toss start (where q4_cmd, else the encoder's q4, leaves its rest value), the rest segment
+before it (each channel's noise, the stack's pose and q5, q6), the release time (the header's,
+else where the joint reaches the release angle), and the joint motion to replay: with q4, the
+command through a fitted linear tracker plus the smoothed remainder; with only q4_cmd, the
+command flown through the problem's servo model. All on the recording's clock.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import make_smoothing_spline
+from scipy.optimize import least_squares
+
+from hopplan.commands import make_command
+from hopplan.diagnose import simulators
+from hopplan.diagnose.effects import Uncertainty
+from hopplan.diagnose.replay import Replay, tracking_basis
+from hopplan.errors import HopplanError, InputError
+from hopplan.io.recording import POSE_COLUMNS, Recording
+from hopplan.model import HopModel
+from hopplan.problem import Problem
+from hopplan.scenario import Stack
+
+CHANNELS = POSE_COLUMNS
+JOINT = "q4"
+MIN_REST_S = 0.2
+NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
+TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_LAGS steps back ...
+TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
+ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
+
+
+@dataclass(frozen=True, eq=False)
+class Prepared:
+    """A recording made ready for fitting (recording clock throughout)."""
+
+    recording: Recording
+    model: HopModel
+    t: np.ndarray
+    observed: dict[str, np.ndarray]  # pose channels and q4 (NaN: dropped)
+    sigma: dict[str, float]  # noise per channel (rest segment)
+    toss_start_s: float
+    release_time_s: float
+    release_source: str
+    stack: Stack
+    joint: Replay  # the joint motion the vehicles are predicted with
+    joint_source: str  # "q4" (measured) or "q4_cmd"
+    command: Replay | None  # the q4_cmd column, interpolated
+    tracking: np.ndarray | None  # q4 as the command through the fitted linear tracker (nominal servo)
+    release_angle_rad: float
+    rate_prior_rad_s: float
+    notes: tuple[str, ...] = ()
+    models: dict = field(default_factory=dict, repr=False)  # masses -> HopModel (each with its caches)
+    scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
+
+    @property
+    def problem(self) -> Problem:
+        """The problem the model was built from."""
+        return self.model.problem
+
+    @functools.cached_property
+    def replay(self) -> Replay:
+        """The joint on the toss clock (t = 0: toss start on the joint clock)."""
+        return self.joint.shifted(self.toss_start_s)
+
+    @functools.cached_property
+    def command_grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The command (or, without one, the replayed joint) on a 2.5 ms toss-clock grid: t, q, qd."""
+        src = self.command if self.command is not None else self.joint
+        t = np.arange(0.0, self.t[-1] - self.toss_start_s + 0.01, 0.0025)
+        return (t, *src.values(t + self.toss_start_s))
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The fitted channels: the poses, and q4 where it is measured against a recorded command."""
+        return CHANNELS + ((JOINT,) if self.has_joint_channel else ())
+
+    @property
+    def has_joint_channel(self) -> bool:
+        """q4 is measured and its command recorded: the joint is a channel of its own."""
+        return self.joint_source == "q4" and self.command is not None
+
+    @property
+    def uncertainty(self) -> Uncertainty:
+        """What the nuisances' priors are sized by: the joint's noise and the rate prior."""
+        encoder = math.radians(self.problem.servo.encoder_resolution_deg) / math.sqrt(12.0)
+        return Uncertainty(self.sigma.get(JOINT, encoder), self.rate_prior_rad_s)
+
+    def model_for(self, masses_kg: tuple[tuple[str, float], ...]) -> HopModel:
+        """The model with these (link, mass) overrides, made once per set (it keeps its caches)."""
+        if masses_kg not in self.models:
+            model = self.model
+            for link, kg in masses_kg:
+                model = model.with_mass(link, kg)
+            self.models[masses_kg] = model
+        return self.models[masses_kg]
+
+
+def prepare(recording: Recording, model: HopModel) -> Prepared:
+    """Toss start, rest-segment stack and noise, release time, and the joint to replay."""
+    rec, t = recording, recording.t
+    notes: list[str] = []
+    res = math.radians(model.problem.servo.encoder_resolution_deg)
+    if not (rec.has("q4") or rec.has("q4_cmd")):
+        raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded: the joint motion is unknown")
+    command, t0 = _command_and_start(rec, res)
+    observed = {c: rec.columns[c] for c in CHANNELS}
+    if rec.has("q4"):
+        observed[JOINT] = rec.columns["q4"]
+    sigma, at_start = _rest_segment(t, observed, t0, res, notes)
+    t_rel, rel_source = _release(rec, command, t0)
+    if rec.has("q4"):
+        joint, tracking = _measured_joint(t, rec.columns["q4"], command)
+        stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma)
+        sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
+        source = "q4"
+    else:
+        tracking = None
+        stack = _stack(model, at_start, float(command.values(np.array([t0]))[0][0]), sigma)
+        joint, source = _servo_joint(model, rec, command, stack, t0, t_rel, notes), "q4_cmd"
+    # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
+    rate_prior = (sigma.get(JOINT, res) * 6.0 if rec.has("q4")
+                  else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
+    return Prepared(rec, model, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,
+                    tracking, rec.release_angle_rad, max(rate_prior, 1e-4), tuple(notes))
+
+
+def _command_and_start(rec: Recording, encoder_rad: float) -> tuple[Replay | None, float]:
+    """The q4_cmd column as a replay (None where not recorded), and the toss start [s]."""
+    t = rec.t
+    if not rec.has("q4_cmd"):
+        return None, _toss_start(t, rec.columns["q4"], 1.5 * encoder_rad)
+    qc = rec.columns["q4_cmd"]
+    ok = np.isfinite(qc)
+    command = Replay.from_samples(t[ok], qc[ok])  # GCV: exact where the stamps are, smooth where they jitter
+    return command, _toss_start(t, qc, 1e-7)
+
+
+def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, encoder_rad: float,
+                  notes: list[str]) -> tuple[dict[str, float], dict[str, float]]:
+    """Each channel's noise and its value at the toss start, from the rest segment before it
+    (from second differences and the first samples where that is short)."""
+    rest = t < t0 - 0.05
+    long_rest = np.sum(rest) >= MIN_REST_S * 100
+    if not long_rest:
+        notes.append(f"rest segment before the toss is short ({np.sum(rest)} samples): the noise level "
+                     f"comes from second differences and the stack from the first samples")
+        rest = np.arange(t.size) < max(8, np.sum(rest))
+    sigma: dict[str, float] = {}
+    at_start: dict[str, float] = {}
+    for c, x in observed.items():
+        unit = "rad" if c.endswith("theta") or c == JOINT else "m"
+        at_start[c], s, drift = _rest_fit(x[rest], t[rest])
+        if not long_rest or not math.isfinite(s):
+            s = _diff_noise(x)
+        floor = encoder_rad / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
+        sigma[c] = max(s, floor)
+        if c != JOINT and long_rest and drift > 10.0 * sigma[c] / math.sqrt(np.sum(rest)):
+            notes.append(f"{c} drifts by {drift * (1e3 if unit == 'm' else math.degrees(1.0)):.3g} "
+                         f"{'mm' if unit == 'm' else 'deg'} during the rest segment: something moves the "
+                         f"stack before the toss (the model starts it at rest at the toss start)")
+    return sigma, at_start
+
+
+def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, str]:
+    """The release time [s] and where it comes from: the header, else the joint's crossing."""
+    t = rec.t
+    if rec.release_time_s is not None:
+        t_rel, source = rec.release_time_s, "header"
+    else:
+        rough = command if command is not None else Replay.from_samples(t, rec.columns["q4"])
+        t_rel = _crossing(rough, t, t0, rec.release_angle_rad, rec.start_angle_rad)
+        source = f"{'q4_cmd' if command is not None else 'q4'} reaches the release angle"
+    if not t0 < t_rel < t[-1]:
+        raise InputError(f"{rec.label}: release_time {t_rel:g} s is not between the toss start "
+                         f"({t0:.3f} s) and the last sample ({t[-1]:g} s)")
+    return t_rel, source
+
+
+def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None) -> tuple[Replay, np.ndarray | None]:
+    """The measured joint to replay, and its nominal prediction from the command (None without one)."""
+    if command is not None:
+        return _track(t, q4, command)
+    return Replay.from_pieces([_smooth(t, q4)], []), None
+
+
+def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
+                  notes: list[str]) -> float:
+    """The joint's noise: the rest shows the encoder still; in motion its timing's jitter shows too."""
+    in_motion = _diff_noise(q4[t > t0] - joint.values(t[t > t0])[0])
+    if in_motion > 1.5 * at_rest:
+        notes.append(f"q4 is noisier in motion ({math.degrees(in_motion):.3g} deg) than at rest "
+                     f"({math.degrees(at_rest):.3g} deg): its samples' timing jitters; the larger is used")
+    return max(at_rest, in_motion)
+
+
+def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
+    """The rest segment: (mean, noise about a quadratic, drift of that quadratic over the segment).
+
+    A still stack drifts within the noise; one that an external force already moves shows its
+    drift, which the diagnosis reports (the mean is the stack's pose: the model starts at rest)."""
+    ok = np.isfinite(x)
+    if ok.sum() < 8:
+        return math.nan, math.nan, 0.0
+    tm = t[ok].mean()
+    coef = np.polyfit(t[ok] - tm, x[ok], 2)
+    fit = np.polyval(coef, t[ok] - tm)
+    return float(np.mean(x[ok])), float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
+
+
+def _diff_noise(x: np.ndarray) -> float:
+    """Noise from second differences (smooth motion at 100 Hz has almost none of its own)."""
+    d2 = np.diff(x[np.isfinite(x)], 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
+    """When the joint leaves its starting value. A jerk-limited start moves as (t - t0)^3, so the
+    cube root of the motion is a straight line through t0: fitted to the samples from the first
+    departure beyond `threshold` until ONSET_STEPS thresholds (an encoder's steps: each sample is
+    within half a step, the line's intercept within a few ms), else the sample before departing."""
+    ok = np.isfinite(q)
+    tq, qq = t[ok], q[ok]
+    moved = np.flatnonzero(np.abs(qq - qq[0]) > threshold)
+    if moved.size == 0:
+        raise InputError("the joint never moves: no toss in this recording")
+    k = moved[0]
+    fallback = float(tq[max(k - 1, 0)])
+    q0 = float(np.median(qq[: max(k, 1)]))
+    d = np.abs(qq[k:] - q0)
+    n = int(np.argmax(d > ONSET_STEPS * threshold)) if np.any(d > ONSET_STEPS * threshold) else d.size
+    if n < 3:
+        return fallback
+    slope, intercept = np.polyfit(tq[k:k + n], np.cbrt(d[:n]), 1)
+    t0 = -intercept / slope if slope > 0 else math.nan
+    return float(t0) if tq[max(k - 1, 0)] - 0.2 <= t0 <= tq[k] else fallback
+
+
+def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ok = np.isfinite(q)
+    sp = make_smoothing_spline(t[ok], q[ok])
+    return t, sp(t)
+
+
+def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack, t0: float, t_rel: float,
+                 notes: list[str]) -> Replay:
+    """Without a measured joint: q4 from the command through the problem's servo model (simulate).
+
+    The command is remade with Ruckig from the header's angles and the recorded command's rate
+    at release; if that does not reproduce the recorded command, the command itself is replayed.
+    """
+    t = rec.t
+    rate = abs(float(command.values(np.array([t_rel]))[1][0]))
+    try:
+        cmd = make_command(model.problem, rec.start_angle_rad, rec.release_angle_rad, rate)
+    except HopplanError as exc:
+        notes.append(f"q4 replayed from q4_cmd as if tracked exactly: the command cannot be remade ({exc})")
+        return command
+    after = t > t0
+    remade = np.array([cmd.at(x)[0] for x in t[after] - t0])
+    if np.nanmax(np.abs(remade - rec.columns["q4_cmd"][after])) > math.radians(0.5):
+        notes.append("q4 replayed from q4_cmd as if tracked exactly: the remade command differs from it")
+        return command
+    times = np.concatenate([[0.0], t[after] - t0])
+    hop = simulators.fly(model, cmd, stack=stack, release_time_s=t_rel - t0, times=times)
+    notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model")
+    return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
+
+
+def _track(t: np.ndarray, q4: np.ndarray, command: Replay) -> tuple[Replay, np.ndarray]:
+    """The joint as its command through a fitted linear tracker plus the smoothed remainder;
+    returns the replay and the tracker's q4 (the joint channel's nominal prediction)."""
+    cmd = command.values(t)[0]
+    basis = tracking_basis(lambda x: command.values(x)[0], t, TRACKING_LAGS, TRACKING_STEP_S)
+    ok = np.isfinite(q4)
+    coef, *_ = np.linalg.lstsq(basis[ok], (q4 - cmd)[ok], rcond=None)
+    tracked = cmd + basis @ coef
+    _, smooth = _smooth(t, q4 - tracked)
+    return Replay.from_pieces([(t, tracked + smooth)], []), tracked
+
+
+def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: float) -> float:
+    """The first time [s] after t0 at which the joint reaches `angle` from `start`."""
+    tt = np.arange(t0, t[-1], 0.001)
+    q, _ = joint.values(tt)
+    sign = 1.0 if angle >= start else -1.0
+    k = np.flatnonzero(sign * (q - angle) >= 0)
+    if k.size == 0:
+        raise InputError("the joint never reaches the release angle and the header has no release_time")
+    return float(tt[k[0]])
+
+
+def _stack(model: HopModel, m: dict[str, float], q4: float, sigma: dict[str, float]) -> Stack:
+    """Stack at the toss start: AB1's pose from the rest fit; q5, q6 from where AB2 sits relative to AB1."""
+    th1 = m["ab1_theta"]
+
+    def res(x: np.ndarray) -> np.ndarray:
+        p, angle = simulators.body_offset(model, q4, x[0], x[1])
+        c, s = math.cos(th1), math.sin(th1)
+        px, py = m["ab1_x"] + c * p[0] - s * p[1], m["ab1_y"] + s * p[0] + c * p[1]
+        return np.array([(px - m["ab2_x"]) / sigma["ab2_x"], (py - m["ab2_y"]) / sigma["ab2_y"],
+                         (th1 + angle - m["ab2_theta"]) / sigma["ab2_theta"]])
+
+    x0 = np.array([model.problem.joints.q5.initial, model.problem.joints.q6.initial])
+    sol = least_squares(res, x0)
+    return Stack(m["ab1_x"], m["ab1_y"], th1, q4, float(sol.x[0]), float(sol.x[1]))

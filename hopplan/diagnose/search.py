@@ -1,0 +1,232 @@
+"""Search the effect library for what explains a recording, and say so: `diagnose`.
+
+Every applicable effect is fitted alone and scored by BIC = chi2 + k ln N with the measured
+noise. A forward search adds a second effect to the best one (the next few by BIC, and always
+an effect fitted on demand). An effect is named only when it lowers BIC by a margin, removes a
+share of the nominal model's excess misfit, and a parameter's 95 % interval excludes its "no
+effect" value, so that a real engine's small imperfections are not named. A slow effect
+(`Effect.on_demand`: a ringing ODE) is fitted only where its channel is still out of its band
+after the search of the others. Another single effect within AMBIGUOUS_DBIC of the named one
+explains the recording about as well: it is reported as an alternative.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hopplan.diagnose.effects import LIBRARY, Effect
+from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
+from hopplan.diagnose.locate import Mismatch, locate, rms
+from hopplan.diagnose.prepare import Prepared, prepare
+from hopplan.io.recording import Recording
+from hopplan.model import HopModel
+
+SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and by
+SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
+SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model's excess misfit
+PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
+AMBIGUOUS_DBIC = 10.0  # another single this close in BIC explains the recording about as well
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnosis:
+    """The answer: mismatch, named effects with intervals, RMS before/after, every criterion."""
+
+    prepared: Prepared
+    mismatch: Mismatch
+    nominal: Fit
+    singles: tuple[Fit, ...]
+    pairs: tuple[Fit, ...]
+    chosen: Fit
+    named: tuple[str, ...]  # the named effects' labels
+    rms_before: dict[str, float]
+    rms_after: dict[str, float]
+    verdict: str
+    nominal_columns: dict[str, np.ndarray] = field(repr=False)
+    refit_columns: dict[str, np.ndarray] = field(repr=False)
+    not_fitted: dict[str, str] = field(default_factory=dict)  # effect -> why it was not fitted
+    alternatives: dict[str, float] = field(default_factory=dict)  # single -> its BIC above the named one's
+    named_effects: tuple[Effect, ...] = ()  # the named effects themselves
+
+    def delta_bic(self, f: Fit) -> float:
+        """A fit's BIC against the nominal model's."""
+        return f.bic - self.nominal.bic
+
+    def to_json(self) -> dict:
+        """The diagnosis as the JSON that `hopplan diagnose --json` writes."""
+        eff = []
+        for e in self.named_effects:
+            label = e.label
+            params = self.chosen.values[label]
+            eff.append({"name": e.name, "label": label,
+                        "params": params if e.vehicle is None else {"vehicle": e.vehicle, **params},
+                        "units": self.chosen.units[label],
+                        "ci95": {p: interval(v) for p, v in self.chosen.ci95[label].items()},
+                        "delta_bic": self.delta_bic(self.chosen),
+                        "delta_bic_alone": next(self.delta_bic(f) for f in self.singles if f.label == label)})
+        p = self.prepared
+        return {
+            "recording": p.recording.label,
+            "problem": p.problem.name,
+            "mismatch": self.mismatch.to_json(),
+            "effects": eff,
+            "rms_before": self.rms_before,
+            "rms_after": self.rms_after,
+            "verdict": self.verdict,
+            "criterion": {"name": "BIC = chi2 (noise from the rest segment) + k ln N",
+                          "significant_if": f"delta_bic < -max({SIGNIFICANT_DBIC:g}, {SIGNIFICANT_PER_SAMPLE:g} N) "
+                                            f"and removes "
+                                            f"{SIGNIFICANT_FRACTION:.0%} of the nominal excess chi2",
+                          "candidates": {f.label: {"delta_bic": self.delta_bic(f), "chi2": f.chi2, "k": f.k}
+                                         for f in (self.nominal, *self.singles, *self.pairs)}},
+            "fits": {f.label: f.to_json() for f in (self.nominal, *self.singles, *self.pairs)},
+            "warnings": list(self.chosen.warnings),
+            "estimated": {"toss_start_s": p.toss_start_s, "release_time_s": p.release_time_s,
+                          "release_time_from": p.release_source, "joint_replayed_from": p.joint_source,
+                          "stack": dataclasses.asdict(p.stack), "noise": p.sigma,
+                          "rate_prior_deg_s": math.degrees(p.rate_prior_rad_s)},
+            "notes": list(p.notes),
+            "not_fitted": self.not_fitted,
+            "alternatives": [{"name": label, "delta_bic_vs_named": d} for label, d in self.alternatives.items()],
+        }
+
+
+def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] = LIBRARY) -> Diagnosis:
+    """Fit every effect of `library` that the recording can show, search for a pair, and name
+    what improves the fit clearly."""
+    prep = prepare(recording, model)
+    nominal = fit(prep, Hypothesis(()))
+    pred0 = predict(prep, Hypothesis(()).scenario(np.array(nominal.x)))
+    mismatch = locate(prep, pred0)
+    every, not_fitted = applicable_effects(prep, library)
+    effects = [e for e in every if e.on_demand is None]
+    singles = tuple(fit(prep, Hypothesis((e,))) for e in effects)
+    pairs: dict[str, Fit] = {}
+    chosen = _forward(prep, nominal, singles, effects, pairs)
+    # A slow effect is fitted only where the search so far leaves its channel out of its band.
+    left = locate(prep, _prediction(prep, chosen, effects))
+    asked = False
+    for e in every:
+        if e.on_demand is not None and left.outside(e.on_demand.channel):
+            effects.append(e)
+            singles = (*singles, fit(prep, Hypothesis((e,))))
+            asked = True
+        elif e.on_demand is not None:
+            not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign of "
+                                   f"{e.on_demand.sign}")
+    if asked:
+        chosen = _forward(prep, nominal, singles, effects, pairs)
+    final = Hypothesis(_effects_of(chosen, effects))
+    if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
+        chosen = profiled(prep, final, chosen)
+    pred1 = _prediction(prep, chosen, effects)
+    alternatives = _alternatives(singles, chosen)
+    return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
+                     rms(prep, pred0), rms(prep, pred1),
+                     _verdict(mismatch, nominal, chosen, alternatives), pred0, pred1,
+                     not_fitted, alternatives, final.effects)
+
+
+def applicable_effects(prep: Prepared, library: tuple[Effect, ...]) -> tuple[list[Effect], dict[str, str]]:
+    """The effects of `library` that this recording can show (bounds set for its model), and why
+    the others cannot be fitted (a column they need is not recorded)."""
+    out, left_out = [], {}
+    for e in library:
+        missing = [c for c in e.needs if not prep.recording.has(c)]
+        if missing:
+            left_out[e.label] = f"{', '.join(missing)} is not recorded: {e.needs_why}"
+            continue
+        out.append(e.bounded(prep.model))
+    return out, left_out
+
+
+def significant(better: Fit, base: Fit) -> bool:
+    """`better` improves on `base` clearly: BIC lower by a margin and a share of base's excess misfit."""
+    excess = max(base.chi2 - base.n, 0.0)
+    margin = max(SIGNIFICANT_DBIC, SIGNIFICANT_PER_SAMPLE * base.n)
+    return better.bic - base.bic < -margin and base.chi2 - better.chi2 > SIGNIFICANT_FRACTION * excess
+
+
+def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
+    """The fit tells `effect` apart from its absence: some parameter's 95 % interval excludes
+    the parameter's null value, by at least its resolution floor (times: a share of a sample).
+    Effects whose absence is no finite value (a spring's stiffness) pass on significance alone."""
+    checkable = [p for p in effect.params if p.null is not None]
+    if not checkable:
+        return True
+    ci, values = f.ci95.get(effect.label, {}), f.values.get(effect.label, {})
+    for p in checkable:
+        lo, hi = ci.get(p.name, (math.nan, math.nan))
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= p.null <= hi:
+            continue
+        if abs(values[p.name] - p.null) >= p.floor_samples * sample_s:
+            return True
+    return False
+
+
+def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
+             pairs: dict[str, Fit]) -> Fit:
+    """The forward search: the best single where it improves clearly and is told apart from its
+    absence, then the best pair with it where that does the same again (nominal: nothing).
+    `pairs` collects the pair fits (label -> fit), so that a second search refits none."""
+    sample_s = float(np.median(np.diff(prep.t)))
+    best = min(singles, key=lambda f: f.bic)
+    first = next(e for e in effects if e.label == best.label)
+    if not (significant(best, nominal) and distinct(best, first, sample_s)):
+        return nominal
+    ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
+    shortlist = {f.label for f in ranked[:1 if first.on_demand is not None else PAIR_SHORTLIST]}
+    shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
+    tried = []
+    for e in effects:
+        if e.label in shortlist and e.name != first.name:
+            hyp = Hypothesis((first, e))
+            if hyp.label not in pairs:  # the second, from its own start, added to the first where that ended
+                second = starts_of(prep, Hypothesis((e,)))[0]
+                pairs[hyp.label] = fit(prep, hyp, np.concatenate([best.x[:len(first.params)], second]))
+            tried.append(pairs[hyp.label])
+    best_pair = min(tried, key=lambda f: f.bic) if tried else None
+    if best_pair is not None and significant(best_pair, best) and all(
+            distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
+        return best_pair
+    return best
+
+
+def _alternatives(singles: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
+    """Other single effects whose BIC is within AMBIGUOUS_DBIC of the first named one's: they
+    explain the recording about as well (e.g. a short release delay and a release impulse)."""
+    if not chosen.effects:
+        return {}
+    named = next(f for f in singles if f.label == chosen.effects[0])
+    return {f.label: f.bic - named.bic for f in sorted(singles, key=lambda f: f.bic)
+            if f.label not in chosen.effects and f.bic - named.bic < AMBIGUOUS_DBIC}
+
+
+def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:
+    return tuple(e for lbl in f.effects for e in effects if e.label == lbl)
+
+
+def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
+    """The model's columns with a fit's parameters and nuisances."""
+    return predict(prep, Hypothesis(_effects_of(f, effects)).scenario(np.array(f.x)))
+
+
+def _verdict(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
+    """One sentence: what the recording shows, by how much, and what explains it about as well."""
+    if not chosen.effects:
+        where = "" if mismatch.phase is None else f" (a small mismatch from the {mismatch.phase} at " \
+                                                  f"{mismatch.t_start:.2f} s is not explained clearly by any candidate)"
+        return f"Nothing significant: the nominal model explains the recording within its noise{where}."
+    parts = []
+    for label in chosen.effects:
+        vals = ", ".join(f"{p} = {v:.4g} {chosen.units[label][p]}" for p, v in chosen.values[label].items())
+        parts.append(f"{label} ({vals})")
+    also = "".join(f", though {label} alone explains it almost as well (BIC {d:+.1f})"
+                   for label, d in alternatives.items())
+    return (f"The recording shows {' and '.join(parts)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
+            f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"
+                                if mismatch.phase else "") + also + ".")
