@@ -57,11 +57,10 @@ def command(
         written.append(json_path)
     if animate:
         from hopplan.figures.animate import animate_compare
-        from hopplan.model import HopModel
 
         model = {"t": d.prepared.t, **{k: v for k, v in d.refit_columns.items() if k != "q4"},
                  "q4": d.prepared.joint.values(d.prepared.t)[0]}
-        written.append(animate_compare(HopModel(prob), rec.columns, model, folder / ANIMATION,
+        written.append(animate_compare(d.prepared.model, rec.columns, model, folder / ANIMATION,
                                        title=f"{recording.name}: recording vs refit ({d.chosen.label})",
                                        release_time_s=d.prepared.release_time_s))
     print("\n".join([report(d), *(f"warning: {w}" for w in warnings)]))
