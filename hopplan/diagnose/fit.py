@@ -44,6 +44,7 @@ class Hypothesis:
 
     @property
     def label(self) -> str:
+        """The effects' labels joined by ' + ' ('nominal' for none)."""
         return " + ".join(e.label for e in self.effects) or "nominal"
 
     @property

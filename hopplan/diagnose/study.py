@@ -84,6 +84,7 @@ def _table(rows: list[dict]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """Run the study (`--per-effect` recordings of each class) and write confusion.csv, params.csv, summary.md."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
     ap.add_argument("--per-effect", type=int, default=6)
@@ -95,13 +96,28 @@ def main(argv: list[str] | None = None) -> None:
     with ProcessPoolExecutor(a.workers) as pool:
         rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
     a.out.mkdir(parents=True, exist_ok=True)
+    _write_confusion(a.out / "confusion.csv", rows)
+    _write_params(a.out / "params.csv", rows)
+    lines = [*_summary(rows, a.duration, a.seed),
+             f"Regenerate: python -m hopplan.diagnose.study {a.out} --per-effect {a.per_effect} "
+             f"--duration {a.duration:g} --seed {a.seed}"]
+    (a.out / "summary.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def _write_confusion(path: Path, rows: list[dict]) -> None:
+    """Counts of each concealed class (rows) against what was named (columns)."""
     named = sorted({r["named"] for r in rows} | {"nothing"})
-    with (a.out / "confusion.csv").open("w", newline="") as fh:
+    with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["true \\ named", *named])
         for name in STUDIED:
             w.writerow([name, *(sum(r["true"] == name and r["named"] == n for r in rows) for n in named)])
-    with (a.out / "params.csv").open("w", newline="") as fh:
+
+
+def _write_params(path: Path, rows: list[dict]) -> None:
+    """Every recovered parameter: truth, estimate, 95 % interval, relative error."""
+    with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["true_effect", "seed", "named", "param", "true", "estimate", "ci95_lo", "ci95_hi",
                     "rel_error", "inside_ci95"])
@@ -110,18 +126,21 @@ def main(argv: list[str] | None = None) -> None:
                 w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
                             f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
                             p["inside"]])
+
+
+def _summary(rows: list[dict], duration_s: float, seed: int) -> list[str]:
+    """summary.md's lines: the scores, the confusion table, the parameter errors."""
     right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
     exact = sum(r["named"] == expected(r["true"]) for r in rows)
     flagged = sum(r["named"].split("+")[0] != expected(r["true"]) and r["true"] in r["alternatives"] for r in rows)
     params = [p for r in rows for p in r["params"]]
     inside = sum(p["inside"] for p in params)
-    med = {}
-    for r in rows:
-        for p in r["params"]:
-            med.setdefault(p["param"].split(".")[0].split("(")[0] + "." + p["param"].split(".")[1], []).append(
-                abs(p["estimate"] - p["true"]) / abs(p["true"]))
-    lines = [f"# Diagnosis study: {len(rows)} synthetic recordings ({a.duration:g} s after a 1 s rest, "
-             f"nps_fss_s3, seeds from {a.seed})", "",
+    med: dict[str, list[float]] = {}
+    for p in params:
+        med.setdefault(p["param"].split(".")[0].split("(")[0] + "." + p["param"].split(".")[1], []).append(
+            abs(p["estimate"] - p["true"]) / abs(p["true"]))
+    lines = [f"# Diagnosis study: {len(rows)} synthetic recordings ({duration_s:g} s after a 1 s rest, "
+             f"nps_fss_s3, seeds from {seed})", "",
              f"- first named effect right: {right}/{len(rows)}; "
              f"exactly right (nothing more named): {exact}/{len(rows)}; of the others, named with the true "
              f"effect reported as explaining it almost as well (an alternative): {flagged}/{len(rows) - right}",
@@ -134,11 +153,7 @@ def main(argv: list[str] | None = None) -> None:
              *_table(rows), "",
              "| parameter | median relative error | max relative error |", "|---|---|---|"]
     lines += [f"| {k} | {np.median(v):.2%} | {np.max(v):.2%} |" for k, v in sorted(med.items())]
-    lines += ["", "Confusion matrix: confusion.csv; every recovered parameter: params.csv.",
-              f"Regenerate: python -m hopplan.diagnose.study {a.out} --per-effect {a.per_effect} "
-              f"--duration {a.duration:g} --seed {a.seed}"]
-    (a.out / "summary.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return [*lines, "", "Confusion matrix: confusion.csv; every recovered parameter: params.csv."]
 
 
 if __name__ == "__main__":
