@@ -22,6 +22,7 @@ from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.output import atomic_path, check_output, command_outputs
 from hopplan.io.recording import read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 from .conftest import NPS, ROOT
@@ -208,7 +209,7 @@ def test_synth_out_equal_to_its_problem_file_is_refused(tmp_path):
 
 
 def test_diagnose_json_onto_one_of_its_figures_is_refused(tmp_path):
-    cols, meta = synthesize(load_problem(NPS), [], 1, duration_s=2.0)
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 1, duration_s=2.0)
     rec = tmp_path / "r.csv"
     write_recording(rec, cols, meta)
     one_line(run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", tmp_path / "d" /
@@ -217,7 +218,7 @@ def test_diagnose_json_onto_one_of_its_figures_is_refused(tmp_path):
 
 
 def test_diagnose_reading_its_own_output_folder_file_is_refused(tmp_path):
-    cols, meta = synthesize(load_problem(NPS), [], 1, duration_s=2.0)
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 1, duration_s=2.0)
     rec = tmp_path / "r.csv"
     write_recording(rec, cols, meta)
     one_line(run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", rec), 2,
