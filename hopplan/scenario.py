@@ -35,6 +35,7 @@ class Physics:
 
     accel_m_s2: tuple[float, float] = (0.0, 0.0)  # uniform in-plane acceleration on every body
     drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (on the stack's CoM in the toss)
+    drag_xy_per_s: tuple[float, float] = (0.0, 0.0)  # more drag along the table's x and y (anisotropic)
     release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
     release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
     q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
@@ -44,10 +45,14 @@ class Physics:
         """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""
         return {"q5": self.grasp_spring, "q6": self.q6_spring}[joint]
 
+    def drag(self, body: str) -> np.ndarray:
+        """The drag [1/s] on `body`'s CoM along the table's x and y (isotropic plus anisotropic)."""
+        return self.drag_per_s + np.asarray(self.drag_xy_per_s, dtype=float)
+
     def ambient(self, velocity: np.ndarray, body: str) -> np.ndarray:
         """Acceleration [m/s^2] of `body`'s CoM ("stack", "AB1", "AB2") moving at `velocity` [m/s]
         (..., 2): the uniform field and the drag (`translate` is its closed form)."""
-        return np.asarray(self.accel_m_s2) - self.drag_per_s * np.asarray(velocity)
+        return np.asarray(self.accel_m_s2) - self.drag(body) * np.asarray(velocity)
 
 
 NOMINAL = Physics()  # nothing beyond the nominal model
@@ -91,16 +96,14 @@ def translate(x0: np.ndarray, v0: np.ndarray, tau: np.ndarray, physics: Physics,
               body: str) -> tuple[np.ndarray, np.ndarray]:
     """`body`'s CoM position and velocity tau [s] (N,) after (x0, v0) under `Physics.ambient`.
 
-    x'' = a - c x' with a the uniform field and c the drag; written with expm1 and a series for
-    a small c tau so that c -> 0 joins the drag-free parabola smoothly (one formula for both
-    simulators)."""
+    x'' = a - c x' per axis, with a the uniform field and c the drag along that axis; written with
+    expm1 and a series for a small c tau so that c -> 0 joins the drag-free parabola smoothly (one
+    formula for both simulators)."""
     tau = np.asarray(tau, dtype=float)[:, None]
     x0, v0 = np.asarray(x0, dtype=float), np.asarray(v0, dtype=float)
-    a, k = np.asarray(physics.accel_m_s2, dtype=float), physics.drag_per_s
-    if k * max(float(np.max(tau, initial=0.0)), 1e-12) < 1e-6:
-        e1 = tau - k * tau**2 / 2  # (1 - exp(-k tau)) / k
-        e2 = tau**2 / 2 - k * tau**3 / 6  # (tau - e1) / k
-    else:
-        e1 = -np.expm1(-k * tau) / k
-        e2 = (tau - e1) / k
+    a, k = np.asarray(physics.accel_m_s2, dtype=float), physics.drag(body)
+    small = k * max(float(np.max(tau, initial=0.0)), 1e-12) < 1e-6  # per axis
+    kk = np.where(small, 1.0, k)
+    e1 = np.where(small, tau - k * tau**2 / 2, -np.expm1(-kk * tau) / kk)  # (1 - exp(-k tau)) / k
+    e2 = np.where(small, tau**2 / 2 - k * tau**3 / 6, (tau - e1) / kk)  # (tau - e1) / k
     return x0 + v0 * e1 + a * e2, v0 * np.exp(-k * tau) + a * e1
