@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +36,7 @@ def run(*args: object):
 
 @pytest.fixture(scope="module")
 def hop() -> tuple[dict[str, np.ndarray], dict[str, object]]:
-    return synthesize(load_problem(PROBLEM), [], seed=11, duration_s=3.0)
+    return synthesize(HopModel(load_problem(PROBLEM)), [], seed=11, duration_s=3.0)
 
 
 def motive_export(path: Path, cols: dict[str, np.ndarray]) -> Path:
