@@ -150,7 +150,8 @@ class _Toss:
     com_velocity: np.ndarray
 
 
-MODELLED = ("accel_m_s2", "drag_per_s", "release_impulse_n_s", "release_delay_s", "q6_spring")  # of Physics
+MODELLED = ("accel_m_s2", "drag_per_s", "drag_xy_per_s", "release_impulse_n_s", "release_delay_s",  # of Physics
+            "q6_spring")
 
 
 def _refuse(physics: Physics) -> None:
