@@ -14,6 +14,7 @@ from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.errors import InputError
 from hopplan.io.recording import MIN_SAMPLES, check_problem, read_recording, write_recording
+from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 from .conftest import NPS
@@ -37,7 +38,7 @@ def refused(result, *words: str) -> str:
 
 @pytest.fixture(scope="module")
 def lines(tmp_path_factory) -> list[str]:
-    cols, meta = synthesize(load_problem(NPS), [], 1, duration_s=2.0)
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 1, duration_s=2.0)
     path = tmp_path_factory.mktemp("rec") / "r.csv"
     write_recording(path, cols, meta)
     return path.read_text().splitlines(keepends=True)
