@@ -1,8 +1,9 @@
-"""Bench: time per verified plan (solve, command, verification), cold and warm-started.
+"""Bench: time per verified plan (solve, command, verification, servo family), cold and warm.
 
-Targets on this 2-core machine: one verified plan under 0.5 s after start-up (the
-CasADi functions and the collocation problem of the problem file built once), and
-plans warm-started from a neighbour under 0.1 s each.
+Targets on this 2-core machine (issue 14): at most 0.15 s per cold plan after start-up (the
+CasADi functions and the collocation problem of the problem file built once), and at most
+0.07 s per plan warm-started from a neighbour. Wall and CPU times are printed (the machine
+is shared), and each plan's servo-family spread (worst speed and direction miss).
 
 Run: python bench/bench_plan.py
 """
@@ -22,11 +23,12 @@ from hopplan.problem import load_problem
 ROOT = Path(__file__).resolve().parents[1]
 # problem file -> (direction [deg], speed [m/s], start angle [deg] or None) targets planned cold
 COLD = {
-    "nps_fss_s3.toml": [(67, 0.02, 90), (-143, 0.015, 90), (-23, 0.05, None), (127, 0.02, None), (37, 0.02, None)],
-    "ames_irg_s3.toml": [(-23, 0.03, -20), (-53, 0.05, None), (127, 0.02, None), (157, 0.02, None)],
+    "nps_fss_s3.toml": [(67, 0.02, 90), (-143, 0.015, 90), (-128, 0.05, 90), (-23, 0.05, None), (12, 0.05, None),
+                        (-60, 0.05, None)],
+    "ames_irg_s3.toml": [(-23, 0.02, -20), (-53, 0.05, None), (127, 0.02, None), (7, 0.05, None)],
 }
 # a walk of neighbouring targets, each planned warm from the one before
-WALK = {"nps_fss_s3.toml": ((-23, 0.05, None), 1.0, 0.001), "ames_irg_s3.toml": ((-23, 0.03, -20), -0.3, 0.0005)}
+WALK = {"nps_fss_s3.toml": ((-23, 0.05, None), 1.0, 0.001), "ames_irg_s3.toml": ((-23, 0.02, -20), -0.3, 0.0005)}
 WALK_STEPS = 10
 
 
@@ -37,9 +39,10 @@ def timed(fn):
 
 
 def row(label: str, p: Plan, wall: float, cpu: float) -> str:
-    t = p.timings_s
-    return (f"  {label:<32} solve {t['solve']:.3f}  command {t['command']:.4f}  verify {t['verify']:.3f}  "
-            f"total {wall:.3f} s (cpu {cpu:.3f} s)  {p.iterations:3d} it  {p.verifications} sim")
+    t, r = p.timings_s, p.robustness
+    return (f"  {label:<30} solve {t['solve']:.3f}  command {t['command']:.4f}  verify {t['verify']:.3f}  "
+            f"family {t['family']:.3f}  total {wall:.3f} s (cpu {cpu:.3f} s)  {p.iterations:3d} it  "
+            f"{p.verifications} sim  spread {100 * r.worst_speed_frac:.2f} % {r.worst_direction_deg:.2f} deg")
 
 
 def main() -> None:
@@ -53,26 +56,30 @@ def main() -> None:
         # Start-up done for both start modes: build the other one too.
         plan(model, Target.from_degrees(*cases[-1][:2]),
              start_rad=None if cases[-1][2] is None else math.radians(cases[-1][2]))
-        walls = []
+        walls, cpus = [], []
         for d, s, a in cases:
             start = None if a is None else math.radians(a)
             p, wall, cpu = timed(partial(plan, model, Target.from_degrees(d, s), start_rad=start))
             walls.append(wall)
+            cpus.append(cpu)
             print(row(f"cold {d:+4d} deg {s:.3f} m/s SA {a}", p, wall, cpu))
-        print(f"  cold after start-up: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s")
+        print(f"  cold after start-up: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s "
+              f"(cpu median {statistics.median(cpus):.3f} s, max {max(cpus):.3f} s)")
 
         (d, s, a), step_deg, step_speed = WALK[name]
         start = None if a is None else math.radians(a)
         prev = plan(model, Target.from_degrees(d, s), start_rad=start)
-        walls = []
+        walls, cpus = [], []
         for k in range(1, WALK_STEPS + 1):
             target = Target.from_degrees(d + k * step_deg, s + k * step_speed)
             p, wall, cpu = timed(partial(plan, model, target, start_rad=start, warm=prev))
             walls.append(wall)
+            cpus.append(cpu)
             print(row(f"warm {math.degrees(target.direction_rad):+7.2f} deg {target.speed_m_s:.4f} m/s",
                       p, wall, cpu))
             prev = p
-        print(f"  warm neighbours: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s")
+        print(f"  warm neighbours: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s "
+              f"(cpu median {statistics.median(cpus):.3f} s, max {max(cpus):.3f} s)")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ A command has two offline Ruckig segments (the community edition has no
 intermediate waypoints): the toss, from the start angle at rest to the release
 angle at the release rate, and the brake, from there to rest. The gripper is
 commanded open at the end of the toss. The limits and rate come from the
-problem file's [command] table.
+problem file's [command] table. The gripper is commanded open `[gripper] latency_s` before
+the toss ends, so that the vehicles separate at the release the toss was made for.
 """
 
 from __future__ import annotations
@@ -32,11 +33,17 @@ class JointCommand:
     start_rad: float
     release_rad: float
     release_rate_rad_s: float  # signed: toward the release angle
+    latency_s: float = 0.0  # [gripper] latency_s: the open command leads the release by this
 
     @property
     def release_time_s(self) -> float:
-        """When the toss segment ends and the gripper is commanded open."""
+        """When the toss segment ends: the release (separation) the command is made for [s]."""
         return self.toss.duration
+
+    @property
+    def gripper_open_s(self) -> float:
+        """When the gripper is commanded open [s]: `latency_s` before the release."""
+        return self.toss.duration - self.latency_s
 
     @property
     def end_time_s(self) -> float:
@@ -70,7 +77,7 @@ class JointCommand:
         end = self.end_time_s if duration_s is None else duration_s
         t = np.arange(math.ceil(end * rate_hz - 1e-9) + 1) / rate_hz  # the last row at or past `end`
         q, qd, qdd = np.array([self.at(ti) for ti in t]).T
-        gripper = (t >= self.release_time_s - 1e-12).astype(int)
+        gripper = (t >= self.gripper_open_s - 1e-12).astype(int)
         return {"t": t, "q4_cmd": q, "q4dot_cmd": qd, "q4ddot_cmd": qdd, "gripper_open": gripper}
 
 
@@ -133,7 +140,11 @@ def make_command(
     brake_in.target_velocity, brake_in.target_acceleration = [0.0], [0.0]
     brake = _calculate(brake_in, "brake")
 
-    command = JointCommand(toss, brake, start_rad, release_rad, rate)
+    latency = problem.gripper.latency_s
+    if latency >= toss.duration:
+        raise InputError(f"[gripper] latency_s = {latency:g} s is not shorter than the toss "
+                         f"({toss.duration:.4g} s): the gripper cannot be commanded open before the toss starts")
+    command = JointCommand(toss, brake, start_rad, release_rad, rate, latency)
     lo, hi = problem.joints.q4.lower, problem.joints.q4.upper
     if not lo - 1e-9 <= command.rest_rad <= hi + 1e-9:
         raise InputError(
@@ -161,7 +172,8 @@ def default_command(
 
 
 def write_commands_csv(command: JointCommand, path: Path, rate_hz: float) -> None:
-    """Write `commands.csv`: t, q4_cmd, q4dot_cmd, q4ddot_cmd, gripper_open (first 1 = release)."""
+    """Write `commands.csv`: t, q4_cmd, q4dot_cmd, q4ddot_cmd, gripper_open (first 1 = the open
+    command, [gripper] latency_s before the release)."""
     s = command.sample(rate_hz)
     data = np.column_stack([s[c] for c in COLUMNS])
     with atomic_path(path) as tmp:

@@ -185,6 +185,12 @@ class Command(_Spec):
     rate_hz: Rate = 100.0
 
 
+class Gripper(_Spec):
+    """AB1's gripper on the handrail: how long it takes to let go."""
+
+    latency_s: Annotated[float, Field(ge=0, le=1.0)] = 0.0  # from the open command to separation
+
+
 class SimulateDefaults(_Spec):
     """The nominal command and run of `hopplan simulate` (and of synth, sweep and diagnose)."""
 
@@ -264,6 +270,7 @@ class Problem(_Spec):
     initial_pose: Pose = Pose()
     servo: Servo
     command: Command
+    gripper: Gripper = Gripper()
     defaults: Defaults
     tracking: Tracking = Tracking()
     path: Path | None = Field(default=None, exclude=True)

@@ -322,9 +322,10 @@ def _toss(
 
     segments, t_rel, y_rel = _until_release(toss, y0, command, servo.name, release_time_s, max_time_s, rtol)
     q4_rel, q4d_rel = (float(x[0]) for x in toss.joints(t_rel, y_rel)[:2])
-    # The grippers may part a little later than the release instant.
-    t_sep, y_sep = t_rel + physics.release_delay_s, y_rel
-    if physics.release_delay_s > 0:
+    # The grippers part [gripper] latency_s after the open command (and may part a little later still).
+    delay = model.problem.gripper.latency_s + physics.release_delay_s
+    t_sep, y_sep = t_rel + delay, y_rel
+    if delay > 0:
         sol = _integrate(toss, y_rel, t_rel, t_sep, rtol=rtol)
         y_sep = sol.sol(t_sep)
         segments.append(_Segment(toss, t_rel, t_sep, y_rel, sol))
@@ -414,9 +415,10 @@ def simulate(
 ) -> Hop:
     """Fly `command` through the servo (or replay `profile` for q4) and coast to `duration_s`.
 
-    Release is when q4 reaches the command's release angle, or at `release_time_s`;
-    `physics.release_delay_s` later the vehicles separate. The columns are sampled at
-    `output_rate_hz` from 0 to `duration_s`, or at the given `times` [s] (t = 0: toss start).
+    Release (the gripper's open command) is when q4 reaches the command's release angle, or at
+    `release_time_s`; `[gripper] latency_s` plus `physics.release_delay_s` later the vehicles
+    separate. The columns are sampled at `output_rate_hz` from 0 to `duration_s`, or at the
+    given `times` [s] (t = 0: toss start).
     """
     d = model.problem.defaults.simulate
     if times is not None:

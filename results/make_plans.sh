@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
-# Regenerates results/plan/ (issue 3: the planner).
+# Regenerates results/plan/ (issue 3: the planner; issue 14: robust plans).
 #
 #   bash results/make_plans.sh          (from anywhere; about a minute on 2 cores)
 #
 # plan/<case>/: plan.json, commands.csv, trajectory.csv, summary.json, ghost.png, momentum.png,
-#               joint.png (planned vs commanded vs simulated q4) and, for the first, hop.gif:
+#               joint.png (planned = commanded, and simulated q4) and, for the first, hop.gif:
 #   nps_sa90_paper   NPS FSS from SA 90 deg toward the paper's nominal launch (-127.5 deg, 0.035 m/s)
 #   nps_sa90_67deg   NPS FSS from SA 90 deg toward 67 deg at 0.03 m/s
 #   nps_free_30deg   NPS FSS, start angle chosen by the planner, toward 30 deg at 0.05 m/s
 #   ames_sa-20       Ames IRG Astrobee from SA -20 deg toward -23 deg at 0.03 m/s
 #   ames_free_127deg Ames IRG, start angle chosen, toward 127 deg at 0.02 m/s
-# plan/unreachable.txt: what `hopplan plan` says (exit code 3) for targets out of reach.
+# plan/family.png: the nps_sa90_paper plan flown by every servo of the family (ideal; position
+#               loop at 0.4x, 1x, 2.5x gains): q4 rates and AB1 launch velocities on the target.
+# plan/unreachable.txt: what `hopplan plan` says for targets out of reach (exit code 3) and for
+#               one with no robust plan (exit code 4: the servo family spreads past 1.5 %).
 # plan/bench.txt: python bench/bench_plan.py on this machine.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,11 +26,14 @@ hopplan plan "$NPS" --direction 67 --speed 0.03 --start-angle 90 --out "$P/nps_s
 hopplan plan "$NPS" --direction 30 --speed 0.05 --out "$P/nps_free_30deg"
 hopplan plan "$AMES" --direction -23 --speed 0.03 --start-angle -20 --out "$P/ames_sa-20"
 hopplan plan "$AMES" --direction 127 --speed 0.02 --out "$P/ames_free_127deg"
+python -m hopplan.figures.plan "$NPS" -127.5 0.035 90 "$P/family.png"
 
 {
   for args in "$NPS --direction -100 --speed 0.04 --start-angle 90" \
               "$NPS --direction 157 --speed 0.05 --start-angle 90" \
-              "$AMES --direction 157 --speed 0.5"; do
+              "$AMES --direction 157 --speed 0.5" \
+              "$NPS --direction -110 --speed 0.04" \
+              "$NPS --direction 110 --speed 0.04"; do
     echo "\$ hopplan plan $args"
     # shellcheck disable=SC2086
     hopplan plan $args --out "$P/unreachable_tmp" 2>&1 && code=0 || code=$?

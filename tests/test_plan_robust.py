@@ -121,3 +121,27 @@ def test_no_robust_plan_is_exit_4_with_the_spread(tmp_path):
     assert result.exit_code == 4, result.output
     assert "servo family spreads" in result.stderr and "position_loop x0.4" in result.stderr
     assert not out.exists()
+
+
+def test_gripper_latency_opens_earlier_and_separates_where_the_plan_wants(tmp_path):
+    """[gripper] latency_s = 0.05: commands.csv opens the gripper 0.05 s before the release, the
+    simulator parts the vehicles 0.05 s after the open command, and the plan still verifies."""
+    text = NPS.read_text().replace("[command]", "[gripper]\nlatency_s = 0.05\n\n[command]", 1)
+    path = tmp_path / "late.toml"
+    path.write_text(text)
+    late = load_problem(path)
+    assert late.gripper.latency_s == 0.05 and load_problem(NPS).gripper.latency_s == 0.0
+    model = model_of(late)
+    p = P.plan(model, P.Target.from_degrees(67, 0.02), start_rad=rad(90))
+    cmd = p.command
+    assert cmd.gripper_open_s == pytest.approx(cmd.release_time_s - 0.05)
+    s = cmd.sample(late.command.rate_hz)
+    first_open = s["t"][np.argmax(s["gripper_open"])]
+    assert cmd.gripper_open_s - 1e-9 <= first_open < cmd.gripper_open_s + 1 / late.command.rate_hz
+    d = late.defaults.plan
+    assert abs(p.errors[0]) <= d.speed_tolerance_frac and abs(p.errors[1]) <= d.direction_tolerance_deg
+    assert p.to_json()["gripper"] == {"open_time_s": cmd.gripper_open_s, "latency_s": 0.05}
+    # the simulator applies the latency: with the open command at the release instant the
+    # vehicles part 0.05 s into the brake, and AB1 leaves slower
+    rel = launch(model, cmd, release_time_s=cmd.release_time_s)
+    assert rel.ab1.speed_m_s < 0.98 * p.release.ab1.speed_m_s

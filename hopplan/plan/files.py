@@ -79,7 +79,7 @@ def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
     plan.json, last.
     """
     prob, cmd = p.problem, p.command
-    hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.release_time_s,
+    hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.gripper_open_s,
                    duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
     paths = [out / PLAN_FILES[0]]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)

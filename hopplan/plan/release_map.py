@@ -108,10 +108,3 @@ def _pairs(model: HopModel, start_rad: float | None) -> Pairs:
     rate, binding = fastest_rate(model.problem, q_s, q_r, settle_time_s(model))
     return Pairs(s_idx, r_idx, v / np.maximum(gain, 1e-300)[:, None], gain * rate, rate, binding)
 
-
-def closest(pairs: Pairs, target: np.ndarray) -> tuple[int, np.ndarray]:
-    """Index of the pair whose reachable segment comes closest to `target`, and that point."""
-    along = np.clip(pairs.unit @ target, 0.0, pairs.max_speed)
-    points = along[:, None] * pairs.unit
-    k = int(np.argmin(np.hypot(*(points - target).T)))
-    return k, points[k]

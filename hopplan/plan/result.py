@@ -84,6 +84,7 @@ class Plan:
                 "direction_tolerance_deg": d.direction_tolerance_deg,
             },
             "aim": {"direction_deg": direction_deg(self.aim), "speed": float(np.hypot(*self.aim))},
+            "gripper": {"open_time_s": self.command.gripper_open_s, "latency_s": self.command.latency_s},
             "servo": self.servo.name,
             "robustness": None if self.robustness is None else self.robustness.to_json(
                 d.family_speed_tolerance_frac, d.family_direction_tolerance_deg, settle_time_s(self.model)),

@@ -33,6 +33,7 @@ from hopplan.simulate import launch
 
 FAMILY_GAINS = (0.4, 1.0, 2.5)  # position-loop gain factors of the family (kp and kd together)
 SETTLE_TIME_CONSTANTS = 3.0  # the cruise lasts this many of the slowest member's time constants
+FAMILY_RTOL = 1e-6  # integrator tolerance of the family's flights: misses 1e4 times below their tolerance
 INERTIA_GRID = 64  # q4 angles over the joint range the largest effective inertia is sought on
 
 
@@ -120,10 +121,16 @@ class Robustness:
         }
 
 
-def fly_family(model: HopModel, command: JointCommand, target: Target, release_time_s: float) -> Robustness:
-    """Fly `command` with every member of the family, the gripper parting at `release_time_s`."""
+def fly_family(model: HopModel, command: JointCommand, target: Target, open_time_s: float,
+               flown: tuple[ServoModel, Release] | None = None) -> Robustness:
+    """Fly `command` with every member of the family, the gripper commanded open at `open_time_s`
+    (the simulator parts the vehicles [gripper] latency_s later). `flown`, a servo and its
+    flight of this command already made (the verification's), is reused for the member it equals."""
     members = {}
     for name, servo in family(model).items():
-        rel = launch(model, command, servo=servo, release_time_s=release_time_s)
+        if flown is not None and flown[0] == servo:
+            rel = flown[1]
+        else:
+            rel = launch(model, command, servo=servo, release_time_s=open_time_s, rtol=FAMILY_RTOL)
         members[name] = Member(rel, *misses(target, np.array(rel.ab1.velocity_m_s)))
     return Robustness(members)

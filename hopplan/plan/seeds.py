@@ -106,10 +106,11 @@ def _crossings(pairs: rmap.Pairs, miss: np.ndarray) -> np.ndarray:
 def _closest(pairs: rmap.Pairs, target: Target, miss: np.ndarray) -> tuple[int, np.ndarray, bool]:
     """The closest reachable launch to a target out of reach, its pair, and whether it is in the
     target's direction: the fastest launch in that direction where some pair meets it, else the
-    reachable launch closest to the target (`release_map.closest`)."""
+    launch in the nearest reachable direction (at the target speed, or as fast as it goes)."""
     meets = _crossings(pairs, miss)
     if meets.size == 0:
-        return (*rmap.closest(pairs, target.velocity), False)
+        k = int(np.argmin(np.abs(miss)))
+        return k, min(target.speed_m_s, float(pairs.max_speed[k])) * pairs.unit[k], False
     k = int(meets[np.argmax(pairs.max_speed[meets])])
     return k, pairs.max_speed[k] * pairs.unit[k], True
 

@@ -44,7 +44,7 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        rel = launch(model, cmd, servo=servo, release_time_s=cmd.release_time_s)
+        rel = launch(model, cmd, servo=servo, release_time_s=cmd.gripper_open_s)
         solver.timings_s["verify"] += time.perf_counter() - t0
         v_sim = np.array(rel.ab1.velocity_m_s)
         speed_err, dir_err = misses(target, v_sim)
@@ -53,7 +53,7 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
             best = (speed_err, dir_err, score)
         if score <= 1.0:
             t0 = time.perf_counter()
-            robustness = fly_family(model, cmd, target, cmd.release_time_s)
+            robustness = fly_family(model, cmd, target, cmd.gripper_open_s, (servo, rel))
             solver.timings_s["family"] = time.perf_counter() - t0
             if (robustness.worst_speed_frac > d.family_speed_tolerance_frac
                     or robustness.worst_direction_deg > d.family_direction_tolerance_deg):
