@@ -317,6 +317,6 @@ class HopModel:
 
 @functools.lru_cache(maxsize=16)
 def model_of(problem: Problem) -> HopModel:
-    """The `HopModel` of `problem`, one per problem value: a bridge for callers that still hold a
-    problem rather than a model (each layer should build its model once and pass it down)."""
+    """The `HopModel` of `problem`, one per problem value and process: what a sweep's worker
+    processes build from the problem they are sent (sweep.PairFlyer pickles as its problem)."""
     return HopModel(problem)

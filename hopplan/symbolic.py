@@ -30,7 +30,6 @@ import pinocchio as pin
 
 from hopplan import model as chains
 from hopplan.model import HopModel
-from hopplan.problem import Problem
 
 Pose = tuple[ca.SX, ca.SX, ca.SX]  # (x, y, angle) in the table frame
 
@@ -292,8 +291,3 @@ def toss_maps(model: HopModel) -> TossMaps:
         inverse=ca.Function("inverse", [q4, q4d, q4dd], [tau_needed]),
         launch=ca.Function("launch", [q4, q4d, th1], [v_ab1, v_root[2], v_ab2, spin_ab2]),
     )
-
-
-def cached_toss_maps(problem: Problem) -> TossMaps:
-    """`model_of(problem).toss_maps`: for callers that still hold a problem rather than a model."""
-    return chains.model_of(problem).toss_maps

@@ -93,9 +93,8 @@ def test_rows_conserve_linear_momentum(nps, serial_rows):
 def test_rows_match_the_zero_momentum_launch_map(nps, serial_rows):
     """Independent of the simulator: at zero momentum the launch is a map of q4, its rate and
     AB1's heading at release (hopplan.symbolic, CasADi), which each flown row must agree with."""
-    from hopplan.symbolic import cached_toss_maps
 
-    maps = cached_toss_maps(nps)
+    maps = model_of(nps).toss_maps
     for row in (r for r in serial_rows if r.ok):
         c = row.columns()
         out = maps.launch(row.release.angle_rad, row.release.rate_rad_s, rad(c["ab1_release_heading_deg"]))
