@@ -16,9 +16,10 @@ from __future__ import annotations
 import math
 import os
 import signal
+import threading
 import uuid
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -235,11 +236,31 @@ def run_sweep(
             futures = [pool.submit(flyer, point) for point in points]
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
-        for future in as_completed(futures):
-            on_row(future.result())
+        _collect(futures, on_row)
         return [future.result() for future in futures]
     finally:  # on an interrupt, drop the rows not started yet instead of waiting for them
         pool.shutdown(cancel_futures=True)
+
+
+def _collect(futures: list, on_row: Callable[[SweepRow], None]) -> None:
+    """Hand each row to `on_row` as it completes; Ctrl-C is raised only between waits.
+
+    A KeyboardInterrupt raised inside the executor's own waiting can leave one of its locks
+    held, and the pool's shutdown then never returns (a sweep hung after Ctrl-C): the signal
+    only sets a flag here, and the interrupt is raised once the wait has returned.
+    """
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    try:
+        pending = set(futures)
+        while pending and not interrupted.is_set():
+            done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+            for future in done:
+                on_row(future.result())
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if interrupted.is_set():
+        raise KeyboardInterrupt
 
 
 def _leave_interrupts_to_parent() -> None:
