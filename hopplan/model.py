@@ -228,6 +228,17 @@ def inner_joints(links: Sequence[str]) -> tuple[str, ...]:
     return JOINTS[first : first + len(links) - 1]
 
 
+def lru(store: OrderedDict, key: Hashable, make: Callable[[], T], size: int) -> T:
+    """`make()` kept in `store` under `key`, the `size` most recently used kept."""
+    if key in store:
+        store.move_to_end(key)
+        return store[key]
+    value = store[key] = make()
+    if len(store) > size:
+        store.popitem(last=False)
+    return value
+
+
 @dataclass(frozen=True, eq=False)
 class HopModel:
     """One hop set-up's mechanics, built once from a problem: the only reader of `problem.links`.
@@ -290,14 +301,7 @@ class HopModel:
         shared with the models `with_mass` makes from this one."""
         store = self._geometry_cache if geometry else self._cache
         if size is not None:
-            store = store.setdefault(("lru", key[0]), OrderedDict())
-            if key in store:
-                store.move_to_end(key)
-                return store[key]
-            value = store[key] = make()
-            if len(store) > size:
-                store.popitem(last=False)
-            return value
+            return lru(store.setdefault(("lru", key[0]), OrderedDict()), key, make, size)
         if key not in store:
             store[key] = make()
         return store[key]

@@ -101,15 +101,7 @@ def _shape(model: HopModel, links: tuple[str, ...], x: np.ndarray) -> Shape:
 def _memo(profile: VectorProfile, key: tuple, make):
     """`make()` kept in the profile's own cache (a Replay has one), else made afresh."""
     cache = getattr(profile, "cache", None)
-    if cache is None:
-        return make()
-    if key in cache:
-        cache.move_to_end(key)
-        return cache[key]
-    value = cache[key] = make()
-    if len(cache) > CACHE_SIZE:
-        cache.popitem(last=False)
-    return value
+    return make() if cache is None else hm.lru(cache, key, make, CACHE_SIZE)
 
 
 def _values(profile: VectorProfile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,11 +1,13 @@
-"""Shared fixtures: the two problem files of the repository."""
+"""Shared fixtures and helpers: the two problem files of the repository, the CLI run in-process."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
+from hopplan.cli import build_app
 from hopplan.problem import Problem, load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,3 +23,19 @@ def nps() -> Problem:
 @pytest.fixture(scope="session")
 def ames() -> Problem:
     return load_problem(AMES)
+
+
+def run(*args: object):
+    """The hopplan CLI run in-process with these arguments (each turned into a string)."""
+    return CliRunner().invoke(build_app(), [str(a) for a in args])
+
+
+def refused(result, *words: str) -> str:
+    """Exit 2 with one error line (no traceback) that contains every word; that line."""
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
+    assert "Traceback" not in result.output
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+    return lines[0]

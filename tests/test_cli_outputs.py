@@ -6,9 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.commands import default_command
 from hopplan.diagnose.synth import min_duration_s, synthesize
 from hopplan.errors import InputError
@@ -16,26 +14,11 @@ from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import NPS
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
+from .conftest import NPS, refused, run
 
 
 def tree(root: Path) -> set[str]:
     return {str(p.relative_to(root)) for p in root.rglob("*")}
-
-
-def refused(result, *words: str) -> str:
-    """Exit 2 with one error line (no traceback) that contains every word."""
-    assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
-    assert "Traceback" not in result.output
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,7 @@ from typer.testing import CliRunner
 from hopplan.cli import build_app
 from hopplan.io.recording import read_recording
 
-from .conftest import NPS
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
+from .conftest import NPS, run
 
 
 def test_simulate_writes_recording_summary_and_figures(tmp_path):

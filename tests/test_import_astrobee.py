@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
+
+from .conftest import run
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/ames_irg_s3.toml"
@@ -39,10 +39,6 @@ ARM = ("top_aft_arm_proximal_joint", "top_aft_arm_distal_joint", "top_aft_grippe
        "top_aft_gripper_left_distal_joint", "top_aft_gripper_right_proximal_joint",
        "top_aft_gripper_right_distal_joint")
 PS, JS = "geometry_msgs/msg/PoseStamped", "sensor_msgs/msg/JointState"
-
-
-def run(*args: object):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")

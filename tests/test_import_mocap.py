@@ -16,22 +16,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
+from .conftest import run
+
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/ames_irg_s3.toml"
 Y_UP = Rotation.from_matrix([[1, 0, 0], [0, 0, 1], [0, -1, 0]])  # table (z up) -> Motive (y up)
 HEIGHT_M = 0.25  # the bodies' CoM above Motive's origin
-
-
-def run(*args: object):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
 
 
 @pytest.fixture(scope="module")

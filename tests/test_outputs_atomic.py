@@ -16,22 +16,16 @@ import time
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.output import atomic_path, check_output, command_outputs
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import NPS, ROOT
+from .conftest import NPS, ROOT, run
 
 SIMULATE = ["simulate", NPS, "--duration", 2]
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
 
 
 def tree(root: Path) -> dict[str, bytes]:

@@ -7,10 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from hopplan import plan as P
-from hopplan.cli import build_app
 from hopplan.commands import COLUMNS, make_command, write_commands_csv
 from hopplan.errors import UnreachableError, VerificationError
 from hopplan.limits import (
@@ -28,7 +26,7 @@ from hopplan.problem import load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
 
-from .conftest import AMES, NPS
+from .conftest import AMES, NPS, run
 
 rad = math.radians
 FIXED_KEYS = {"target", "start_angle_deg", "release_angle_deg", "release_rate_deg_s", "release_time_s",
@@ -40,10 +38,6 @@ FEASIBLE = [
     (AMES, -23, 0.02, -20), (AMES, -23, 0.05, -20),
     (AMES, -53, 0.05, None), (AMES, 127, 0.02, None), (AMES, 157, 0.02, None), (AMES, 7, 0.05, None),
 ]
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
 
 
 @pytest.fixture(scope="module", params=FEASIBLE, ids=lambda c: f"{c[0].stem}-{c[1]}deg-{c[2]}ms-start{c[3]}")

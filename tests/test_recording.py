@@ -8,32 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.diagnose.synth import synthesize
 from hopplan.errors import InputError
 from hopplan.io.recording import MIN_SAMPLES, check_problem, read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import NPS
+from .conftest import NPS, refused, run
 
 HEADER_LINES = 7  # six metadata lines and the header row of a synthesized recording
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
-
-
-def refused(result, *words: str) -> str:
-    assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
-    assert "Traceback" not in result.output
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

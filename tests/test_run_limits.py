@@ -6,28 +6,12 @@ import math
 import re
 
 import pytest
-from typer.testing import CliRunner
 
-from hopplan.cli import build_app
 from hopplan.model import HopModel
 from hopplan.problem import MAX_DURATION_S, load_problem
 from hopplan.reach import MAX_PAIRS, joint_grid
 
-from .conftest import NPS
-
-
-def run(*args):
-    return CliRunner().invoke(build_app(), [str(a) for a in args])
-
-
-def refused(result, *words: str) -> str:
-    assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
-    assert "Traceback" not in result.output
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
+from .conftest import NPS, refused, run
 
 
 @pytest.mark.parametrize("command", ["simulate", "synth"])
@@ -74,7 +58,6 @@ def test_export_refuses_an_infinite_mass_and_writes_no_urdf(tmp_path):
     bad.write_text(NPS.read_text().replace("mass_kg = 10.0", "mass_kg = inf", 1))
     refused(run("export", bad, "--urdf", tmp_path / "x.urdf"), f"{bad}: links.L1.mass_kg", "finite")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
-
 
 
 def test_a_release_range_with_too_many_angles_is_refused(tmp_path):
