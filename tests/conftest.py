@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -30,12 +31,28 @@ def run(*args: object):
     return CliRunner().invoke(build_app(), [str(a) for a in args])
 
 
-def refused(result, *words: str) -> str:
-    """Exit 2 with one error line (no traceback) that contains every word; that line."""
-    assert result.exit_code == 2, result.output
+def one_line(result, code: int, *words: str) -> str:
+    """Exit `code` with one error line (no traceback) that contains every word; that line."""
+    assert result.exit_code == code, result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
     assert "Traceback" not in result.output
     for word in words:
         assert word in lines[0], (word, lines[0])
     return lines[0]
+
+
+def refused(result, *words: str) -> str:
+    """Bad input: exit 2 with one error line (no traceback) that contains every word."""
+    return one_line(result, 2, *words)
+
+
+class CommandProfile:
+    """A command itself as the replayed joint (what the ideal servo flies): q [rad], qd [rad/s] at t."""
+
+    def __init__(self, command) -> None:
+        self.command = command
+
+    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
+        return a[:, 0], a[:, 1]

@@ -23,6 +23,8 @@ from hopplan.scenario import Physics, Stack
 from hopplan.servo import make_servo
 from hopplan.simulate import simulate
 
+from .conftest import CommandProfile
+
 PROBLEM = Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"
 
 
@@ -38,17 +40,6 @@ ANISOTROPIC_DRAG = Effect(
     lambda rng, e: {"cx": rng.uniform(0.06, 0.1), "cy": rng.uniform(0.0, 0.01)})
 
 
-class _CommandProfile:
-    """The command itself as the replayed joint (what the ideal servo flies)."""
-
-    def __init__(self, command) -> None:
-        self.command = command
-
-    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
-        return a[:, 0], a[:, 1]
-
-
 def test_both_simulators_have_the_new_physics() -> None:
     """The fast predictor agrees with the reference simulator under anisotropic drag, and the
     drag along x slows the x motion only."""
@@ -59,7 +50,7 @@ def test_both_simulators_have_the_new_physics() -> None:
     t = np.arange(0.0, 5.0, 0.01)
     ref = simulate(model, cmd, servo=make_servo(model.problem, "ideal"), stack=stack, physics=phys,
                    release_time_s=cmd.release_time_s, times=t).columns
-    fast = predict(model, stack, _CommandProfile(cmd), t, cmd.release_time_s, phys)
+    fast = predict(model, stack, CommandProfile(cmd), t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
     free = simulate(model, cmd, servo=make_servo(model.problem, "ideal"), stack=stack,

@@ -23,7 +23,7 @@ from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import NPS, ROOT, run
+from .conftest import NPS, ROOT, one_line, run
 
 SIMULATE = ["simulate", NPS, "--duration", 2]
 
@@ -31,16 +31,6 @@ SIMULATE = ["simulate", NPS, "--duration", 2]
 def tree(root: Path) -> dict[str, bytes]:
     """Every file under `root` and its bytes (folders as b'')."""
     return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() else b"") for p in sorted(root.rglob("*"))}
-
-
-def one_line(result, code: int, *words: str) -> str:
-    assert result.exit_code == code, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("hopplan: error: "), result.stderr
-    assert "Traceback" not in result.output
-    for word in words:
-        assert word in lines[0], (word, lines[0])
-    return lines[0]
 
 
 def hopplan(*args, **kwargs) -> subprocess.Popen:

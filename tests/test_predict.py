@@ -18,15 +18,7 @@ from hopplan.scenario import Physics, Stack
 from hopplan.servo import make_servo
 from hopplan.simulate import simulate
 from tests.conftest import NPS as PROBLEM
-
-
-class _CommandProfile:
-    def __init__(self, command) -> None:
-        self.command = command
-
-    def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = np.array([self.command.at(x) for x in np.atleast_1d(t)])
-        return a[:, 0], a[:, 1]
+from tests.conftest import CommandProfile
 
 
 def test_fast_predictor_matches_the_simulator() -> None:
@@ -38,7 +30,7 @@ def test_fast_predictor_matches_the_simulator() -> None:
     t = np.arange(0.0, 5.0, 0.01)
     ref = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
                    release_time_s=cmd.release_time_s, times=t).columns
-    fast = predict.predict(HopModel(p), stack, _CommandProfile(cmd), t, cmd.release_time_s, phys)
+    fast = predict.predict(HopModel(p), stack, CommandProfile(cmd), t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
 
@@ -52,7 +44,7 @@ def test_compliant_predictor_matches_the_simulator() -> None:
     ref = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
                    release_time_s=cmd.release_time_s, times=t).columns
     assert np.ptp(ref["q6"]) > 0.05  # it rings
-    profile = _CommandProfile(cmd)
+    profile = CommandProfile(cmd)
     profile.at = cmd.at
     fast = predict.predict(HopModel(p), stack, profile, t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
@@ -68,7 +60,7 @@ def test_an_effect_it_does_not_model_is_refused_not_ignored() -> None:
     p = load_problem(PROBLEM)
     cmd = default_command(p)
     model = HopModel(p)
-    args = (Stack.nominal(model, cmd.start_rad), _CommandProfile(cmd), np.arange(0.0, 2.0, 0.01), cmd.release_time_s)
+    args = (Stack.nominal(model, cmd.start_rad), CommandProfile(cmd), np.arange(0.0, 2.0, 0.01), cmd.release_time_s)
     assert np.all(np.isfinite(predict.predict(model, *args, _Windy())["ab1_x"]))  # at its default: nominal
     with pytest.raises(ValueError, match="wind_m_s"):
         predict.predict(model, *args, _Windy(wind_m_s=0.1))
@@ -79,7 +71,7 @@ def test_a_compliant_grasp_is_refused_not_ignored() -> None:
     p = load_problem(PROBLEM)
     cmd = default_command(p)
     with pytest.raises(ValueError, match="grasp_spring"):
-        predict.predict(HopModel(p), Stack.nominal(HopModel(p), cmd.start_rad), _CommandProfile(cmd),
+        predict.predict(HopModel(p), Stack.nominal(HopModel(p), cmd.start_rad), CommandProfile(cmd),
                         np.arange(0.0, 2.0, 0.01), cmd.release_time_s, Physics(grasp_spring=(300.0, 1.0)))
 
 
