@@ -62,7 +62,15 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
         path = (folder or Path(scratch)) / f"study_{name}_{seed}.csv"
         write_recording(path, cols, meta)
         d = diagnose(read_recording(path), model)
-    truth = effects[0] if effects and name not in NOTHING else None
+    return outcome(d, name, seed, effects)
+
+
+def outcome(d, name: str, seed: int, effects: list[tuple[Effect, dict[str, float]]], *,
+            nothing: tuple[str, ...] = NOTHING) -> dict:
+    """One study row: what the diagnosis `d` named for a recording of class `name`, and each
+    concealed parameter's estimate and 95 % interval against its true value (none for the
+    classes in `nothing`, whose recordings must name no effect)."""
+    truth = effects[0] if effects and name not in nothing else None
     row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
            "alternatives": [x.split("(")[0] for x in d.alternatives], "params": []}
     if truth is not None and truth[0].label in d.chosen.values:
@@ -74,10 +82,11 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
     return row
 
 
-def _table(rows: list[dict]) -> list[str]:
+def confusion_table(rows: list[dict], classes: tuple[str, ...] = STUDIED) -> list[str]:
+    """The confusion matrix as markdown lines: rows the concealed class, columns what was named."""
     named = sorted({r["named"] for r in rows} | {"nothing"})
     out = ["| concealed | " + " | ".join(named) + " |", "|---|" + "---|" * len(named)]
-    for name in STUDIED:
+    for name in classes:
         counts = [sum(r["true"] == name and r["named"] == n for r in rows) for n in named]
         out.append(f"| {name} | " + " | ".join(str(c) if c else "." for c in counts) + " |")
     return out
@@ -150,7 +159,7 @@ def _summary(rows: list[dict], duration_s: float, seed: int) -> list[str]:
              "- coupling_compliance (k 4-40 N m/rad, log-uniform: a grasp soft enough to ring visibly) is fitted "
              "only where AB2's heading stays out of its band after the forward search of the other candidates", "",
              "Confusion (rows: concealed effect; columns: named):", "",
-             *_table(rows), "",
+             *confusion_table(rows), "",
              "| parameter | median relative error | max relative error |", "|---|---|---|"]
     lines += [f"| {k} | {np.median(v):.2%} | {np.max(v):.2%} |" for k, v in sorted(med.items())]
     return [*lines, "", "Confusion matrix: confusion.csv; every recovered parameter: params.csv."]

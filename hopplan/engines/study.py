@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.diagnose.study import PROBLEM, draw
+from hopplan.diagnose.study import PROBLEM, confusion_table, draw, outcome
 from hopplan.engines.mujoco import Measurement, synthesize
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
@@ -72,28 +72,8 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
         d = diagnose(read_recording(path), model)
-    row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
-           "alternatives": [x.split("(")[0] for x in d.alternatives], "params": [],
-           "rate_hz": measurement.rate_hz, "position_mm": measurement.position_noise_m * 1e3,
-           "reduced_chi2": d.nominal.chi2 / d.nominal.n}
-    truth = effects[0] if effects and name not in NOTHING else None
-    label = truth and truth[0].label
-    if label in d.chosen.values:
-        for p, v in truth[1].items():
-            est = d.chosen.values[label][p]
-            lo, hi = d.chosen.ci95[label][p]
-            row["params"].append({"param": f"{label}.{p}", "true": v, "estimate": est, "lo": lo, "hi": hi,
-                                  "inside": bool(lo <= v <= hi)})
-    return row
-
-
-def _table(rows: list[dict]) -> list[str]:
-    named = sorted({r["named"] for r in rows} | {"nothing"})
-    out = ["| concealed | " + " | ".join(named) + " |", "|---|" + "---|" * len(named)]
-    for name in CLASSES:
-        counts = [sum(r["true"] == name and r["named"] == n for r in rows) for n in named]
-        out.append(f"| {name} | " + " | ".join(str(c) if c else "." for c in counts) + " |")
-    return out
+    return {**outcome(d, name, seed, effects, nothing=NOTHING), "rate_hz": measurement.rate_hz,
+            "position_mm": measurement.position_noise_m * 1e3, "reduced_chi2": d.nominal.chi2 / d.nominal.n}
 
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scale: float) -> list[str]:
@@ -116,7 +96,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
              f"within 15 %: {sum(abs(e) <= 0.15 for v in err.values() for e in v)}/{len(params)}",
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
              "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg", "",
-             "Confusion (rows: concealed; columns: named):", "", *_table(rows), "",
+             "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, CLASSES), "",
              "| parameter | relative errors (estimate / true - 1) |", "|---|---|"]
     lines += [f"| {k} | {', '.join(f'{e:+.1%}' for e in v)} |" for k, v in sorted(err.items())]
     lines += ["", "| vector | magnitude (estimate / true - 1) | direction error [deg] |", "|---|---|---|"]
