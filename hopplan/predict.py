@@ -28,10 +28,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import cumulative_simpson
 
 from hopplan import model as hm
 from hopplan import symbolic
+from hopplan.integrate import cumulative_simpson
 from hopplan.io.recording import POSE_COLUMNS
 from hopplan.model import HopModel
 from hopplan.scenario import Physics, Stack, VectorProfile, translate
@@ -228,7 +228,7 @@ def _rigid_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: 
     grid = _grid(0.0, t_sep)
     qg, qdg = _values(profile, grid)
     sg = shape(model, hm.LINKS, qg, q5, q6)
-    dth = cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, x=grid, initial=0.0)
+    dth = cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, grid)
     q4, q4d = _values(profile, tout)
     c, cd = translate(c0, np.zeros(2), tout, physics, "stack")
     return _Toss(q4, q4d, np.full(tout.shape, q6), np.zeros(tout.shape), stack.theta_rad + np.interp(tout, grid, dth),
@@ -279,8 +279,7 @@ def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.
     tg = _grid(sep.time_s, float(tc[-1]))
     qg, qdg = _values(profile, tg)
     sh1 = shape(model, ab1, qg)
-    th1 = sep.theta1 + cumulative_simpson((sep.ab1.spin_momentum - sh1.coupling["q4"] * qdg) / sh1.inertia, x=tg,
-                                          initial=0.0)
+    th1 = sep.theta1 + cumulative_simpson((sep.ab1.spin_momentum - sh1.coupling["q4"] * qdg) / sh1.inertia, tg)
     qc, _ = _values(profile, tc)
     shc = shape(model, ab1, qc)
     thc = np.interp(tc, tg, th1)

@@ -22,12 +22,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from scipy.integrate import solve_ivp
 
+from hopplan import integrate
 from hopplan import model as hm
 from hopplan.commands import JointCommand
 from hopplan.errors import HopplanError
@@ -191,14 +190,13 @@ class _Phase:
         return getattr(self.profile, "end_time_s", None)
 
     def settle_event(self) -> Callable[[float, np.ndarray], float] | None:
-        """Event: the servo-driven joint came to rest for good (after release)."""
+        """Event: the servo-driven joint came to rest for good (after release); it crosses zero downward."""
         if not self.released or "q4" not in self.integrated or self.n != 1:
             return None
 
         def settled(t: float, y: np.ndarray) -> float:
             return self.servo.settle(t, y[6], y[7], self.command)
 
-        settled.direction = -1
         return settled
 
     def locked(self, model: HopModel, t: float, y: np.ndarray) -> tuple[_Phase, np.ndarray]:
@@ -218,12 +216,12 @@ class _Segment:
     t0: float
     t1: float
     y0: np.ndarray
-    sol: Any = None  # solve_ivp result; None for a rigid chain
+    sol: integrate.Solution | None = None  # None for a rigid chain
 
     def sample(self, t: np.ndarray) -> dict[str, np.ndarray]:
         """Link states (N, 6) = (x, y, theta, vx, vy, w) per link, and "q4" (N, 3): angle, rate, torque."""
         if self.sol is not None:
-            rows = [_sample(self.phase, tk, self.sol.sol(tk)) for tk in t]
+            rows = [_sample(self.phase, tk, self.sol(tk)) for tk in t]
             return {k: np.array([r[k] for r in rows]) for k in rows[0]}
         ph, ch = self.phase, self.phase.chain
         spin = ph.velocity(self.t0, self.y0)[1][2]
@@ -245,19 +243,16 @@ class _Segment:
 
 
 def _integrate(phase: _Phase, y0: np.ndarray, t0: float, t1: float,
-               event: Callable[[float, np.ndarray], float] | None = None, rtol: float = RTOL) -> Any:
-    """Dense solution of a phase from t0 to t1 (or to a terminal event); None if t1 <= t0."""
+               event: Callable[[float, np.ndarray], float] | None = None, direction: int = 0,
+               rtol: float = RTOL) -> integrate.Solution | None:
+    """Dense solution of a phase from t0 to t1 (or to the event's root); None if t1 <= t0."""
     if t1 <= t0:
         return None
-    events = None
-    if event is not None:
-        event.terminal = True
-        events = [event]
-    sol = solve_ivp(phase.rhs, (t0, t1), y0, method="LSODA", rtol=rtol, atol=rtol * ATOL / RTOL,
-                    dense_output=True, events=events)
-    if not sol.success:
-        raise SimulationError(f"integration failed: {sol.message}")
-    return sol
+    try:
+        return integrate.solve(phase.rhs, t0, t1, y0, rtol=rtol, atol=rtol * ATOL / RTOL, event=event,
+                               direction=direction)
+    except integrate.IntegrationError as exc:
+        raise SimulationError(f"integration failed: {exc}") from None
 
 
 def _coast(model: HopModel, phase: _Phase, y0: np.ndarray, t0: float, t1: float) -> list[_Segment]:
@@ -267,16 +262,16 @@ def _coast(model: HopModel, phase: _Phase, y0: np.ndarray, t0: float, t1: float)
     t_rest = phase.rest_time()
     event = phase.settle_event()
     end = min(t1, t_rest) if t_rest is not None else t1
-    sol = _integrate(phase, y0, t0, end, event)
+    sol = _integrate(phase, y0, t0, end, event, direction=-1)
     if sol is None:
         t_stop, y_stop, segments = t0, y0, []
     else:
-        stopped = event is not None and sol.status == 1
-        t_stop = float(sol.t_events[0][0]) if stopped else end
+        stopped = sol.event_time is not None
+        t_stop = sol.event_time if stopped else end
         segments = [_Segment(phase, t0, t_stop, y0, sol)]
         if t_stop >= t1:
             return segments
-        y_stop = sol.sol(t_stop)
+        y_stop = sol(t_stop)
         if not stopped and t_rest is None:
             return segments
     rigid, y_rigid = phase.locked(model, t_stop, y_stop)
@@ -327,7 +322,7 @@ def _toss(
     t_sep, y_sep = t_rel + delay, y_rel
     if delay > 0:
         sol = _integrate(toss, y_rel, t_rel, t_sep, rtol=rtol)
-        y_sep = sol.sol(t_sep)
+        y_sep = sol(t_sep)
         segments.append(_Segment(toss, t_rel, t_sep, y_rel, sol))
 
     q6_free = ("q6",) if "q6" in springy else ()
@@ -352,17 +347,17 @@ def _until_release(toss: _Phase, y0: np.ndarray, command: JointCommand, servo: s
         def reach(t: float, y: np.ndarray) -> float:
             return sign * (toss.joints(t, y)[0][0] - target)
 
-        sol = _integrate(toss, y0, 0.0, max_time_s, reach, rtol)
-        if sol.status != 1:
+        sol = _integrate(toss, y0, 0.0, max_time_s, reach, rtol=rtol)
+        if sol.event_time is None:
             raise SimulationError(
                 f"q4 never reached the release angle {math.degrees(target):.4g} deg within "
                 f"{max_time_s:g} s with the {servo} servo"
             )
-        t_rel = float(sol.t_events[0][0])
+        t_rel = sol.event_time
     else:
         sol = _integrate(toss, y0, 0.0, release_time_s, rtol=rtol)
         t_rel = release_time_s
-    return [_Segment(toss, 0.0, t_rel, y0, sol)], t_rel, (sol.sol(t_rel) if sol is not None else y0)
+    return [_Segment(toss, 0.0, t_rel, y0, sol)], t_rel, (sol(t_rel) if sol is not None else y0)
 
 
 def _handoff(model: HopModel, toss: _Phase, ab1: _Phase, ab2: _Phase, t: float,

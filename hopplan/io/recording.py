@@ -255,5 +255,8 @@ def write_recording(path: str | Path, columns: dict[str, np.ndarray], meta: dict
         for key, value in head.items():
             fh.write(f"# {key}: {value}\n")
         fh.write(",".join(names) + "\n")
-        for row in data:
-            fh.write(",".join("" if not math.isfinite(x) else f"{x:.9g}" for x in row) + "\n")
+        row_format = ",".join(["%.9g"] * len(names)) + "\n"  # the text of f"{x:.9g}", a row at a time
+        finite = np.isfinite(data).all(axis=1)
+        for row, whole in zip(data.tolist(), finite.tolist()):
+            fh.write(row_format % tuple(row) if whole else
+                     ",".join("" if not math.isfinite(x) else f"{x:.9g}" for x in row) + "\n")

@@ -18,8 +18,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import cumulative_simpson
 
+from hopplan.integrate import cumulative_simpson
 from hopplan.limits import fastest_rate
 from hopplan.model import HopModel
 from hopplan.plan.robust import settle_time_s
@@ -48,7 +48,7 @@ def turn_table(model: HopModel, pad_rad: float = 0.0) -> tuple[np.ndarray, np.nd
     lo, hi = q4.lower - pad_rad, q4.upper + pad_rad
     q = np.linspace(lo, hi, round((hi - lo) / GRID_STEP_RAD) + 1)
     spin = np.asarray(model.toss_maps.root_rate.map(len(q))(q, np.ones(len(q))))[2]
-    return q, cumulative_simpson(spin, x=q, initial=0.0)
+    return q, cumulative_simpson(spin, q)
 
 
 def _build(model: HopModel) -> ReleaseMap:
