@@ -176,11 +176,11 @@ def predict(
     ringing's phase hangs on the last milliseconds of the joint's release transient, which a
     replayed (smoothed) joint does not give exactly.
     """
-    physics = physics or Physics()
+    physics = Physics.of(model.problem).plus(physics or Physics())  # a run adds to the problem's [physics]
     _refuse(physics)
     t = np.asarray(t, dtype=float)
     q5, th0 = stack.q5_rad, stack.theta_rad
-    t_sep = release_time_s + physics.release_delay_s
+    t_sep = release_time_s + model.problem.gripper.latency_s + physics.release_delay_s
     out = {c: np.empty_like(t) for c in POSE_COLUMNS}
 
     # Rest: the stack as it was held before the toss.

@@ -30,6 +30,12 @@ MAX_GAIN_N_M_S_RAD = 1000.0  # velocity gains (rate loop K4, PD kd)
 MAX_RATE_HZ = 10_000.0  # command and output sample rates
 MAX_DURATION_S = 3600.0  # a run, simulated or synthesized
 MAX_ROWS = 1_000_000  # samples of one output table (duration x rate)
+MAX_TILT_M_S2 = 0.1  # [physics] tilt per axis: g sin(0.6 deg), far past a levelled air-bearing table
+MAX_DRAG_PER_S = 2.0  # [physics] drag: a speed halved in 0.35 s, far past an air bearing's
+MAX_IMPULSE_N_S = 0.5  # [physics] release impulse per axis: alone it would send a 10 kg body at 5 cm/s
+MAX_STIFFNESS_N_M_RAD = 1e5  # [physics] q6 spring
+MAX_DAMPING_N_M_S_RAD = 100.0
+MAX_LATENCY_S = 1.0  # [gripper] latency_s
 
 Positive = Annotated[float, Field(gt=0)]
 Mass = Annotated[float, Field(gt=0, le=MAX_MASS_KG)]
@@ -188,7 +194,34 @@ class Command(_Spec):
 class Gripper(_Spec):
     """AB1's gripper on the handrail: how long it takes to let go."""
 
-    latency_s: Annotated[float, Field(ge=0, le=1.0)] = 0.0  # from the open command to separation
+    latency_s: Annotated[float, Field(ge=0, le=MAX_LATENCY_S)] = 0.0  # from the open command to separation
+
+
+Tilt = Annotated[float, Field(ge=-MAX_TILT_M_S2, le=MAX_TILT_M_S2)]
+Impulse = Annotated[float, Field(ge=-MAX_IMPULSE_N_S, le=MAX_IMPULSE_N_S)]
+
+
+class PhysicsSpec(_Spec):
+    """What the testbed adds to the rigid, level, frictionless model (hopplan.scenario.Physics reads it):
+    written by `hopplan diagnose --calibrated` from a recording, or by hand."""
+
+    tilt_m_s2: Annotated[tuple[Tilt, Tilt], Field(strict=False)] = (0.0, 0.0)  # (ax, ay) on every body
+    drag_per_s: Annotated[float, Field(ge=0, le=MAX_DRAG_PER_S)] = 0.0  # F = -c m v on each vehicle
+    release_impulse_n_s: Annotated[tuple[Impulse, Impulse], Field(strict=False)] = (0.0, 0.0)  # on AB1
+    q6_stiffness_n_m_rad: Annotated[float, Field(gt=0, le=MAX_STIFFNESS_N_M_RAD)] | None = None  # None: rigid
+    q6_damping_n_m_s_rad: Annotated[float, Field(ge=0, le=MAX_DAMPING_N_M_S_RAD)] = 0.0
+
+    @model_validator(mode="after")
+    def _spring(self) -> PhysicsSpec:
+        if self.q6_stiffness_n_m_rad is None and self.q6_damping_n_m_s_rad != 0.0:
+            raise ValueError("q6_damping_n_m_s_rad needs q6_stiffness_n_m_rad (without it q6 is rigid)")
+        return self
+
+    @property
+    def q6_spring(self) -> tuple[float, float] | None:
+        """(k [N m/rad], c [N m s/rad]) of q6, None where it is rigid."""
+        k = self.q6_stiffness_n_m_rad
+        return None if k is None else (k, self.q6_damping_n_m_s_rad)
 
 
 class SimulateDefaults(_Spec):
@@ -271,6 +304,7 @@ class Problem(_Spec):
     servo: Servo
     command: Command
     gripper: Gripper = Gripper()
+    physics: PhysicsSpec = PhysicsSpec()
     defaults: Defaults
     tracking: Tracking = Tracking()
     path: Path | None = Field(default=None, exclude=True)
@@ -337,11 +371,19 @@ def load_problem(path: str | Path) -> Problem:
     path = Path(path)
     check_input(path, "problem file")
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(f"{path}: no such problem file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read: {exc}") from None
+    return parse_problem(text, path)
+
+
+def parse_problem(text: str, path: Path) -> Problem:
+    """Validate a problem file's text (read from, or to be written to, `path`); any fault is one
+    InputError naming the file and the field."""
+    try:
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML: {exc}") from None
     try:

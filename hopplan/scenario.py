@@ -19,6 +19,7 @@ set away from its default that is not in `predict.MODELLED`: name a new field th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
@@ -27,6 +28,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from hopplan.model import HopModel
+    from hopplan.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,28 @@ class Physics:
     release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
     q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: rigid
     grasp_spring: tuple[float, float] | None = None  # q5 in the toss, the same way: a grasp not quite rigid
+
+    @classmethod
+    def of(cls, problem: Problem) -> Physics:
+        """The problem file's [physics] table (hopplan diagnose --calibrated writes it): the one
+        place it becomes a Physics. Every simulator adds it to what a run asks for (`plus`)."""
+        p = problem.physics
+        return cls(accel_m_s2=tuple(p.tilt_m_s2), drag_per_s=p.drag_per_s,
+                   release_impulse_n_s=tuple(p.release_impulse_n_s), q6_spring=p.q6_spring)
+
+    def plus(self, extra: Physics) -> Physics:
+        """This physics with `extra`'s added: numbers and vectors add (a run's tilt on top of the
+        problem file's), a spring that `extra` sets replaces this one's."""
+        fields = {}
+        for f in dataclasses.fields(self):
+            a, b = getattr(self, f.name), getattr(extra, f.name)
+            if f.name in ("q6_spring", "grasp_spring"):
+                fields[f.name] = a if b is None else b
+            elif isinstance(a, tuple):
+                fields[f.name] = tuple(x + y for x, y in zip(a, b, strict=True))
+            else:
+                fields[f.name] = a + b
+        return Physics(**fields)
 
     def spring(self, joint: str) -> tuple[float, float] | None:
         """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""

@@ -302,7 +302,9 @@ def _toss(
     max_time_s: float,
     rtol: float = RTOL,
 ) -> _Separated:
-    """Toss from rest until release, then hand each vehicle its links' momentum (`_handoff`)."""
+    """Toss from rest until release, then hand each vehicle its links' momentum (`_handoff`);
+    `physics` is what the run adds to the problem file's [physics]."""
+    physics = Physics.of(model.problem).plus(physics)
     locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
     springy = tuple(j for j in locks if physics.spring(j) is not None)  # passive joints that move
 
@@ -412,7 +414,8 @@ def simulate(
 
     Release (the gripper's open command) is when q4 reaches the command's release angle, or at
     `release_time_s`; `[gripper] latency_s` plus `physics.release_delay_s` later the vehicles
-    separate. The columns are sampled at `output_rate_hz` from 0 to `duration_s`, or at the
+    separate. `physics` is what the run adds to the problem file's [physics] (`Physics.plus`). The
+    columns are sampled at `output_rate_hz` from 0 to `duration_s`, or at the
     given `times` [s] (t = 0: toss start).
     """
     d = model.problem.defaults.simulate

@@ -46,6 +46,18 @@ BAD = {
                       "defaults.simulate: duration_s 3600 s at 1000 Hz: 3.6e+06 samples, more than the 1000000", 1),
     "long plan run": (r"duration_s = 20.0(?= +# the verified)", "duration_s = 1e9",
                       "defaults.plan.duration_s: Input should be less than or equal to 3600", 1),
+    # [physics] and [gripper] (issue 11: what a calibrated file holds, edited by hand)
+    "tilt of 1 m/s^2": (r"\[servo\]\n", "[physics]\ntilt_m_s2 = [1.0, 0.0]\n[servo]\n",
+                        "physics.tilt_m_s2.0: Input should be less than or equal to 0.1", 1),
+    "negative latency": (r"\[servo\]\n", "[gripper]\nlatency_s = -0.01\n[servo]\n",
+                         "gripper.latency_s: Input should be greater than or equal to 0", 1),
+    "negative drag": (r"\[servo\]\n", "[physics]\ndrag_per_s = -0.1\n[servo]\n", "physics.drag_per_s", 1),
+    "huge impulse": (r"\[servo\]\n", "[physics]\nrelease_impulse_n_s = [0.0, 5.0]\n[servo]\n",
+                     "physics.release_impulse_n_s.1", 1),
+    "q6 damping without a spring": (r"\[servo\]\n", "[physics]\nq6_damping_n_m_s_rad = 1.0\n[servo]\n",
+                                    "physics: q6_damping_n_m_s_rad needs q6_stiffness_n_m_rad", 1),
+    "unknown physics key": (r"\[servo\]\n", "[physics]\ntilt = [0.0, 0.0]\n[servo]\n",
+                            "physics.tilt: unknown key", 1),
 }
 
 

@@ -24,6 +24,11 @@ def command(
     other_problem: Annotated[bool, typer.Option(
         "--other-problem", help="Diagnose against --problem although the recording's header names another "
                                 "(a warning in the report and the JSON).")] = False,
+    calibrated: Annotated[Path | None, typer.Option(
+        "--calibrated", metavar="FILE.toml", help="Also write a calibrated problem file: the problem plus what the "
+                                                  "recording showed (its [physics], masses, gripper latency, the "
+                                                  "servo fitted from q4 and q4_cmd), each value with its 95 % "
+                                                  "interval; plan and simulate with it.")] = None,
 ) -> None:
     """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
     from hopplan.diagnose import diagnose
@@ -39,6 +44,8 @@ def command(
         check_output(json_path, "--json")
         if json_path.resolve() == folder.resolve():
             raise InputError(f"--json {json_path}: is the --out folder; give a file path")
+    if calibrated is not None:
+        check_output(calibrated, "--calibrated")
     rec = read_recording(recording)
     if problem is None:
         name = f"{rec.meta['problem']}.toml"
@@ -50,9 +57,17 @@ def command(
     prob = load_problem(problem)
     warnings = check_problem(rec, prob, other_problem=other_problem)
     d = diagnose(rec, HopModel(prob))
+    cal = None
+    if calibrated is not None:
+        from hopplan.diagnose.calibrate import calibrate, summary, write_problem
+
+        cal = calibrate(d)
+        write_problem(prob, cal, calibrated)
     written = figures(d, d.nominal_columns, d.refit_columns, out_dir(folder))
     if json_path is not None:
         doc = d.to_json()
+        if cal is not None:
+            doc["calibrated"] = cal.to_json(calibrated)
         write_json(json_path, {**doc, "warnings": [*warnings, *doc["warnings"]]})
         written.append(json_path)
     if animate:
@@ -63,5 +78,9 @@ def command(
         written.append(animate_compare(d.prepared.model, rec.columns, model, folder / ANIMATION,
                                        title=f"{recording.name}: recording vs refit ({d.chosen.label})",
                                        release_time_s=d.prepared.release_time_s))
-    print("\n".join([report(d), *(f"warning: {w}" for w in warnings)]))
+    lines = [report(d)]
+    if cal is not None:
+        lines += summary(cal, calibrated)
+        written.append(calibrated)
+    print("\n".join([*lines, *(f"warning: {w}" for w in warnings)]))
     print("wrote " + ", ".join(str(p) for p in written))

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import least_squares
 
-from hopplan.commands import make_command
+from hopplan.commands import JointCommand, make_command
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import Uncertainty
 from hopplan.diagnose.replay import Replay, tracking_basis
@@ -33,6 +33,7 @@ MIN_REST_S = 0.2
 NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
 TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_LAGS steps back ...
 TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
+REMADE_TOLERANCE_DEG = 0.5  # a command remade from the header agrees with the recorded one this well
 ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
 
 
@@ -248,26 +249,35 @@ def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, sp(t)
 
 
-def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack, t0: float, t_rel: float,
-                 notes: list[str]) -> Replay:
-    """Without a measured joint: q4 from the command through the problem's servo model (simulate).
-
-    The command is remade with Ruckig from the header's angles and the recorded command's rate
-    at release; if that does not reproduce the recorded command, the command itself is replayed.
-    """
+def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:
+    """The recorded command (toss start t0, release t_rel [s]) remade with Ruckig from the header's
+    angles and the recorded command's rate at release, or why it cannot be: Ruckig refuses, or the
+    remade command differs from the recorded one by more than REMADE_TOLERANCE_DEG somewhere."""
     t = rec.t
     rate = abs(float(command.values(np.array([t_rel]))[1][0]))
     try:
         cmd = make_command(model.problem, rec.start_angle_rad, rec.release_angle_rad, rate)
     except HopplanError as exc:
-        notes.append(f"q4 replayed from q4_cmd as if tracked exactly: the command cannot be remade ({exc})")
-        return command
+        return f"the command cannot be remade ({exc})"
     after = t > t0
     remade = np.array([cmd.at(x)[0] for x in t[after] - t0])
-    if np.nanmax(np.abs(remade - rec.columns["q4_cmd"][after])) > math.radians(0.5):
-        notes.append("q4 replayed from q4_cmd as if tracked exactly: the remade command differs from it")
+    if np.nanmax(np.abs(remade - rec.columns["q4_cmd"][after])) > math.radians(REMADE_TOLERANCE_DEG):
+        return "the remade command differs from it"
+    return cmd
+
+
+def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack, t0: float, t_rel: float,
+                 notes: list[str]) -> Replay:
+    """Without a measured joint: q4 from the command through the problem's servo model (simulate).
+
+    The command is remade (`remade_command`); where it cannot be, the command itself is replayed.
+    """
+    cmd = remade_command(model, rec, command, t0, t_rel)
+    if isinstance(cmd, str):
+        notes.append(f"q4 replayed from q4_cmd as if tracked exactly: {cmd}")
         return command
-    times = np.concatenate([[0.0], t[after] - t0])
+    t = rec.t
+    times = np.concatenate([[0.0], t[t > t0] - t0])
     hop = simulators.fly(model, cmd, stack=stack, release_time_s=t_rel - t0, times=times)
     notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model")
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)

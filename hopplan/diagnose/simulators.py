@@ -16,6 +16,7 @@ from hopplan.diagnose.effects import Scenario
 from hopplan.model import LINKS, HopModel
 from hopplan.results import Hop
 from hopplan.scenario import Physics, Profile, Stack, VectorProfile
+from hopplan.servo import ServoModel
 from hopplan.simulate import simulate
 
 
@@ -43,8 +44,9 @@ def body_levers(model: HopModel, theta1: np.ndarray, theta4: np.ndarray, q4: np.
 
 
 def fly(model: HopModel, command: JointCommand, *, times: np.ndarray, release_time_s: float,
-        stack: Stack | None = None, profile: Profile | None = None, physics: Physics | None = None) -> Hop:
-    """The hop through the reference simulator: `command` flown by the problem's servo (or q4
-    from `profile`), sampled at toss-clock `times` [s]."""
-    return simulate(model, command, stack=stack, profile=profile, physics=physics or Physics(),
+        stack: Stack | None = None, profile: Profile | None = None, physics: Physics | None = None,
+        servo: ServoModel | None = None) -> Hop:
+    """The hop through the reference simulator: `command` flown by the problem's servo (or `servo`,
+    or q4 from `profile`), sampled at toss-clock `times` [s]."""
+    return simulate(model, command, servo=servo, stack=stack, profile=profile, physics=physics or Physics(),
                     release_time_s=release_time_s, times=times)

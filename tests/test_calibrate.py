@@ -1,0 +1,133 @@
+"""A problem file's [physics] is flown by every simulator; `diagnose --calibrated` writes one (issue 11)."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+from hopplan import predict
+from hopplan.commands import default_command, make_command
+from hopplan.model import HopModel
+from hopplan.problem import PhysicsSpec, load_problem
+from hopplan.scenario import Physics, Stack
+from hopplan.simulate import launch, simulate
+
+from .conftest import NPS, CommandProfile, refused, run
+
+TESTBED = PhysicsSpec(tilt_m_s2=(0.002, -0.001), drag_per_s=0.01, release_impulse_n_s=(0.003, -0.002))
+SAME = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.01, release_impulse_n_s=(0.003, -0.002))
+
+
+def test_physics_of_the_problem_is_flown_as_if_the_run_asked_for_it(nps):
+    """simulate, launch and the fast predictor fly the file's [physics] exactly as a run's Physics."""
+    nominal, testbed = HopModel(nps), HopModel(nps.model_copy(update={"physics": TESTBED}))
+    command = default_command(nps)
+    a = simulate(testbed, command, duration_s=6.0)
+    b = simulate(nominal, command, physics=SAME, duration_s=6.0)
+    c = simulate(nominal, command, duration_s=6.0)
+    for k in ("ab1_x", "ab1_y", "ab2_x", "ab2_theta"):
+        np.testing.assert_array_equal(a.columns[k], b.columns[k])
+    # ... and it is not the nominal hop: the tilt alone moves the system CoM by a t^2 / 2 over the coast
+    drift = np.hypot(a.columns["com_x"][-1] - c.columns["com_x"][-1], a.columns["com_y"][-1] - c.columns["com_y"][-1])
+    assert drift > 5e-3
+    assert launch(testbed, command).ab1.velocity_m_s == launch(nominal, command, physics=SAME).ab1.velocity_m_s
+    stack = Stack.nominal(nominal, command.start_rad)
+    t = np.linspace(0.0, 6.0, 61)
+    p = predict.predict(testbed, stack, CommandProfile(command), t, command.release_time_s)
+    q = predict.predict(nominal, stack, CommandProfile(command), t, command.release_time_s, SAME)
+    np.testing.assert_array_equal(p["ab1_x"], q["ab1_x"])
+
+
+def test_a_run_adds_to_the_files_physics():
+    """Physics.plus: numbers and vectors add, a spring the run sets replaces the file's."""
+    both = SAME.plus(Physics(accel_m_s2=(0.001, 0.001), release_delay_s=0.05, q6_spring=(20.0, 0.1)))
+    assert both.accel_m_s2 == pytest.approx((0.003, 0.0))
+    assert both.drag_per_s == 0.01 and both.release_delay_s == 0.05 and both.q6_spring == (20.0, 0.1)
+    assert Physics(q6_spring=(5.0, 0.0)).plus(Physics()).q6_spring == (5.0, 0.0)
+
+
+def test_q6_spring_of_the_file_rings_in_the_simulator(nps):
+    """[physics] q6_stiffness_n_m_rad makes AB2's q6 a spring: AB2's heading differs from the rigid hop's."""
+    springy = nps.model_copy(update={"physics": PhysicsSpec(q6_stiffness_n_m_rad=10.0, q6_damping_n_m_s_rad=0.1)})
+    command = default_command(nps)
+    a = simulate(HopModel(springy), command, duration_s=4.0)
+    b = simulate(HopModel(nps), command, duration_s=4.0)
+    assert np.max(np.abs(a.columns["ab2_theta"] - b.columns["ab2_theta"])) > math.radians(0.5)
+    assert a.momentum_error < 1e-9
+
+
+def test_calibrated_output_may_not_be_the_input_problem(tmp_path):
+    """--calibrated onto the problem file it reads: one line, exit 2, the file untouched."""
+    problem = tmp_path / "p.toml"
+    problem.write_text(NPS.read_text())
+    rec = tmp_path / "r.csv"
+    assert run("synth", problem, "--seed", 0, "--duration", 3, "--out", rec).exit_code == 0
+    refused(run("diagnose", rec, "--problem", problem, "--out", tmp_path / "o", "--calibrated", problem),
+            "--calibrated", "overwrite its own input")
+    assert problem.read_text() == NPS.read_text()
+
+
+# The testbed a rehearsal meets: the servo stiffer than the file's, and the grippers part 60 ms after
+# the open command (the diagnosis names one effect; the servo is fitted from q4 against q4_cmd).
+TRUE_GAINS = {"kp_n_m_rad": 400.0, "kd_n_m_s_rad": 12.0}
+TRUE_DELAY_S = 0.06
+TARGET = (-127.5, 0.045)  # AB1's launch direction [deg] and speed [m/s], start angle 90 deg
+
+
+def _fly_plan(folder, truth, physics):
+    """The plan's command flown by the testbed: remade from plan.json (it must be commands.csv's),
+    the gripper opened at plan.json's open time; AB1's speed error [fraction] and direction error [deg]."""
+    plan = json.loads((folder / "plan.json").read_text())
+    cmd = make_command(truth, *(math.radians(plan[k]) for k in ("start_angle_deg", "release_angle_deg",
+                                                                 "release_rate_deg_s")),
+                       toss_time_s=plan["release_time_s"])
+    csv = np.genfromtxt(folder / "commands.csv", delimiter=",", names=True)
+    np.testing.assert_allclose(cmd.sample(100.0)["q4_cmd"][: csv.size], csv["q4_cmd"], atol=1e-8)
+    rel = launch(HopModel(truth), cmd, physics=physics, release_time_s=plan["gripper"]["open_time_s"])
+    v = np.array(rel.ab1.velocity_m_s)
+    return np.hypot(*v) / TARGET[1] - 1.0, math.degrees(math.atan2(v[1], v[0])) - TARGET[0]
+
+
+def test_rehearse_diagnose_calibrate_replan_hits(tmp_path):
+    """Issue 11's round trip on synthetic data: a rehearsal with concealed physics, diagnose --calibrated,
+    the calibrated values' intervals around the truth, a self-diagnosis that names nothing, and a plan
+    from the calibrated file that hits when flown by the testbed, where the nominal plan misses."""
+    text = NPS.read_text()
+    for key, value in TRUE_GAINS.items():
+        text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+        assert n == 1
+    (truth_file := tmp_path / "testbed.toml").write_text(text)
+    rec, cal, doc = tmp_path / "rehearsal.csv", tmp_path / "calibrated.toml", tmp_path / "d.json"
+    assert run("synth", truth_file, "--effect", f"release_delay=dt:{TRUE_DELAY_S}", "--seed", 4, "--duration", 8,
+               "--out", rec).exit_code == 0
+    result = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", doc, "--calibrated", cal)
+    assert result.exit_code == 0, result.output
+    values = json.loads(doc.read_text())["calibrated"]["values"]
+    assert set(values) == {"gripper.latency_s", *(f"servo.position_loop.{k}" for k in TRUE_GAINS)}
+    for name, truth in {"gripper.latency_s": TRUE_DELAY_S,
+                        **{f"servo.position_loop.{k}": v for k, v in TRUE_GAINS.items()}}.items():
+        (lo, hi), = values[name]["ci95"]
+        assert lo < truth < hi, (name, values[name])
+    calibrated = load_problem(cal)
+    assert calibrated.gripper.latency_s == pytest.approx(values["gripper.latency_s"]["value"], rel=1e-5)
+    assert "95 %" in cal.read_text() and "rehearsal.csv" in calibrated.sources
+
+    again = run("diagnose", rec, "--problem", cal, "--out", tmp_path / "d2", "--json", tmp_path / "d2.json")
+    assert again.exit_code == 0, again.output
+    assert json.loads((tmp_path / "d2.json").read_text())["effects"] == []
+
+    testbed = (load_problem(truth_file), Physics(release_delay_s=TRUE_DELAY_S))
+    misses = {}
+    for name, problem in (("nominal", NPS), ("calibrated", cal)):
+        out = tmp_path / f"plan-{name}"
+        planned = run("plan", problem, "--direction", TARGET[0], "--speed", TARGET[1], "--start-angle", 90,
+                      "--out", out)
+        assert planned.exit_code == 0, planned.output
+        misses[name] = _fly_plan(out, *testbed)
+    speed, direction = misses["calibrated"]
+    assert abs(speed) < 0.01 and abs(direction) < 0.3, misses
+    assert abs(misses["nominal"][0]) > 0.05, misses  # the nominal plan misses by more than 5 % in speed
