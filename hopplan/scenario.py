@@ -53,7 +53,8 @@ class Physics:
 
     def plus(self, extra: Physics) -> Physics:
         """This physics with `extra`'s added: numbers and vectors add (a run's tilt on top of the
-        problem file's), a spring that `extra` sets replaces this one's."""
+        problem file's), a spring that `extra` sets replaces this one's; fields only `extra` has (a
+        subclass's new effect) are kept as they are."""
         fields = {}
         for f in dataclasses.fields(self):
             a, b = getattr(self, f.name), getattr(extra, f.name)
@@ -63,7 +64,7 @@ class Physics:
                 fields[f.name] = tuple(x + y for x, y in zip(a, b, strict=True))
             else:
                 fields[f.name] = a + b
-        return Physics(**fields)
+        return dataclasses.replace(extra, **fields)
 
     def spring(self, joint: str) -> tuple[float, float] | None:
         """The spring-damper on a passive joint (q5: the grasp, q6), None where it is rigid."""

@@ -128,6 +128,15 @@ def test_rehearse_diagnose_calibrate_replan_hits(tmp_path):
                       "--out", out)
         assert planned.exit_code == 0, planned.output
         misses[name] = _fly_plan(out, *testbed)
+    # An edited calibrated file with a bad value: one line, exit 2, for the commands that read it.
+    edits = {"gripper.latency_s": (r"latency_s = [0-9.e-]+", "latency_s = -0.01"),
+             "physics.tilt_m_s2": (r"\[gripper\]", "[physics]\ntilt_m_s2 = [1.0, 0]\n[gripper]")}
+    for field, (pattern, repl) in edits.items():
+        edited = tmp_path / "edited.toml"
+        edited.write_text(re.sub(pattern, repl, cal.read_text(), count=1))
+        for args in (("plan", edited, "--direction", -127.5, "--speed", 0.04), ("diagnose", rec, "--problem", edited)):
+            refused(run(*args, "--out", tmp_path / "never"), str(edited), field)
+        assert not (tmp_path / "never").exists()
     speed, direction = misses["calibrated"]
     assert abs(speed) < 0.01 and abs(direction) < 0.3, misses
     assert abs(misses["nominal"][0]) > 0.05, misses  # the nominal plan misses by more than 5 % in speed
