@@ -67,7 +67,8 @@ def test_verified_launch_meets_the_tolerance(planned):
     assert q4.lower <= result.command.release_rad <= q4.upper
     j = result.to_json()
     assert set(j) >= FIXED_KEYS and j["status"] == "ok"
-    assert j["verified"]["ab1_speed"] == pytest.approx(np.hypot(*v), rel=1e-9)
+    # the plan's own flight ran at robust.FLIGHT_RTOL = 1e-6, this one at the simulator's 1e-9
+    assert j["verified"]["ab1_speed"] == pytest.approx(np.hypot(*v), rel=1e-6)
 
 
 def test_commands_file_stays_within_the_command_limits(planned, tmp_path):

@@ -12,7 +12,11 @@ a fine q4 grid, as a cubic B-spline), so the direction is exact to ~1e-9 rad.
 
 One `TossProblem` is built per hop model and start mode and re-solved with new
 parameter values (the aimed launch velocity, the toss direction, the start) and
-an explicit initial guess: that is what makes neighbour plans fast.
+an explicit initial guess: that is what makes neighbour plans fast. Opti states the
+problem; IPOPT solves it through CasADi's nlpsol directly, with the guess's constraint
+multipliers as well as its values (IPOPT's warm_start_init_point): a guess from a
+neighbouring solution carries its multipliers, and a neighbour then takes 3-7 iterations
+instead of 15-25; a guess from Ruckig starts them at zero.
 """
 
 from __future__ import annotations
@@ -55,7 +59,13 @@ IPOPT_OPTIONS = {
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-8,
     "ipopt.mu_strategy": "adaptive",
-    "ipopt.max_iter": 100,  # a cold solve takes 10-40, a warm one 5-25
+    "ipopt.max_iter": 100,  # a cold solve takes 10-40, a warm one 3-7
+    # Start from the guess as given, multipliers included: IPOPT's default pushes of 1e-2 would
+    # move a neighbour's solution off the active bounds it sits on.
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.warm_start_bound_push": 1e-6,
+    "ipopt.warm_start_mult_bound_push": 1e-6,
+    "ipopt.warm_start_slack_bound_push": 1e-6,
     "print_time": False,
     "expand": True,
 }
@@ -67,12 +77,14 @@ class CollocationError(HopplanError, RuntimeError):
 
 @dataclass(frozen=True, eq=False)
 class Guess:
-    """An initial guess: the mesh values (N + 1 each) and the toss time."""
+    """An initial guess: the mesh values (N + 1 each), the toss time and, from a solution,
+    its constraint multipliers (None: a cold start)."""
 
     q4: np.ndarray
     q4dot: np.ndarray
     tau: np.ndarray
     toss_time_s: float
+    multipliers: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,6 +107,7 @@ class Solution:
     iterations: int
     return_status: str
     solve_time_s: float
+    multipliers: np.ndarray  # IPOPT's constraint multipliers, for a warm start
 
     @property
     def start_rad(self) -> float:
@@ -123,7 +136,7 @@ class Solution:
 
     def guess(self) -> Guess:
         """This solution as the initial guess of a neighbouring solve."""
-        return Guess(self.q4, self.q4dot, self.tau, self.toss_time_s)
+        return Guess(self.q4, self.q4dot, self.tau, self.toss_time_s, self.multipliers)
 
 
 class TossProblem:
@@ -149,7 +162,7 @@ class TossProblem:
         self._objective(model)
         self._boundary()
         self._limits(problem, settle_time_s(model))
-        opti.solver("ipopt", IPOPT_OPTIONS)
+        self._functions()
 
     def _dynamics(self, maps: TossMaps) -> None:
         """Zero-momentum toss, xdot = (q4dot, q4ddot(q4, q4dot, tau)), by trapezoidal defects."""
@@ -213,50 +226,66 @@ class TossProblem:
         self.T_lo, self.T_hi = opti.parameter(), opti.parameter()
         opti.subject_to(opti.bounded(self.T_lo, self.T, self.T_hi))
 
+    def _functions(self) -> None:
+        """The numeric side of the Opti problem: its parameter and variable vectors from the
+        named values, the constraint bounds, the results from a solution; IPOPT's solver is
+        made on the first solve."""
+        opti = self.opti
+        named = [self.start] if self.free_start else []
+        self._x0 = ca.Function("x0", [self.X, self.U, self.T, *named], [opti.x])
+        fixed = [] if self.free_start else [self.start]
+        self._p = ca.Function("p", [*fixed, self.aim, self.aim_scale, self.sign, self.T_lo, self.T_hi], [opti.p])
+        self._bounds = ca.Function("bounds", [opti.p], [opti.lbg, opti.ubg])
+        self._results = ca.Function("results", [opti.x, opti.p], [
+            self.X, self.T, self.accel, self.U, *self.launch, self.spin_cost, self.effort_cost, self.time_cost])
+        self._ipopt: ca.Function | None = None
+
+    def _solver(self) -> ca.Function:
+        """IPOPT on this problem (made on the first solve: the build is most of a start-up)."""
+        if self._ipopt is None:
+            nlp = {"x": self.opti.x, "p": self.opti.p, "f": self.opti.f, "g": self.opti.g}
+            self._ipopt = ca.nlpsol("toss", "ipopt", nlp, IPOPT_OPTIONS)
+        return self._ipopt
+
     def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None,
               toss_time_s: float | None = None) -> Solution:
         """Meet AB1 launch velocity `aim` [m/s] with a toss of direction `sign`, from `guess`.
 
         `toss_time_s` fixes the toss time (else it is free in [MIN_TOSS_TIME_S, MAX_TOSS_TIME_S]).
         """
-        opti = self.opti
         fixed = toss_time_s is not None
-        opti.set_value(self.T_lo, toss_time_s if fixed else MIN_TOSS_TIME_S)
-        opti.set_value(self.T_hi, toss_time_s if fixed else MAX_TOSS_TIME_S)
-        opti.set_value(self.aim, aim)
-        opti.set_value(self.aim_scale, max(float(np.hypot(*aim)), 1e-6))
-        opti.set_value(self.sign, sign)
-        if self.free_start:
-            opti.set_initial(self.start, float(guess.q4[0]))
-        else:
-            opti.set_value(self.start, start_rad)
-        opti.set_initial(self.X, np.vstack([guess.q4, guess.q4dot]))
-        opti.set_initial(self.U, guess.tau[None, :])
-        opti.set_initial(self.T, toss_time_s if fixed else guess.toss_time_s)
+        lo, hi = (toss_time_s, toss_time_s) if fixed else (MIN_TOSS_TIME_S, MAX_TOSS_TIME_S)
+        named = [] if self.free_start else [start_rad]
+        p = self._p(*named, aim, max(float(np.hypot(*aim)), 1e-6), sign, lo, hi)
+        lbg, ubg = self._bounds(p)
+        starts = [float(guess.q4[0])] if self.free_start else []
+        x0 = self._x0(np.vstack([guess.q4, guess.q4dot]), guess.tau[None, :],
+                      toss_time_s if fixed else guess.toss_time_s, *starts)
+        solver = self._solver()
         t0 = time.perf_counter()
         try:
-            sol = opti.solve()
-        except RuntimeError:
-            stats = opti.stats()
-            raise CollocationError(
-                f"IPOPT: {stats.get('return_status', 'failed')} "
-                f"after {stats.get('iter_count', '?')} iterations"
-            ) from None
+            res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lam_g0=0 if guess.multipliers is None else guess.multipliers)
+        except RuntimeError as exc:  # an ill-posed start (IPOPT's own failures are in its stats)
+            raise CollocationError(f"IPOPT: {str(exc).splitlines()[-1]}") from None
         elapsed = time.perf_counter() - t0
-        stats = sol.stats()
-        X, T = sol.value(self.X), float(sol.value(self.T))
-        v1, spin1, v2, spin2 = (sol.value(e) for e in self.launch)
+        stats = solver.stats()
+        if not stats["success"]:
+            raise CollocationError(f"IPOPT: {stats.get('return_status', 'failed')} "
+                                   f"after {stats.get('iter_count', '?')} iterations")
+        X, T, accel, U, v1, spin1, v2, spin2, spin_cost, effort_cost, time_cost = (
+            v.full() for v in self._results(res["x"], p))
+        T = float(T[0, 0])
         return Solution(
             t=np.linspace(0.0, T, self.nodes + 1),
-            q4=X[0], q4dot=X[1], q4ddot=np.atleast_1d(sol.value(self.accel)).ravel(),
+            q4=X[0], q4dot=X[1], q4ddot=accel.ravel(),
             theta1=self.theta0 + np.asarray(self.turn(X[0])).ravel() - float(self.turn(X[0][0])),
-            tau=np.atleast_1d(sol.value(self.U)).ravel(),
-            v_ab1=np.atleast_1d(v1), spin_ab1_rad_s=float(spin1),
-            v_ab2=np.atleast_1d(v2), spin_ab2_rad_s=float(spin2),
-            spin_cost=float(sol.value(self.spin_cost)), effort_cost=float(sol.value(self.effort_cost)),
-            time_cost=float(sol.value(self.time_cost)),
+            tau=U.ravel(),
+            v_ab1=v1.ravel(), spin_ab1_rad_s=float(spin1[0, 0]),
+            v_ab2=v2.ravel(), spin_ab2_rad_s=float(spin2[0, 0]),
+            spin_cost=float(spin_cost[0, 0]), effort_cost=float(effort_cost[0, 0]),
+            time_cost=float(time_cost[0, 0]),
             iterations=int(stats["iter_count"]), return_status=str(stats["return_status"]),
-            solve_time_s=elapsed,
+            solve_time_s=elapsed, multipliers=np.asarray(res["lam_g"]).ravel(),
         )
 
 

@@ -33,7 +33,9 @@ from hopplan.simulate import launch
 
 FAMILY_GAINS = (0.4, 1.0, 2.5)  # position-loop gain factors of the family (kp and kd together)
 SETTLE_TIME_CONSTANTS = 3.0  # the cruise lasts this many of the slowest member's time constants
-FAMILY_RTOL = 1e-6  # integrator tolerance of the family's flights: misses 1e4 times below their tolerance
+# Integrator tolerance of a plan's flights (the verification and the family): the launch to ~1e-7,
+# misses 1e4 times below their tolerance, in half the time of the simulator's default 1e-9.
+FLIGHT_RTOL = 1e-6
 INERTIA_GRID = 64  # q4 angles over the joint range the largest effective inertia is sought on
 
 
@@ -131,6 +133,6 @@ def fly_family(model: HopModel, command: JointCommand, target: Target, open_time
         if flown is not None and flown[0] == servo:
             rel = flown[1]
         else:
-            rel = launch(model, command, servo=servo, release_time_s=open_time_s, rtol=FAMILY_RTOL)
+            rel = launch(model, command, servo=servo, release_time_s=open_time_s, rtol=FLIGHT_RTOL)
         members[name] = Member(rel, *misses(target, np.array(rel.ab1.velocity_m_s)))
     return Robustness(members)

@@ -22,7 +22,7 @@ from hopplan.commands import JointCommand
 from hopplan.errors import VerificationError
 from hopplan.plan.collocation import CollocationError, Solution
 from hopplan.plan.result import Plan
-from hopplan.plan.robust import fly_family
+from hopplan.plan.robust import FLIGHT_RTOL, fly_family
 from hopplan.plan.solve import TossSolver
 from hopplan.plan.target import Target, misses
 from hopplan.problem import Problem
@@ -44,7 +44,7 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
     best = None
     for k in range(1, MAX_VERIFICATIONS + 1):
         t0 = time.perf_counter()
-        rel = launch(model, cmd, servo=servo, release_time_s=cmd.gripper_open_s)
+        rel = launch(model, cmd, servo=servo, release_time_s=cmd.gripper_open_s, rtol=FLIGHT_RTOL)
         solver.timings_s["verify"] += time.perf_counter() - t0
         v_sim = np.array(rel.ab1.velocity_m_s)
         speed_err, dir_err = misses(target, v_sim)
