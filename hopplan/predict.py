@@ -10,7 +10,8 @@ reference, which checks this module in tests/test_predict.py), with q4 prescribe
   theta1' = -(J4 q4' + J6 q6') / I. The CoM obeys `scenario.translate` from rest. With a rigid
   q6 that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) the
   base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by CVODES.
-- separation: each vehicle takes its links' momentum plus the release impulse (`model.handoff`).
+- separation, `[gripper] latency_s` after the open command (and any release delay later): each
+  vehicle takes its links' momentum plus the release impulse (`model.handoff`).
 - coast: AB1's angular momentum about its CoM is constant, so theta1' = (l1 - J(q4) q4') / I(q4)
   along the replayed q4; AB2 is one rigid body (constant spin), or L3 + L4 about q6 with its own
   angular momentum l2 and the spring (CVODES).
@@ -169,7 +170,9 @@ def predict(
 ) -> dict[str, np.ndarray]:
     """Body poses (POSE_COLUMNS) at times t [s] (t = 0: toss start; t < 0: the stack at rest).
 
-    `profile` gives q4 on the toss clock. `rate_offset_rad_s` is added to q4's rate where the
+    `profile` gives q4 on the toss clock. `release_time_s` is the gripper's open command; the
+    vehicles part `[gripper] latency_s` plus `physics.release_delay_s` later, as in the reference
+    simulator. `rate_offset_rad_s` is added to q4's rate where the
     vehicles' momenta are taken at separation (the encoder's rate is the least certain number of
     a replay; the diagnosis fits it as a nuisance). With a q6 spring, `ringing_offset` (q6 [rad],
     q6' [rad/s]) is added to AB2's q6 state after separation, its momentum unchanged: the

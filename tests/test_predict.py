@@ -51,6 +51,29 @@ def test_compliant_predictor_matches_the_simulator() -> None:
         assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
 
 
+def test_gripper_latency_parts_the_vehicles_where_the_simulator_does(tmp_path) -> None:
+    """[gripper] latency_s = 0.05: from the command's open instant (0.05 s before the end of its
+    toss) the predictor parts the vehicles when the reference simulator does, at the release the
+    command was made for: the same hop as the latency-free problem opened at that release."""
+    late_path = tmp_path / "late.toml"
+    late_path.write_text(PROBLEM.read_text().replace("[command]", "[gripper]\nlatency_s = 0.05\n\n[command]", 1))
+    late, nominal = HopModel(load_problem(late_path)), HopModel(load_problem(PROBLEM))
+    cmd, cmd0 = default_command(late.problem), default_command(nominal.problem)
+    assert cmd.gripper_open_s == pytest.approx(cmd.release_time_s - 0.05)
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    t = np.arange(0.0, 5.0, 0.01)
+    ref = simulate(late, cmd, servo=make_servo(late.problem, "ideal"), stack=stack,
+                   release_time_s=cmd.gripper_open_s, times=t).columns
+    fast = predict.predict(late, stack, CommandProfile(cmd), t, cmd.gripper_open_s)
+    planned = predict.predict(nominal, stack, CommandProfile(cmd0), t, cmd0.release_time_s)
+    ignored = predict.predict(nominal, stack, CommandProfile(cmd0), t, cmd.gripper_open_s)
+    for c in POSE_COLUMNS:
+        assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
+        assert np.max(np.abs(fast[c] - planned[c])) < 1e-9, c
+    # parting at the open command instead (the latency ignored) is another hop
+    assert max(np.max(np.abs(ignored[c] - fast[c])) for c in POSE_COLUMNS) > 1e-3
+
+
 @dataclasses.dataclass(frozen=True)
 class _Windy(Physics):
     wind_m_s: float = 0.0  # a field the predictor has never heard of

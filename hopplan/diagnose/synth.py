@@ -69,7 +69,7 @@ def synthesize(
     command = default_command(problem)
     if duration_s is None:
         duration_s = problem.defaults.simulate.duration_s
-    check_duration(duration_s, command.release_time_s, rest_s)
+    check_duration(duration_s, command.gripper_open_s, rest_s)
     scenario = scenario_of(effects)
     dt = 1.0 / RATE_HZ
     t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
@@ -83,7 +83,7 @@ def synthesize(
     cols = _measure(truth, t, toss, joint, np.random.default_rng(seed), position_noise_m, angle_noise_rad,
                     math.radians(problem.servo.encoder_resolution_deg))
     cols["q4_cmd"] = np.array([command.at(x)[0] for x in joint])
-    return cols, _header(problem, rest_s + command.release_time_s, seed)
+    return cols, _header(problem, rest_s + command.gripper_open_s, seed)
 
 
 Truth = Callable[[str, np.ndarray], np.ndarray]  # column, toss-clock times -> the simulated values
@@ -99,7 +99,7 @@ def _fly(model: HopModel, command: JointCommand, scenario: Scenario, duration_s:
         profile = SlowdownProfile(scenario.slowdown, command.release_rad, grid, cq, cqd)
     times = np.unique(np.clip(needed, 0.0, duration_s))
     hop = simulators.fly(scenario.model(model), command, profile=profile, physics=scenario.physics,
-                         release_time_s=command.release_time_s, times=times)
+                         release_time_s=command.gripper_open_s, times=times)
     c = hop.columns
 
     def at(name: str, tt: np.ndarray) -> np.ndarray:
