@@ -2,7 +2,8 @@
 
 One row per pair. `servo` mode flies the problem file's servo on the nominal command
 (start to release at the problem's release rate); `max` mode flies the fastest toss the
-servo limits allow at that release angle (hopplan.plan.fastest_toss). A pair that cannot
+servo limits allow at that release angle with the plans' settle cruise before the release
+(hopplan.plan.fastest_toss: what a plan can fly). A pair that cannot
 be flown (outside the joint limits, a command or solve that fails) becomes a row whose
 `status` gives the reason; the rest of the sweep still completes.
 
@@ -152,7 +153,9 @@ class PairFlyer:
         """One sentence on how the rows were flown, for the tables' readers."""
         if self.mode == "max":
             return ("Mode max: the fastest toss the [command] and [servo] limits allow for each pair "
-                    "(hopplan.plan.fastest_toss), the joint following its command exactly (ideal servo).")
+                    "(hopplan.plan.fastest_toss) with the release after the servo's settle cruise, as in "
+                    "every plan (the fastest toss `hopplan plan` can fly), the joint following its command "
+                    "exactly (ideal servo).")
         rate = self.release_rate_rad_s
         rate_deg = math.degrees(rate) if rate is not None else self.problem.defaults.simulate.release_rate_deg_s
         return (f"Mode servo: the {make_servo(self.problem, self.servo).name} servo model flies the nominal "

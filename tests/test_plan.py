@@ -19,9 +19,11 @@ from hopplan.limits import (
     TORQUE_SPEED,
     distance_to_reach,
     rate_within,
+    run_up,
     torque_limits,
 )
 from hopplan.model import HopModel, model_of
+from hopplan.plan.robust import settle_time_s
 from hopplan.problem import load_problem
 from hopplan.servo import make_servo
 from hopplan.simulate import launch, simulate
@@ -229,27 +231,34 @@ def test_servo_that_ignores_the_command_rate_fails_verification(nps):
 # fastest_toss: the fastest toss between two angles and the limit that stops it.
 
 def test_fastest_toss_velocity_bound(nps):
-    ft = P.fastest_toss(model_of(nps), rad(90), rad(0))
+    ft = P.fastest_toss(model_of(nps), rad(90), rad(-30))
     assert ft.binding == COMMAND_VELOCITY
     assert ft.release_rate_rad_s == pytest.approx(-nps.command.max_velocity_rad_s, rel=1e-8)
-    assert ft.toss_time_s == pytest.approx(make_command(nps, rad(90), rad(0), ft.release_rate_rad_s).toss.duration)
+    assert ft.toss_time_s == pytest.approx(make_command(nps, rad(90), rad(-30), ft.release_rate_rad_s).toss.duration)
 
 
 def test_fastest_toss_run_up_bound(nps):
-    """A short run-up: the toss is one monotone acceleration to the rate, and no faster rate fits."""
-    start, release = rad(90), rad(85)
-    ft = P.fastest_toss(model_of(nps), start, release)
-    c = nps.command
+    """A short run-up: the toss is one monotone ramp to the rate and then the settle cruise at it,
+    as every plan's command (the fastest toss is one a plan can fly); a faster rate would leave a
+    shorter cruise."""
+    start, release = rad(90), rad(75)
+    model = model_of(nps)
+    ft = P.fastest_toss(model, start, release)
+    c, settle = nps.command, settle_time_s(model)
     assert ft.binding == RUN_UP
-    assert distance_to_reach(abs(ft.release_rate_rad_s), c.max_acceleration_rad_s2, c.max_jerk_rad_s3) \
+    assert run_up(abs(ft.release_rate_rad_s), c.max_acceleration_rad_s2, c.max_jerk_rad_s3, settle) \
         == pytest.approx(abs(release - start), rel=1e-6)
-    toss = make_command(nps, start, release, ft.release_rate_rad_s).toss
-    t = np.linspace(0, toss.duration, 400)
-    q = np.array([toss.at_time(x)[0][0] for x in t])
+    cmd = make_command(nps, start, release, ft.release_rate_rad_s)
+    t = np.linspace(0, cmd.release_time_s, 400)
+    q = np.array([cmd.at(x)[0] for x in t])
     assert np.all(np.diff(q) <= 1e-12)  # never moves away from the release angle
-    faster = make_command(nps, start, release, 1.05 * ft.release_rate_rad_s).toss
-    lo, hi = faster.position_extrema[0].min, faster.position_extrema[0].max
-    assert hi > start + 1e-6 or lo < release - 1e-6  # a faster rate needs a wind-up past the ends
+    cruise = t[t >= cmd.release_time_s - settle * (1 - 1e-6)]
+    assert cruise.size > 10
+    assert all(cmd.at(x)[1] == pytest.approx(ft.release_rate_rad_s, rel=1e-9) for x in cruise)
+    faster = make_command(nps, start, release, 1.05 * ft.release_rate_rad_s)
+    tf = np.linspace(0, faster.release_time_s, 2000)
+    ramping = [x for x in tf if abs(faster.at(x)[1] - faster.release_rate_rad_s) > 1e-9]
+    assert faster.release_time_s - max(ramping) < 0.99 * settle
 
 
 def test_fastest_toss_brake_bound(ames):

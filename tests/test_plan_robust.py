@@ -26,7 +26,7 @@ rad = math.radians
 ROBUST = [
     (NPS, -127.5, 0.05, 90), (NPS, 67, 0.02, 90), (NPS, -60, 0.05, None), (NPS, 12, 0.05, None),
     (NPS, -46, 0.05, None), (AMES, -23, 0.02, -20), (AMES, -53, 0.05, None), (AMES, 7, 0.05, None),
-    (AMES, 127, 0.02, None),
+    (AMES, 127, 0.02, None), (NPS, 110, 0.04, None), (AMES, 103, 0.02, None),
 ]
 
 
@@ -51,16 +51,33 @@ def test_every_servo_of_the_family_hits_the_target(planned):
 
 
 def test_release_is_in_a_settled_cruise(planned):
-    """The command holds the release rate for the settle time before the release, and each
-    position loop releases at that rate (the launch does not depend on its transient)."""
+    """The command holds the release rate for the settle time (at least the family's) before the
+    release, and each position loop releases at that rate (the launch does not depend on its transient)."""
     _, p = planned
     cmd = p.command
-    settle = settle_time_s(p.model)
+    settle = p.robustness.settle_s
+    assert settle >= settle_time_s(p.model)
     for t in np.linspace(cmd.release_time_s - settle, cmd.release_time_s, 5):
         assert cmd.at(t)[1] == pytest.approx(cmd.release_rate_rad_s, rel=1e-9)
         assert abs(cmd.at(t)[2]) < 1e-3  # rad/s^2: the ramp has ended (to IPOPT tolerance)
     for name, m in p.robustness.members.items():
         assert m.release.rate_rad_s == pytest.approx(cmd.release_rate_rad_s, rel=0.01), name
+
+
+def test_a_slow_release_gets_a_longer_cruise_instead_of_no_plan(nps):
+    """NPS toward 110 deg at 0.04 m/s (start free): the release rate is slow (~25 deg/s) next to the
+    ramp's transient, and after 3 time constants the softest loop is still ~1.9 % slow. The
+    cruise is lengthened by the time that loop needs to decay that miss (not a fragile plan, not
+    exit 4), and every member is then on the target."""
+    model = model_of(nps)
+    p = P.plan(model, P.Target.from_degrees(110, 0.04))
+    r = p.robustness
+    assert r.settle_s > 1.2 * settle_time_s(model)
+    assert r.worst_speed_frac <= 0.5 * nps.defaults.plan.family_speed_tolerance_frac
+    assert p.to_json()["robustness"]["settle_time_s"] == r.settle_s
+    cmd = p.command
+    for t in np.linspace(cmd.release_time_s - r.settle_s, cmd.release_time_s, 5):
+        assert cmd.at(t)[1] == pytest.approx(cmd.release_rate_rad_s, rel=1e-9)
 
 
 def test_a_softer_servo_outside_the_family_still_flies_true(nps):

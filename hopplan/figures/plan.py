@@ -18,7 +18,7 @@ import numpy as np
 
 from hopplan.figures.hop import new_figure, save
 from hopplan.plan.result import Plan
-from hopplan.plan.robust import family, settle_time_s
+from hopplan.plan.robust import family
 from hopplan.simulate import simulate
 
 AFTER_RELEASE_S = 0.3  # the rate plot runs this far past the release
@@ -46,7 +46,7 @@ def family_figure(p: Plan, path: Path) -> None:
         v = m.release.ab1.velocity_m_s
         v_ax.plot(v[0], v[1], "o", color=line.get_color(), ms=7,
                   label=f"{name}: {100 * m.speed_error_frac:+.2f} %, {m.direction_error_deg:+.2f} deg")
-    settle = settle_time_s(model)
+    settle = p.robustness.settle_s
     rate_ax.axvspan(cmd.release_time_s - settle, cmd.release_time_s, color="0.9",
                     label=f"settle cruise ({settle:.2f} s)")
     rate_ax.axvline(cmd.release_time_s, color="tab:red", ls="--", label="release")

@@ -157,11 +157,13 @@ class TossProblem:
         self.aim = opti.parameter(2)  # AB1 launch velocity to meet [m/s]
         self.aim_scale = opti.parameter()  # |aim|, so the launch constraint reads in fractions
         self.sign = opti.parameter()  # +1: the toss raises q4, -1: it lowers it
+        self.settle = opti.parameter()  # the cruise at the release rate before the release [s]
+        self.settle_s = settle_time_s(model)  # its default: the servo family's settle time
 
         self._dynamics(model.toss_maps)
         self._objective(model)
         self._boundary()
-        self._limits(problem, settle_time_s(model))
+        self._limits(problem)
         self._functions()
 
     def _dynamics(self, maps: TossMaps) -> None:
@@ -198,10 +200,10 @@ class TossProblem:
         opti.subject_to(accel[N] == 0)
         opti.subject_to((self.launch[0] - self.aim) / self.aim_scale == 0)
 
-    def _limits(self, problem: Problem, settle_s: float) -> None:
+    def _limits(self, problem: Problem) -> None:
         """At every node: the joint limits, the rate cap toward the release, the command's
         acceleration and jerk, the torque-speed curve; before release, room for the command's
-        ramp and its settle cruise of `settle_s`; after release, room to brake; the toss time
+        ramp and its settle cruise (a parameter); after release, room to brake; the toss time
         inside [T_lo, T_hi] (parameters: a free or a fixed toss time)."""
         opti, q, qd, U, accel, N = self.opti, self.X[0, :], self.X[1, :], self.U, self.accel, self.nodes
         q4j, c, s, sign = problem.joints.q4, problem.command, problem.servo, self.sign
@@ -221,7 +223,7 @@ class TossProblem:
         opti.subject_to(lowest <= U)
         brake = distance_to_reach(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, ca)
         opti.subject_to(brake <= braking_room(q[N], sign, q4j.lower, q4j.upper) - LIMIT_MARGIN_RAD)
-        ramp = run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, settle_s, ca)
+        ramp = run_up(sign * qd[N], c.max_acceleration_rad_s2, c.max_jerk_rad_s3, self.settle, ca)
         opti.subject_to(ramp <= sign * (q[N] - q[0]))
         self.T_lo, self.T_hi = opti.parameter(), opti.parameter()
         opti.subject_to(opti.bounded(self.T_lo, self.T, self.T_hi))
@@ -234,7 +236,8 @@ class TossProblem:
         named = [self.start] if self.free_start else []
         self._x0 = ca.Function("x0", [self.X, self.U, self.T, *named], [opti.x])
         fixed = [] if self.free_start else [self.start]
-        self._p = ca.Function("p", [*fixed, self.aim, self.aim_scale, self.sign, self.T_lo, self.T_hi], [opti.p])
+        self._p = ca.Function("p", [*fixed, self.aim, self.aim_scale, self.sign, self.settle, self.T_lo, self.T_hi],
+                              [opti.p])
         self._bounds = ca.Function("bounds", [opti.p], [opti.lbg, opti.ubg])
         self._results = ca.Function("results", [opti.x, opti.p], [
             self.X, self.T, self.accel, self.U, *self.launch, self.spin_cost, self.effort_cost, self.time_cost])
@@ -248,15 +251,17 @@ class TossProblem:
         return self._ipopt
 
     def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None,
-              toss_time_s: float | None = None) -> Solution:
+              toss_time_s: float | None = None, settle_s: float | None = None) -> Solution:
         """Meet AB1 launch velocity `aim` [m/s] with a toss of direction `sign`, from `guess`.
 
-        `toss_time_s` fixes the toss time (else it is free in [MIN_TOSS_TIME_S, MAX_TOSS_TIME_S]).
+        `toss_time_s` fixes the toss time (else it is free in [MIN_TOSS_TIME_S, MAX_TOSS_TIME_S]);
+        `settle_s` is the cruise the run-up must hold (default: `robust.settle_time_s`).
         """
         fixed = toss_time_s is not None
         lo, hi = (toss_time_s, toss_time_s) if fixed else (MIN_TOSS_TIME_S, MAX_TOSS_TIME_S)
         named = [] if self.free_start else [start_rad]
-        p = self._p(*named, aim, max(float(np.hypot(*aim)), 1e-6), sign, lo, hi)
+        settle = self.settle_s if settle_s is None else settle_s
+        p = self._p(*named, aim, max(float(np.hypot(*aim)), 1e-6), sign, settle, lo, hi)
         lbg, ubg = self._bounds(p)
         starts = [float(guess.q4[0])] if self.free_start else []
         x0 = self._x0(np.vstack([guess.q4, guess.q4dot]), guess.tau[None, :],

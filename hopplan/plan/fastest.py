@@ -1,6 +1,10 @@
 """The fastest toss between two angles that the command and the servo allow, and what stops it.
 
-For the tools that ask how fast a toss can be (sweep `--mode max`, reach) and for reports.
+For the tools that ask how fast a toss can be (sweep `--mode max`, reach) and for reports. It
+is the fastest toss a plan can fly: like every plan's command it releases after a cruise of
+`robust.settle_time_s` at the release rate, so that the launch does not hang on the servo's
+transient, and a reach or a max-mode sweep shows what `hopplan plan` can give (the planner's
+screen, `release_map.pairs`, uses the same rate).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from hopplan.commands import JointCommand, make_command
 from hopplan.errors import InputError
 from hopplan.limits import TORQUE_SPEED, fastest_rate, torque_use
 from hopplan.model import HopModel
+from hopplan.plan.robust import settle_time_s
 
 TORQUE_SAMPLES = 200  # points along a toss where the torque-speed curve is checked
 
@@ -54,8 +59,9 @@ def fastest_toss(model: HopModel, start_rad: float, release_rad: float) -> Faste
     """The fastest toss from `start` at rest to `release`, and which limit stops it.
 
     The rate is the smallest of: the command's velocity limit, the servo's no-load
-    speed, the rate the command's acceleration and jerk limits reach over the run-up,
-    and the rate that can still brake to rest inside the q4 joint limits. Where the
+    speed, the rate the command's acceleration and jerk limits reach over the run-up while
+    leaving the settle cruise (`robust.settle_time_s`) before the release, and the rate that
+    can still brake to rest inside the q4 joint limits. Where the
     torque to follow that toss leaves the torque-speed curve, the rate is lowered
     (bisection) until Ruckig's time-optimal toss fits; that is a toss the servo can fly,
     not always the fastest one (a gentler profile at the command's own limits could go
@@ -67,7 +73,7 @@ def fastest_toss(model: HopModel, start_rad: float, release_rad: float) -> Faste
     if math.isclose(start_rad, release_rad, abs_tol=1e-9):
         raise InputError("start and release angle are the same: there is no toss")
     sign = 1.0 if release_rad > start_rad else -1.0
-    rate, binding = fastest_rate(problem, start_rad, release_rad)
+    rate, binding = fastest_rate(problem, start_rad, release_rad, settle_time_s(model))
     rate *= 1.0 - 1e-9
     if rate <= 1e-9:
         raise InputError(

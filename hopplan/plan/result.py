@@ -10,7 +10,7 @@ import numpy as np
 from hopplan.commands import JointCommand
 from hopplan.model import HopModel
 from hopplan.plan.collocation import Solution
-from hopplan.plan.robust import Robustness, settle_time_s
+from hopplan.plan.robust import Robustness
 from hopplan.plan.target import Target, direction_deg, misses
 from hopplan.problem import Problem
 from hopplan.results import Launch, Release
@@ -87,7 +87,7 @@ class Plan:
             "gripper": {"open_time_s": self.command.gripper_open_s, "latency_s": self.command.latency_s},
             "servo": self.servo.name,
             "robustness": None if self.robustness is None else self.robustness.to_json(
-                d.family_speed_tolerance_frac, d.family_direction_tolerance_deg, settle_time_s(self.model)),
+                d.family_speed_tolerance_frac, d.family_direction_tolerance_deg),
             "simulated_release": {"time_s": rel.time_s, "angle_deg": math.degrees(rel.angle_rad),
                                   "rate_deg_s": math.degrees(rel.rate_rad_s)},
             "planned_toss": {

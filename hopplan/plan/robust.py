@@ -67,13 +67,18 @@ def decay_rate(kp: float, kd: float, inertia: float) -> float:
     return (kd - math.sqrt(disc)) / (2.0 * inertia) if disc > 0 else kd / (2.0 * inertia)
 
 
-def settle_time_s(model: HopModel) -> float:
-    """How long the command cruises at the release rate before the release [s]:
-    SETTLE_TIME_CONSTANTS over the slowest decay rate of the family's position loops."""
+def slowest_decay_rate(model: HopModel) -> float:
+    """The slowest decay rate [1/s] of the family's position loops, at the largest inertia."""
     inertia = largest_inertia(model)
-    slowest = min(decay_rate(s.kp_n_m_rad, s.kd_n_m_s_rad, inertia)
-                  for s in family(model).values() if isinstance(s, PositionLoopServo))
-    return SETTLE_TIME_CONSTANTS / slowest
+    return min(decay_rate(s.kp_n_m_rad, s.kd_n_m_s_rad, inertia)
+               for s in family(model).values() if isinstance(s, PositionLoopServo))
+
+
+def settle_time_s(model: HopModel) -> float:
+    """How long the command cruises at the release rate before the release [s], at least:
+    SETTLE_TIME_CONSTANTS over the slowest decay rate of the family's position loops (the
+    verification lengthens it where the family has not settled, `verify`)."""
+    return SETTLE_TIME_CONSTANTS / slowest_decay_rate(model)
 
 
 @dataclass(frozen=True)
@@ -87,9 +92,11 @@ class Member:
 
 @dataclass(frozen=True)
 class Robustness:
-    """The command flown by every servo of the family, and the worst misses."""
+    """The command flown by every servo of the family, the worst misses, and the settle cruise
+    the command's run-up held before the release [s]."""
 
     members: dict[str, Member]
+    settle_s: float
 
     @property
     def worst_speed_frac(self) -> float:
@@ -106,7 +113,11 @@ class Robustness:
         return "; ".join(f"{name} {100 * m.speed_error_frac:+.2f} % {m.direction_error_deg:+.2f} deg"
                          for name, m in self.members.items())
 
-    def to_json(self, speed_tolerance: float, direction_tolerance: float, settle_s: float) -> dict:
+    def score(self, speed_tolerance: float, direction_tolerance: float) -> float:
+        """The worst miss as a fraction of its tolerance (at most 1: the family is on the target)."""
+        return max(self.worst_speed_frac / speed_tolerance, self.worst_direction_deg / direction_tolerance)
+
+    def to_json(self, speed_tolerance: float, direction_tolerance: float) -> dict:
         """plan.json's `robustness`: each member's launch and misses, the worst, the tolerances."""
         return {
             "members": {
@@ -119,15 +130,16 @@ class Robustness:
             "worst_direction_error_deg": self.worst_direction_deg,
             "speed_tolerance_frac": speed_tolerance,
             "direction_tolerance_deg": direction_tolerance,
-            "settle_time_s": settle_s,
+            "settle_time_s": self.settle_s,
         }
 
 
-def fly_family(model: HopModel, command: JointCommand, target: Target, open_time_s: float,
+def fly_family(model: HopModel, command: JointCommand, target: Target, open_time_s: float, settle_s: float,
                flown: tuple[ServoModel, Release] | None = None) -> Robustness:
-    """Fly `command` with every member of the family, the gripper commanded open at `open_time_s`
-    (the simulator parts the vehicles [gripper] latency_s later). `flown`, a servo and its
-    flight of this command already made (the verification's), is reused for the member it equals."""
+    """Fly `command` (its run-up holding a cruise of `settle_s`) with every member of the family,
+    the gripper commanded open at `open_time_s` (the simulator parts the vehicles [gripper]
+    latency_s later). `flown`, a servo and its flight of this command already made (the
+    verification's), is reused for the member it equals."""
     members = {}
     for name, servo in family(model).items():
         if flown is not None and flown[0] == servo:
@@ -135,4 +147,4 @@ def fly_family(model: HopModel, command: JointCommand, target: Target, open_time
         else:
             rel = launch(model, command, servo=servo, release_time_s=open_time_s, rtol=FLIGHT_RTOL)
         members[name] = Member(rel, *misses(target, np.array(rel.ab1.velocity_m_s)))
-    return Robustness(members)
+    return Robustness(members, settle_s)

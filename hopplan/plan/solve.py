@@ -36,19 +36,22 @@ def command_for(problem: Problem, sol: Solution, start_rad: float | None) -> Joi
 
 class TossSolver:
     """Solves the toss of one problem and start mode for an aim and makes its command,
-    adding up the IPOPT iterations and the time spent solving and making commands."""
+    adding up the IPOPT iterations and the time spent solving and making commands.
+    `settle_s` is the cruise the run-up holds before the release (the verification may
+    lengthen it, `verify`)."""
 
     def __init__(self, model: HopModel, start_rad: float | None) -> None:
         self.model, self.start_rad = model, start_rad
         self.toss = toss_problem(model, start_rad is None)
-        self.timings_s = {"solve": 0.0, "command": 0.0, "verify": 0.0}
+        self.settle_s = self.toss.settle_s
+        self.timings_s = {"solve": 0.0, "command": 0.0, "verify": 0.0, "family": 0.0}
         self.iterations = 0
 
     def solve(self, aim: np.ndarray, sign: float, guess: Guess) -> tuple[Solution, JointCommand]:
         """Solve for AB1 launch velocity `aim` [m/s] and make the command. Raises
         CollocationError where IPOPT finds no toss."""
         t0 = time.perf_counter()
-        sol = self.toss.solve(aim, sign, guess, self.start_rad)
+        sol = self.toss.solve(aim, sign, guess, self.start_rad, settle_s=self.settle_s)
         self.iterations += sol.iterations
         t1 = time.perf_counter()
         cmd = command_for(self.model.problem, sol, self.start_rad)
