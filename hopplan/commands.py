@@ -34,21 +34,22 @@ class JointCommand:
     release_rad: float
     release_rate_rad_s: float  # signed: toward the release angle
     latency_s: float = 0.0  # [gripper] latency_s: the open command leads the release by this
+    lead_s: float = 0.0  # rest at the start angle before the toss begins [s]
 
     @property
     def release_time_s(self) -> float:
         """When the toss segment ends: the release (separation) the command is made for [s]."""
-        return self.toss.duration
+        return self.lead_s + self.toss.duration
 
     @property
     def gripper_open_s(self) -> float:
         """When the gripper is commanded open [s]: `latency_s` before the release."""
-        return self.toss.duration - self.latency_s
+        return self.release_time_s - self.latency_s
 
     @property
     def end_time_s(self) -> float:
         """When the brake has stopped the joint [s]."""
-        return self.toss.duration + self.brake.duration
+        return self.release_time_s + self.brake.duration
 
     @property
     def rest_rad(self) -> float:
@@ -62,6 +63,7 @@ class JointCommand:
 
     def at(self, t: float) -> tuple[float, float, float]:
         """Setpoint angle [rad], rate [rad/s] and acceleration [rad/s^2] at time t [s]."""
+        t -= self.lead_s
         if t <= 0.0:
             return self.start_rad, 0.0, 0.0
         if t <= self.toss.duration:
@@ -103,12 +105,18 @@ def make_command(
     release_rate_rad_s: float,
     *,
     toss_time_s: float | None = None,
+    open_on_grid: bool = False,
 ) -> JointCommand:
     """Command from (start, at rest) to (release, |rate| toward it), then brake to rest.
 
     The toss never runs faster than the release rate: it accelerates to it and holds it.
     `toss_time_s`, where given, stretches the toss segment to that duration (Ruckig's
-    minimum duration). The brake must stop inside the q4 joint limits.
+    minimum duration). The brake must stop inside the q4 joint limits. With `open_on_grid`
+    (a plan's command) the toss starts after a rest of less than one `[command] rate_hz`
+    period, so that the gripper's open command falls on a sample of commands.csv: the
+    servo's interface opens the gripper at a sample, and a sample late would part the
+    vehicles in the brake (NPS: 0.3 % of speed, flown in MuJoCo). The rest changes nothing
+    in the launch; it only moves the clock.
     """
     problem.check_q4(start_rad, "start angle")
     problem.check_q4(release_rad, "release angle")
@@ -144,7 +152,11 @@ def make_command(
     if latency >= toss.duration:
         raise InputError(f"[gripper] latency_s = {latency:g} s is not shorter than the toss "
                          f"({toss.duration:.4g} s): the gripper cannot be commanded open before the toss starts")
-    command = JointCommand(toss, brake, start_rad, release_rad, rate, latency)
+    lead = 0.0
+    if open_on_grid:
+        hz = problem.command.rate_hz
+        lead = math.ceil((toss.duration - latency) * hz - 1e-9) / hz - (toss.duration - latency)
+    command = JointCommand(toss, brake, start_rad, release_rad, rate, latency, lead)
     lo, hi = problem.joints.q4.lower, problem.joints.q4.upper
     if not lo - 1e-9 <= command.rest_rad <= hi + 1e-9:
         raise InputError(
@@ -179,3 +191,53 @@ def write_commands_csv(command: JointCommand, path: Path, rate_hz: float) -> Non
     with atomic_path(path) as tmp:
         np.savetxt(tmp, data, delimiter=",", header=",".join(COLUMNS), comments="",
                    fmt=["%.4f", "%.9f", "%.9f", "%.9f", "%d"])
+
+
+@dataclass(frozen=True, eq=False)
+class SampledCommand:
+    """A commands.csv as a servo reads it: the setpoint (angle, rate, acceleration) interpolated
+    linearly between its rows, held at the last row after; the first gripper_open = 1 row is the
+    open command."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    gripper_open_s: float
+
+    @property
+    def start_rad(self) -> float:
+        """The first setpoint [rad]: where the stack rests before the toss."""
+        return float(self.q[0])
+
+    @property
+    def direction(self) -> float:
+        """+1 if the toss increases q4, -1 if it decreases it (toward the open command's angle)."""
+        return 1.0 if self.at(self.gripper_open_s)[0] >= self.start_rad else -1.0
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        """Setpoint angle [rad], rate [rad/s] and acceleration [rad/s^2] at time t [s]."""
+        return (float(np.interp(t, self.t, self.q)), float(np.interp(t, self.t, self.qd)),
+                float(np.interp(t, self.t, self.qdd)))
+
+
+def read_commands_csv(path: Path) -> SampledCommand:
+    """Read a commands.csv (`write_commands_csv`'s columns); a file that is not one is an
+    InputError naming the file and what is wrong."""
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot be read as commands.csv ({exc})") from None
+    if data.dtype.names != COLUMNS or data.size < 2:
+        raise InputError(f"{path}: a commands.csv has the columns {','.join(COLUMNS)} and at least two rows")
+    cols = {c: np.atleast_1d(data[c]) for c in COLUMNS}
+    bad = np.flatnonzero(~np.all(np.isfinite(np.column_stack(list(cols.values()))), axis=1))
+    if bad.size:
+        raise InputError(f"{path}: line {bad[0] + 2} has a value that is not a number")
+    if np.any(np.diff(cols["t"]) <= 0):
+        raise InputError(f"{path}: column t must increase from row to row")
+    opened = np.flatnonzero(cols["gripper_open"] == 1)
+    if opened.size == 0:
+        raise InputError(f"{path}: no row opens the gripper (gripper_open = 1)")
+    return SampledCommand(cols["t"], cols["q4_cmd"], cols["q4dot_cmd"], cols["q4ddot_cmd"],
+                          float(cols["t"][opened[0]]))

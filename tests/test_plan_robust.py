@@ -154,7 +154,11 @@ def test_gripper_latency_opens_earlier_and_separates_where_the_plan_wants(tmp_pa
     assert cmd.gripper_open_s == pytest.approx(cmd.release_time_s - 0.05)
     s = cmd.sample(late.command.rate_hz)
     first_open = s["t"][np.argmax(s["gripper_open"])]
-    assert cmd.gripper_open_s - 1e-9 <= first_open < cmd.gripper_open_s + 1 / late.command.rate_hz
+    # the open command is a sample of commands.csv (the toss starts after a rest of under one
+    # period), so a servo interface that opens the gripper at a sample opens it when the plan does
+    assert first_open == pytest.approx(cmd.gripper_open_s, abs=1e-9)
+    assert 0.0 <= cmd.lead_s < 1 / late.command.rate_hz
+    assert cmd.at(cmd.lead_s + 1e-9)[1] == pytest.approx(0.0, abs=1e-6)
     d = late.defaults.plan
     assert abs(p.errors[0]) <= d.speed_tolerance_frac and abs(p.errors[1]) <= d.direction_tolerance_deg
     assert p.to_json()["gripper"] == {"open_time_s": cmd.gripper_open_s, "latency_s": 0.05}

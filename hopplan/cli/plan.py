@@ -42,7 +42,8 @@ def _print(j: dict, written: list[Path]) -> None:
     v, e = j["verified"], j["errors"]
     chosen = " (chosen)" if j["start_angle_chosen"] else ""
     print(f"plan: start {j['start_angle_deg']:.2f} deg{chosen}, release {j['release_angle_deg']:.2f} deg at "
-          f"{j['release_rate_deg_s']:.2f} deg/s, release command at t = {j['release_time_s']:.3f} s")
+          f"{j['release_rate_deg_s']:.2f} deg/s at t = {j['release_time_s']:.3f} s (gripper open command at "
+          f"{j['gripper']['open_time_s']:.3f} s)")
     print(f"verified ({j['servo']} servo): AB1 {v['ab1_speed']:.4f} m/s toward {v['ab1_direction_deg']:.2f} deg "
           f"(errors {100 * e['speed_frac']:+.2f} % and {e['direction_deg']:+.2f} deg; tolerance "
           f"{100 * e['speed_tolerance_frac']:g} % and {e['direction_tolerance_deg']:g} deg), "

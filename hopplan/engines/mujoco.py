@@ -8,7 +8,8 @@ torque held over each step, saturated by the torque-speed line).
 
 The run starts with the stack at rest for `rest_s`, then the command's toss (the toss
 clock is the recording clock minus `rest_s`). The gripper is commanded open when q4
-reaches the release angle (the step is cut to land on it), and the weld goes off then or
+reaches the release angle (the step is cut to land on it), or at a given time (a plan's
+commands.csv, `reflight`), and the weld goes off `[gripper] latency_s` plus
 `release_delay_s` later. Each effect of the diagnosis's library is physics here
 (`World`), acting from t = 0 (the rest segment included):
 
@@ -39,7 +40,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hopplan.commands import JointCommand, default_command
+from hopplan.commands import JointCommand, SampledCommand, default_command
 from hopplan.errors import InputError
 from hopplan.io.mjcf import GRAVITY_M_S2, mjcf_xml
 from hopplan.limits import torque_limits
@@ -54,6 +55,7 @@ IMPULSE_S = 0.004  # a release impulse acts as a constant force pair over this l
 QPOS = ("ab1_x", "ab1_y", "ab1_theta", "q4", "ab2_x", "ab2_y", "ab2_theta", "q6")  # the MJCF's qpos order
 POSES = {"AB1": ("ab1_x", "ab1_y", "ab1_theta"), "AB2": ("ab2_x", "ab2_y", "ab2_theta")}
 ENGINE_ONLY = ("servo_gains",)
+Command = JointCommand | SampledCommand  # a SampledCommand (a commands.csv) is flown with its open time
 NOT_HERE = {"servo_slowdown": "its servo is a PD loop; give other gains with servo_gains=kp:..,kd:..",
             "grasp_compliance": "its grasp is MuJoCo's (soft) weld"}
 
@@ -227,10 +229,13 @@ def build(model: HopModel, world: World, start_rad: float) -> tuple[mujoco.MjMod
 class _Run:
     """One flight in progress: the MuJoCo model and data, the servo, the world's forces, the release."""
 
-    def __init__(self, model: HopModel, command: JointCommand, world: World, rest_s: float) -> None:
+    def __init__(self, model: HopModel, command: Command, world: World, rest_s: float,
+                 open_time_s: float | None) -> None:
         m, d = build(model, world, command.start_rad)
         self.m, self.d = m, d
         self.command, self.world, self.rest_s = command, world, rest_s
+        self.open_s = None if open_time_s is None else rest_s + open_time_s  # recording clock
+        self.parting_s = model.problem.gripper.latency_s + world.release_delay_s  # open command to separation
         loop = model.problem.servo.position_loop
         self.spec = model.problem.servo
         self.gains = world.gains or (loop.kp_n_m_rad, loop.kd_n_m_s_rad)
@@ -245,10 +250,13 @@ class _Run:
         self.launch: dict[str, Launch] = {}
 
     def step_length(self, h: float) -> float:
-        """The next step, cut to land on the release angle, the separation and the impulse's end."""
+        """The next step, cut to land on the open command (its time, or the release angle), the
+        separation and the impulse's end."""
         d, sign = self.d, self.command.direction
         t, q, qd = d.time, d.qpos[self.iq], d.qvel[self.iv]
-        if self.release_s == math.inf and t >= self.rest_s and qd * sign > 0:
+        if self.open_s is not None and self.release_s == math.inf:
+            h = min(h, max(self.open_s - t, 1e-9))
+        elif self.release_s == math.inf and t >= self.rest_s and qd * sign > 0:
             gap = (self.command.release_rad - q) * sign
             if gap <= qd * sign * h:
                 h = max(gap / (qd * sign), 1e-9)
@@ -283,11 +291,15 @@ class _Run:
                 mujoco.mj_applyFT(m, d, sign * self.force, np.zeros(3), at, b, d.qfrc_applied)
 
     def after_step(self) -> None:
-        """The gripper commanded open at the release angle; the weld off at separation."""
+        """The gripper commanded open (at its time, or at the release angle); the weld off at
+        separation, [gripper] latency_s plus the world's release delay later."""
         m, d, command = self.m, self.d, self.command
-        reached = (d.qpos[self.iq] - command.release_rad) * command.direction >= -1e-9
-        if self.release_s == math.inf and d.time >= self.rest_s and reached:
-            self.release_s, self.separation_s = d.time, d.time + self.world.release_delay_s
+        if self.open_s is not None:
+            reached = d.time >= self.open_s - 1e-12
+        else:
+            reached = d.time >= self.rest_s and (d.qpos[self.iq] - command.release_rad) * command.direction >= -1e-9
+        if self.release_s == math.inf and reached:
+            self.release_s, self.separation_s = d.time, d.time + self.parting_s
         if d.eq_active[self.grasp] and d.time >= self.separation_s - 1e-12:
             d.eq_active[self.grasp] = 0
             mujoco.mj_forward(m, d)
@@ -296,13 +308,15 @@ class _Run:
                            for v, body, k in (("AB1", "L1", 2), ("AB2", "L4", 6))}
 
 
-def fly(model: HopModel, command: JointCommand, world: World = World(), *, rest_s: float = REST_S,
-        duration_s: float | None = None, timestep_s: float = TIMESTEP_S) -> Flight:
-    """Rest `rest_s`, fly `command` through the PD servo, release at the release angle, coast to
+def fly(model: HopModel, command: Command, world: World = World(), *, rest_s: float = REST_S,
+        duration_s: float | None = None, timestep_s: float = TIMESTEP_S, open_time_s: float | None = None) -> Flight:
+    """Rest `rest_s`, fly `command` through the PD servo, command the gripper open when q4 reaches
+    the release angle (or at `open_time_s` on the toss clock, as a commands.csv says), part the
+    vehicles [gripper] latency_s (and the world's release delay) later, coast to
     `rest_s + duration_s` (default the problem's [defaults.simulate] duration)."""
     if duration_s is None:
         duration_s = model.problem.defaults.simulate.duration_s
-    run = _Run(model, command, world, rest_s)
+    run = _Run(model, command, world, rest_s, open_time_s)
     m, d = run.m, run.d
     t_end = rest_s + duration_s
     times, qpos, qvel = [d.time], [d.qpos.copy()], [d.qvel.copy()]
@@ -315,9 +329,9 @@ def fly(model: HopModel, command: JointCommand, world: World = World(), *, rest_
         qvel.append(d.qvel.copy())
         run.after_step()
     m.opt.timestep = timestep_s
-    if run.release_s == math.inf:
-        raise InputError(f"the mujoco engine's q4 never reached the release angle "
-                         f"{math.degrees(command.release_rad):.4g} deg within {duration_s:g} s")
+    if not run.launch:
+        raise InputError(f"the mujoco engine's vehicles did not part within {duration_s:g} s (q4 never reached "
+                         "the release angle, or the gripper opens too late)")
     return Flight(np.array(times), np.array(qpos), np.array(qvel), rest_s, run.release_s, run.separation_s,
                   run.launch["AB1"], run.launch["AB2"], m)
 

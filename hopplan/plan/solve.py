@@ -24,14 +24,15 @@ from hopplan.problem import Problem
 
 def command_for(problem: Problem, sol: Solution, start_rad: float | None) -> JointCommand:
     """The Ruckig command for a solved toss (a fixed start exactly; the rest clipped onto the
-    limits, which IPOPT meets to its tolerance): ramp to the release rate, cruise, release, brake."""
+    limits, which IPOPT meets to its tolerance): ramp to the release rate, cruise, release, brake,
+    with the gripper's open command on a sample of commands.csv (`make_command`'s open_on_grid)."""
     q4 = problem.joints.q4
     cap, _ = rate_cap(problem)
     start, release = (float(np.clip(a, q4.lower, q4.upper)) for a in (sol.start_rad, sol.release_rad))
     if start_rad is not None:
         start = start_rad
     rate = float(np.clip(sol.release_rate_rad_s, -cap, cap))
-    return make_command(problem, start, release, rate)
+    return make_command(problem, start, release, rate, open_on_grid=True)
 
 
 class TossSolver:

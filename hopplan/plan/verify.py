@@ -12,8 +12,10 @@ family_direction_tolerance_deg, the softest loop has not settled in the cruise: 
 transient is large next to a slow release rate, so that 3 time constants leave a per cent or
 more. The cruise is then lengthened by the time the softest loop needs to bring that miss down
 to SETTLE_AIM of its tolerance (its decay rate, `robust.slowest_decay_rate`), and the toss is
-planned and verified again, up to CRUISE_EXTENSIONS times; of the plans whose family is within
-the tolerance, the one with the smallest spread is kept. If none is (the family spreads past
+planned and verified again, up to CRUISE_EXTENSIONS times, while each lengthening shrinks the
+miss (a miss it leaves, TRANSIENT_DROP or more, is no transient: a PD loop's steady lag in the
+cruise, where the stack's inertia changes along q4, scales as 1 / gain and stays); of the plans
+whose family is within the tolerance, the one with the smallest spread is kept. If none is (the family spreads past
 its tolerance and no toss holds a long enough cruise), the plan is fragile: VerificationError
 (exit 4) with the spread, never a plan kept silently.
 """
@@ -41,6 +43,7 @@ MAX_VERIFICATIONS = 6  # simulator runs per own-servo check: the first aim and u
 CRUISE_EXTENSIONS = 3  # times the cruise may be lengthened for a family that has not settled
 ROBUST_MARGIN = 1 / 3  # a family whose worst miss is within this fraction of its tolerance is settled
 SETTLE_AIM = ROBUST_MARGIN / 2  # a lengthened cruise aims the worst miss at this fraction
+TRANSIENT_DROP = 0.7  # a lengthened cruise that leaves more than this of the miss stops the lengthening
 
 
 def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarray,
@@ -51,7 +54,7 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
     """
     model = solver.model
     d = model.problem.defaults.plan
-    runs, kept, why = 0, None, ""
+    runs, kept, why, previous = 0, None, "", math.inf
     for extension in range(CRUISE_EXTENSIONS + 1):
         try:
             sol, cmd, aim, rel, k = _own_servo(solver, target, servo, aim, sol, cmd)
@@ -68,9 +71,12 @@ def verify(solver: TossSolver, target: Target, servo: ServoModel, aim: np.ndarra
             kept = (score, sol, cmd, rel, aim.copy(), robustness)
         elif kept is None:
             fragile = (rel, robustness)
-        if score <= ROBUST_MARGIN or extension == CRUISE_EXTENSIONS:
+        if score <= ROBUST_MARGIN or extension == CRUISE_EXTENSIONS or score > TRANSIENT_DROP * previous:
+            # settled, out of tries, or a miss that a longer cruise does not shrink: not a transient
+            # (a PD's steady lag in the cruise, which scales as 1 / gain and the family check bounds)
             why = f" with the cruise lengthened to {solver.settle_s:.2f} s" if extension else ""
             break
+        previous = score
         longer = _longer_cruise(solver, aim, sol, score)
         if longer is None:
             why = " and no toss holds a longer cruise"
