@@ -103,7 +103,8 @@ def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     d = json.loads(js.read_text())
     assert d["effects"] == []
-    assert "Nothing significant" in d["verdict"]
+    assert d["verdict_kind"] == "nominal" and "Nothing significant" in d["verdict"]
+    assert d["assessment"]["noise_test"]["nominal"]["consistent"] and d["assessment"]["where"] is None
     assert set(d["rms_before"]) >= set(POSE_COLUMNS)
     assert (out / "trajectories.png").stat().st_size > 0 and (out / "residuals.png").stat().st_size > 0
     assert "verdict:" in r.output

@@ -219,6 +219,7 @@ def test_the_import_diagnoses_as_nominal(imported, tmp_path) -> None:
     diagnosis = json.loads((tmp_path / "d.json").read_text())
     assert diagnosis["effects"] == [], diagnosis["verdict"]
     assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
+    assert diagnosis["verdict_kind"] == "nominal"
 
 
 def test_bags_given_in_the_wrong_order_are_swapped(bags, tmp_path) -> None:

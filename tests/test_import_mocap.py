@@ -110,6 +110,7 @@ def test_with_the_arms_log_the_import_diagnoses_as_nominal(imported, hop, tmp_pa
     diagnosis = json.loads((tmp_path / "d.json").read_text())
     assert diagnosis["effects"] == [], diagnosis["verdict"]
     assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
+    assert diagnosis["verdict_kind"] == "nominal"
 
 
 def test_a_wrong_tracking_axis_is_refused(hop, tmp_path) -> None:

@@ -49,7 +49,7 @@ def phase_of(prep: Prepared, t: np.ndarray) -> np.ndarray:
     return np.where(t < prep.toss_start_s, "rest", np.where(t <= prep.release_time_s, "toss", "coast"))
 
 
-def _band_sigma(prep: Prepared, c: str) -> float:
+def band_sigma(prep: Prepared, c: str) -> float:
     """The noise band's unit: the channel's noise; for q4 at least one encoder step (a real servo
     tracks its command well but not perfectly, within about a step of the fitted tracker)."""
     if c != JOINT:
@@ -58,14 +58,14 @@ def _band_sigma(prep: Prepared, c: str) -> float:
 
 
 def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
-    """Per channel: the residual in units of its band sigma (`_band_sigma`), its BAND_WINDOW_S mean
+    """Per channel: the residual in units of its band sigma (`band_sigma`), its BAND_WINDOW_S mean
     within each phase (no window straddles two), and the level that mean leaves the band at."""
     t = prep.t
     w = max(3, round(BAND_WINDOW_S / np.median(np.diff(t))))
     phases = phase_of(prep, t)
     out = {}
     for c in prep.channels:
-        z = (prep.observed[c] - pred[c]) / _band_sigma(prep, c)
+        z = (prep.observed[c] - pred[c]) / band_sigma(prep, c)
         z0 = np.where(np.isfinite(z), z, 0.0)
         mean = np.zeros_like(z0)
         for ph in PHASES:
@@ -136,7 +136,7 @@ def _shapes(prep: Prepared, pred: dict[str, np.ndarray]) -> tuple[str, ...]:
         before = (t > prep.toss_start_s) & (t <= prep.release_time_s)
         r = (prep.observed[JOINT] - pred[JOINT])[before]
         r = r[np.isfinite(r)]
-        if r.size and np.max(np.abs(r)) > 5 * _band_sigma(prep, JOINT):
+        if r.size and np.max(np.abs(r)) > 5 * band_sigma(prep, JOINT):
             out.append(f"q4 departs from its command before release by up to "
                        f"{math.degrees(np.max(np.abs(r))):.2f} deg (the joint lags or slows)")
     return tuple(out)

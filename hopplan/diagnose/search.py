@@ -7,7 +7,10 @@ share of the nominal model's excess misfit, and a parameter's 95 % interval excl
 effect" value, so that a real engine's small imperfections are not named. A slow effect
 (`Effect.on_demand`: a ringing ODE) is fitted only where its channel is still out of its band
 after the search of the others. Another single effect within AMBIGUOUS_DBIC of the named one
-explains the recording about as well: it is reported as an alternative.
+explains the recording about as well: it is reported as an alternative. The verdict
+(`verdict.judge`) names the chosen effects only where their model explains the recording within
+its noise; otherwise, or where nothing is chosen and the nominal model misses, it is an
+"unexplained mismatch" with where, which channels, what shape and the best candidates.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
 from hopplan.diagnose.locate import Mismatch, locate, rms
 from hopplan.diagnose.prepare import Prepared, prepare
+from hopplan.diagnose.verdict import Verdict, judge
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
 
@@ -45,12 +49,17 @@ class Diagnosis:
     named: tuple[str, ...]  # the named effects' labels
     rms_before: dict[str, float]
     rms_after: dict[str, float]
-    verdict: str
+    judged: Verdict
     nominal_columns: dict[str, np.ndarray] = field(repr=False)
     refit_columns: dict[str, np.ndarray] = field(repr=False)
     not_fitted: dict[str, str] = field(default_factory=dict)  # effect -> why it was not fitted
     alternatives: dict[str, float] = field(default_factory=dict)  # single -> its BIC above the named one's
     named_effects: tuple[Effect, ...] = ()  # the named effects themselves
+
+    @property
+    def verdict(self) -> str:
+        """The verdict's sentence."""
+        return self.judged.text
 
     def delta_bic(self, f: Fit) -> float:
         """A fit's BIC against the nominal model's."""
@@ -77,6 +86,8 @@ class Diagnosis:
             "rms_before": self.rms_before,
             "rms_after": self.rms_after,
             "verdict": self.verdict,
+            "verdict_kind": self.judged.kind,
+            "assessment": self.judged.to_json(),
             "criterion": {"name": "BIC = chi2 (noise from the rest segment) + k ln N",
                           "significant_if": f"delta_bic < -max({SIGNIFICANT_DBIC:g}, {SIGNIFICANT_PER_SAMPLE:g} N) "
                                             f"and removes "
@@ -120,14 +131,17 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
                                    f"{e.on_demand.sign}")
     if asked:
         chosen = _forward(prep, nominal, singles, effects, pairs)
+    pred1 = _prediction(prep, chosen, effects)
+    alternatives = _alternatives(singles, chosen)
+    judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *pairs.values()),
+                   lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
+    if judged.kind == "unexplained":  # the search's best leaves the recording outside its noise: not named
+        chosen, pred1, alternatives = nominal, pred0, {}
     final = Hypothesis(_effects_of(chosen, effects))
     if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
         chosen = profiled(prep, final, chosen)
-    pred1 = _prediction(prep, chosen, effects)
-    alternatives = _alternatives(singles, chosen)
     return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
-                     rms(prep, pred0), rms(prep, pred1),
-                     _verdict(mismatch, nominal, chosen, alternatives), pred0, pred1,
+                     rms(prep, pred0), rms(prep, pred1), judged, pred0, pred1,
                      not_fitted, alternatives, final.effects)
 
 
@@ -215,12 +229,8 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
     return predict(prep, Hypothesis(_effects_of(f, effects)).scenario(np.array(f.x)))
 
 
-def _verdict(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
-    """One sentence: what the recording shows, by how much, and what explains it about as well."""
-    if not chosen.effects:
-        where = "" if mismatch.phase is None else f" (a small mismatch from the {mismatch.phase} at " \
-                                                  f"{mismatch.t_start:.2f} s is not explained clearly by any candidate)"
-        return f"Nothing significant: the nominal model explains the recording within its noise{where}."
+def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
+    """The verdict's sentence for named effects: what, by how much, and what explains it about as well."""
     parts = []
     for label in chosen.effects:
         vals = ", ".join(f"{p} = {v:.4g} {chosen.units[label][p]}" for p, v in chosen.values[label].items())

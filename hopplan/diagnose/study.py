@@ -67,12 +67,16 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
 
 def outcome(d, name: str, seed: int, effects: list[tuple[Effect, dict[str, float]]], *,
             nothing: tuple[str, ...] = NOTHING) -> dict:
-    """One study row: what the diagnosis `d` named for a recording of class `name`, and each
-    concealed parameter's estimate and 95 % interval against its true value (none for the
-    classes in `nothing`, whose recordings must name no effect)."""
+    """One study row: what the diagnosis `d` named for a recording of class `name` ("unexplained":
+    an unexplained mismatch, with where it is), and each concealed parameter's estimate and 95 %
+    interval against its true value (none for the classes in `nothing`, whose recordings must
+    name no effect)."""
     truth = effects[0] if effects and name not in nothing else None
-    row = {"true": name, "seed": seed, "named": "+".join(x.split("(")[0] for x in d.named) or "nothing",
-           "alternatives": [x.split("(")[0] for x in d.alternatives], "params": []}
+    judged = d.judged
+    named = ("unexplained" if judged.kind == "unexplained"
+             else "+".join(x.split("(")[0] for x in d.named) or "nothing")
+    row = {"true": name, "seed": seed, "named": named, "alternatives": [x.split("(")[0] for x in d.alternatives],
+           "params": [], "where": None if judged.where is None else judged.where.to_json()}
     if truth is not None and truth[0].label in d.chosen.values:
         for p, v in truth[1].items():
             est = d.chosen.values[truth[0].label][p]

@@ -25,6 +25,17 @@ commands.csv, `reflight`), and the weld goes off `[gripper] latency_s` plus
 - time_offset: the joint columns q4, q4_cmd recorded late;
 - servo_gains (engine only): other PD gains than the problem's position_loop.
 
+Three more are outside the diagnosis's library on purpose (`OUTSIDE_LIBRARY`): the diagnosis
+must call them an unexplained mismatch, never a library effect:
+
+- bowl: the table a shallow bowl of radius R, centred (cx_m, cy_m) from the stack's CoM at
+  rest: an in-plane gravity component -g (p - c) / R on every body at its CoM (the tilt
+  varies with position; none on the system CoM where the centre is on it);
+- stiction: below speed_m_s a vehicle's pads grip: a friction force at its CoM of up to
+  accel_m_s2 times its mass, against its velocity, that stops and then holds it;
+- frame_offset: a vehicle's tracked frame (dx_m, dy_m) from its body's CoM, in the body
+  frame: its recorded position is the CoM's plus the offset turned by the body's angle.
+
 A recording is then measured (`Measurement`): a sample clock of 50-120 Hz whose stamps
 jitter, dropped cells (a body's three columns together, q4 alone), mocap noise, and the
 encoder quantised at the problem's resolution; written in the recording format with the
@@ -54,8 +65,18 @@ MAX_DURATION_S = 600.0  # a longer run is refused (memory: every step's state is
 IMPULSE_S = 0.004  # a release impulse acts as a constant force pair over this long after separation
 QPOS = ("ab1_x", "ab1_y", "ab1_theta", "q4", "ab2_x", "ab2_y", "ab2_theta", "q6")  # the MJCF's qpos order
 POSES = {"AB1": ("ab1_x", "ab1_y", "ab1_theta"), "AB2": ("ab2_x", "ab2_y", "ab2_theta")}
-ENGINE_ONLY = ("servo_gains",)
 Command = JointCommand | SampledCommand  # a SampledCommand (a commands.csv) is flown with its open time
+HOLD_S = 0.01  # stiction: below its speed a vehicle's velocity is taken out over about this long (capped)
+# The engine's own effects (not the diagnosis library's): each parameter's (low, high) range, SI units;
+# a parameter with a default in ENGINE_DEFAULTS may be left out. frame_offset also takes vehicle:AB1|AB2.
+ENGINE_EFFECTS = {
+    "servo_gains": {"kp": (0.0, 1e5), "kd": (0.0, 1e5)},
+    "bowl": {"radius_m": (1.0, 1e7), "cx_m": (-10.0, 10.0), "cy_m": (-10.0, 10.0)},
+    "stiction": {"speed_m_s": (0.0, 1.0), "accel_m_s2": (0.0, 1.0)},
+    "frame_offset": {"dx_m": (-0.5, 0.5), "dy_m": (-0.5, 0.5)},
+}
+ENGINE_DEFAULTS = {"cx_m": 0.0, "cy_m": 0.0, "dx_m": 0.0, "dy_m": 0.0}
+OUTSIDE_LIBRARY = ("bowl", "stiction", "frame_offset")  # physics the diagnosis's library does not have
 NOT_HERE = {"servo_slowdown": "its servo is a PD loop; give other gains with servo_gains=kp:..,kd:..",
             "grasp_compliance": "its grasp is MuJoCo's (soft) weld"}
 
@@ -72,6 +93,9 @@ class World:
     q6_spring: tuple[float, float] | None = None  # (k [N m/rad], c [N m s/rad]); None: q6 held
     gains: tuple[float, float] | None = None  # (kp [N m/rad], kd [N m s/rad]); None: the problem's
     joint_delay_s: float = 0.0  # the joint columns are this late against the mocap clock
+    bowl: tuple[float, float, float] | None = None  # (radius [m], centre x, y [m] from the stack's CoM at rest)
+    stiction: tuple[float, float] | None = None  # (speed [m/s] below which it grips, its most decel. [m/s^2])
+    frame_offsets_m: tuple[tuple[str, float, float], ...] = ()  # (vehicle, dx, dy): tracked frame from the CoM
 
 
 @dataclass(frozen=True)
@@ -134,38 +158,59 @@ def _change(world: World, name: str, v: dict[str, float], vehicle: str | None) -
         "coupling_compliance": lambda: {"q6_spring": (v["k"], v["c"])},
         "time_offset": lambda: {"joint_delay_s": v["dt"]},
         "servo_gains": lambda: {"gains": (v["kp"], v["kd"])},
+        "bowl": lambda: {"bowl": (v["radius_m"], v["cx_m"], v["cy_m"])},
+        "stiction": lambda: {"stiction": (v["speed_m_s"], v["accel_m_s2"])},
+        "frame_offset": lambda: {"frame_offsets_m": (*world.frame_offsets_m, (vehicle, v["dx_m"], v["dy_m"]))},
     }[name]()
 
 
 def world_of(effects: list) -> World:
     """The World with these effects: (Effect, values) pairs of the diagnosis's library, or
-    ('servo_gains', {kp, kd}) for the engine's own (`parse_effect` gives either)."""
+    (name, values) for the engine's own (`ENGINE_EFFECTS`; `parse_effect` gives either)."""
     w = World()
     for effect, values in effects:
         name = effect if isinstance(effect, str) else effect.name
         if name in NOT_HERE:
             raise InputError(f"--effect {name}: the mujoco engine has no such effect ({NOT_HERE[name]})")
-        w = dataclasses.replace(w, **_change(w, name, values, getattr(effect, "vehicle", None)))
+        vehicle = values.get("vehicle") if isinstance(effect, str) else effect.vehicle
+        w = dataclasses.replace(w, **_change(w, name, values, vehicle))
     return w
 
 
 def parse_effect(spec: str, model: HopModel) -> tuple:
-    """An --effect spec for this engine: the library's (effects.parse) or 'servo_gains=kp:120,kd:6'."""
+    """An --effect spec for this engine: the library's (effects.parse) or one of the engine's own,
+    e.g. 'servo_gains=kp:120,kd:6', 'bowl=radius_m:2000', 'stiction=speed_m_s:0.03,accel_m_s2:0.01',
+    'frame_offset=vehicle:AB1,dx_m:0.01'."""
     name, _, body = spec.partition("=")
-    if name.strip() != "servo_gains":
+    name = name.strip()
+    if name not in ENGINE_EFFECTS:
         from hopplan.diagnose.effects import parse
 
         return parse(spec, model)
-    values: dict[str, float] = {}
+    ranges = ENGINE_EFFECTS[name]
+    usage = (f"--effect {spec!r}: give {name}=" + ("vehicle:AB1|AB2," if name == "frame_offset" else "")
+             + ",".join(f"{k}:{k.split('_')[0].upper()}" for k in ranges) + " ("
+             + "; ".join(f"{lo:g} < {k} < {hi:g}" for k, (lo, hi) in ranges.items())
+             + (f"; {', '.join(k for k in ranges if k in ENGINE_DEFAULTS)} may be left out" if
+                any(k in ENGINE_DEFAULTS for k in ranges) else "") + ")")
+    values: dict = {}
     for item in (x.strip() for x in body.split(",") if x.strip()):
-        key, _, raw = item.partition(":")
+        key, _, raw = (x.strip() for x in item.partition(":"))
+        if key == "vehicle" and name == "frame_offset":
+            values[key] = raw
+            continue
+        if key not in ranges:
+            raise InputError(usage)
         try:
-            values[key.strip()] = float(raw)
+            values[key] = float(raw)
         except ValueError:
             raise InputError(f"--effect {spec!r}: {key} = {raw!r} is not a number") from None
-    if set(values) != {"kp", "kd"} or not all(0.0 < x < 1e5 for x in values.values()):
-        raise InputError(f"--effect {spec!r}: give servo_gains=kp:KP,kd:KD (0 < kp, kd < 1e5; N m/rad, N m s/rad)")
-    return "servo_gains", values
+    values = {**{k: ENGINE_DEFAULTS[k] for k in ranges if k in ENGINE_DEFAULTS}, **values}
+    vehicle_ok = name != "frame_offset" or values.get("vehicle") in POSES
+    if set(values) - {"vehicle"} != set(ranges) or not vehicle_ok or not all(
+            lo < values[k] < hi for k, (lo, hi) in ranges.items()):
+        raise InputError(usage)
+    return name, values
 
 
 @dataclass(frozen=True)
@@ -246,6 +291,9 @@ class _Run:
         # Drag on each vehicle's tree (body L1 or L4 and its arm) at that tree's CoM.
         self.drag = [(m.body(n).id, world.drag_per_s * float(m.body_subtreemass[m.body(n).id])) for n in ("L1", "L4")]
         self.force = np.array([*world.release_impulse_n_s, 0.0]) / IMPULSE_S
+        self.masses = {b: float(m.body_mass[b]) for b in self.bodies.values()}
+        if world.bowl is not None:  # the bowl's centre, from the stack's CoM at rest
+            self.bowl_centre = d.subtree_com[0][:2] + np.array(world.bowl[1:])
         self.release_s = self.separation_s = math.inf
         self.launch: dict[str, Launch] = {}
 
@@ -279,11 +327,27 @@ class _Run:
         kp, kd = self.gains
         d.ctrl[0] = min(max(kp * (q_cmd - q) + kd * (qd_cmd - qd), lo), hi)
         d.qfrc_applied[:] = 0.0
-        if self.world.drag_per_s:
+        w = self.world
+        if w.drag_per_s or w.stiction is not None:
             mujoco.mj_subtreeVel(m, d)
+        if w.drag_per_s:
             for body, cm in self.drag:  # at the vehicle's CoM, a point carried by its body link
                 mujoco.mj_applyFT(m, d, -cm * d.subtree_linvel[body], np.zeros(3), d.subtree_com[body], body,
                                   d.qfrc_applied)
+        if w.stiction is not None:  # below its speed, each vehicle's pads grip: stopped, then held
+            grip, most = w.stiction
+            for body, _ in self.drag:
+                v = d.subtree_linvel[body].copy()
+                v[2] = 0.0
+                speed = float(np.linalg.norm(v))
+                if 0.0 < speed < grip:
+                    force = -float(m.body_subtreemass[body]) * min(most, speed / HOLD_S) * v / speed
+                    mujoco.mj_applyFT(m, d, force, np.zeros(3), d.subtree_com[body], body, d.qfrc_applied)
+        if w.bowl is not None:  # -g (p - c) / R on every body at its CoM
+            for b, kg in self.masses.items():
+                pull = np.zeros(3)
+                pull[:2] = -kg * GRAVITY_M_S2 / w.bowl[0] * (d.xipos[b][:2] - self.bowl_centre)
+                mujoco.mj_applyFT(m, d, pull, np.zeros(3), d.xipos[b], b, d.qfrc_applied)
         if self.kicking(d.time):
             for link, sign in (("L2", 1.0), ("L3", -1.0)):
                 b = self.bodies[link]
@@ -344,10 +408,16 @@ def measure(model: HopModel, command: JointCommand, flight: Flight, world: World
     instants = np.arange(0.0, flight.t[-1] + 1e-9, 1.0 / mm.rate_hz)
     cols: dict[str, np.ndarray] = {"t": instants + rng.uniform(-mm.jitter_s, mm.jitter_s, instants.size)}
     cols["t"][0] = max(cols["t"][0], 0.0)
-    for names in POSES.values():
+    offsets = {vehicle: (dx, dy) for vehicle, dx, dy in world.frame_offsets_m}
+    for vehicle, names in POSES.items():
         dropped = rng.random(instants.size) < mm.drop_fraction
+        tracked = {name: flight.column(name, instants) for name in names}
+        if vehicle in offsets:  # the tracked frame's origin: the CoM plus the offset turned by the body's angle
+            (dx, dy), th = offsets[vehicle], tracked[names[2]]
+            tracked[names[0]] = tracked[names[0]] + dx * np.cos(th) - dy * np.sin(th)
+            tracked[names[1]] = tracked[names[1]] + dx * np.sin(th) + dy * np.cos(th)
         for name, noise in zip(names, (mm.position_noise_m, mm.position_noise_m, mm.angle_noise_rad)):
-            x = flight.column(name, instants) + rng.normal(0.0, noise, instants.size)
+            x = tracked[name] + rng.normal(0.0, noise, instants.size)
             cols[name] = np.where(dropped, np.nan, x)
     late = np.clip(instants - world.joint_delay_s, 0.0, flight.t[-1])
     res = math.radians(model.problem.servo.encoder_resolution_deg)

@@ -8,6 +8,10 @@ artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, moca
 does, and writes confusion.csv, params.csv and summary.md. Two classes must name nothing:
 nominal runs, and runs whose servo has other PD gains (q4 is recorded, so the joint's
 replay absorbs them). servo_slowdown is not studied: the engine's servo is a PD loop.
+Three classes are physics outside the diagnosis's library (`OUTSIDE`: a bowl-shaped table,
+stiction, a tracked frame offset from the body's CoM), drawn at full size whatever `--scale`:
+their right answer is "unexplained" (an unexplained mismatch, nothing named), in the right
+place (`located`).
 """
 
 from __future__ import annotations
@@ -23,17 +27,44 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.diagnose.study import PROBLEM, confusion_table, draw, outcome
-from hopplan.engines.mujoco import Measurement, synthesize
+from hopplan.engines.mujoco import OUTSIDE_LIBRARY, Measurement, synthesize
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
+OUTSIDE = OUTSIDE_LIBRARY  # physics the library does not have: an unexplained mismatch is the right answer
 CLASSES = ("nominal", "servo_gains", "table_tilt", "drag", "release_impulse", "release_delay", "mass_error",
-           "coupling_compliance", "time_offset")
+           "coupling_compliance", "time_offset", *OUTSIDE)
 NOTHING = ("nominal", "servo_gains")
 
 
 def expected(name: str) -> str:
-    return "nothing" if name in NOTHING else name
+    return "nothing" if name in NOTHING else "unexplained" if name in OUTSIDE else name
+
+
+def draw_outside(name: str, rng: np.random.Generator) -> list:
+    """Physics outside the library, clearly present: a bowl of 0.6-1.5 km radius centred on the
+    stack's CoM at rest (a pure gradient: no tilt there); pads that grip below 42-50 mm/s (the
+    vehicles launch at about 37 mm/s) with 8-20 mm/s^2, which stops them in the coast; a vehicle's
+    tracked frame 8-20 mm from its CoM in any direction."""
+    if name == "bowl":
+        return [("bowl", {"radius_m": float(rng.uniform(600.0, 1500.0)), "cx_m": 0.0, "cy_m": 0.0})]
+    if name == "stiction":
+        return [("stiction", {"speed_m_s": float(rng.uniform(0.042, 0.05)),
+                              "accel_m_s2": float(rng.uniform(0.008, 0.02))})]
+    r, turn = float(rng.uniform(0.008, 0.02)), float(rng.uniform(0.0, 2.0 * math.pi))
+    return [("frame_offset", {"vehicle": str(rng.choice(["AB1", "AB2"])), "dx_m": r * math.cos(turn),
+                              "dy_m": r * math.sin(turn)})]
+
+
+def located(name: str, effects: list, where: dict | None) -> bool:
+    """An out-of-library mismatch is placed right: a bowl's and stiction's in the coast on both
+    vehicles, a frame offset's on the vehicle whose frame is off (with a fifth of the misfit or more:
+    the other vehicle often shares it, as the stack's pose at rest ties the two tracked frames)."""
+    if where is None:
+        return False
+    if name == "frame_offset":
+        return effects[0][1]["vehicle"] in where["bodies"]
+    return "coast" in where["phases"] and set(where["bodies"]) == {"AB1", "AB2"}
 
 
 def draw_measurement(rng: np.random.Generator) -> Measurement:
@@ -48,6 +79,8 @@ def draw_effects(name: str, rng: np.random.Generator, model: HopModel, scale: fl
 
     `scale` shrinks each drawn effect toward its "no effect" value (not a spring's: a stiffer
     spring is the subtler one, and it has no finite such value)."""
+    if name in OUTSIDE:
+        return draw_outside(name, rng)
     if name == "servo_gains":
         return [("servo_gains", {"kp": float(rng.uniform(100.0, 220.0)), "kd": float(rng.uniform(5.0, 12.0))})]
     out = []
@@ -72,7 +105,10 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
         d = diagnose(read_recording(path), model)
-    return {**outcome(d, name, seed, effects, nothing=NOTHING), "rate_hz": measurement.rate_hz,
+    row = outcome(d, name, seed, effects, nothing=(*NOTHING, *OUTSIDE))  # neither may name an effect
+    if name in OUTSIDE:
+        row["located"] = row["named"] == "unexplained" and located(name, effects, row["where"])
+    return {**row, "rate_hz": measurement.rate_hz,
             "position_mm": measurement.position_noise_m * 1e3, "reduced_chi2": d.nominal.chi2 / d.nominal.n}
 
 
@@ -81,6 +117,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
     right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
     exact = sum(r["named"] == expected(r["true"]) for r in rows)
     nothing = [r for r in rows if r["true"] in NOTHING]
+    outside = [r for r in rows if r["true"] in OUTSIDE]
     params = [p for r in rows for p in r["params"]]
     err: dict[str, list[float]] = {}
     for p in params:
@@ -92,6 +129,10 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
              f"{right}/{len(rows)}",
              f"- nothing named where nothing was concealed: "
              f"{sum(r['named'] == 'nothing' for r in nothing)}/{len(nothing)}",
+             f"- physics outside the library ({', '.join(OUTSIDE)}) called an unexplained mismatch, nothing named: "
+             f"{sum(r['named'] == 'unexplained' for r in outside)}/{len(outside)}; in the right place (`located`: "
+             f"the coast and both vehicles, or the offset vehicle): {sum(r['located'] for r in outside)}/"
+             f"{len(outside)}",
              f"- true parameter inside its 95 % interval: {sum(p['inside'] for p in params)}/{len(params)}; "
              f"within 15 %: {sum(abs(e) <= 0.15 for v in err.values() for e in v)}/{len(params)}",
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
@@ -107,11 +148,19 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
                 true, est = (complex(v[a][k], v[b][k]) for k in ("true", "estimate"))
                 turn = math.degrees(cmath.phase(est / true))
                 lines.append(f"| {name} (seed {r['seed']}) | {abs(est) / abs(true) - 1:+.1%} | {turn:+.2f} |")
-    lines += ["", "| class | seed | named | alternatives | nominal chi2/N |", "|---|---|---|---|---|"]
+    lines += ["", "| class | seed | named | alternatives | nominal chi2/N | unexplained: where |",
+              "|---|---|---|---|---|---|"]
     lines += [f"| {r['true']} | {r['seed']} | {r['named']} | {', '.join(r['alternatives']) or '-'} | "
-              f"{r['reduced_chi2']:.3g} |" for r in rows]
+              f"{r['reduced_chi2']:.3g} | {_where(r['where'])} |" for r in rows]
     lines += ["", f"Regenerate: {argv_line}"]
     return lines
+
+
+def _where(where: dict | None) -> str:
+    """'coast 3.1-11.0 s, AB1 and AB2' for an unexplained mismatch, '-' otherwise."""
+    if where is None:
+        return "-"
+    return f"{'+'.join(where['phases'])} {where['t_start']:.1f}-{where['t_end']:.1f} s, {' and '.join(where['bodies'])}"
 
 
 def main(argv: list[str] | None = None) -> None:

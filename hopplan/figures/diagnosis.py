@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from hopplan.diagnose import Diagnosis, band
+from hopplan.diagnose.verdict import ALPHA
 from hopplan.figures import hop
 
 FIGURES = ("trajectories.png", "residuals.png")
@@ -42,6 +43,19 @@ def report(d: Diagnosis) -> str:
     for f in sorted((d.nominal, *d.singles, *d.pairs), key=lambda f: f.bic):
         mark = "*" if f.label == d.chosen.label and d.named else " "
         lines.append(f" {mark} {f.label:<38} {d.delta_bic(f):>14.1f}   chi2/N {f.chi2 / f.n:8.3f}")
+    v = d.judged
+    lines.append(f"noise test (reduced chi2 per channel, limit at alpha {ALPHA:g}): nominal -> "
+                 f"{v.tested}" + ("" if d.named or v.tested == "nominal" else " (the search's best, not named)"))
+    for t0, t1 in zip(v.nominal_test.channels, v.chosen_test.channels, strict=True):
+        lines.append(f"  {t0.channel:<10} {t0.reduced:10.4g} -> {t1.reduced:10.4g}   limit {t0.limit:.4g}"
+                     + ("" if t1.consistent else "   (above)"))
+    if v.where is not None:
+        w = v.where
+        lines.append(f"unexplained mismatch: {' and '.join(w.phases)} {w.t_start:.2f}-{w.t_end:.2f} s, "
+                     + ", ".join(f"{b} {share:.0%}" for b, share in w.bodies.items()) + " of the misfit")
+        lines += [f"  {c}: {w.shapes[c]}" for c in w.channels]
+        lines += [f"  candidate (not named): {c.label}, delta BIC {c.delta_bic:.1f}, explains {c.explains:.1%} of "
+                  f"the misfit" for c in v.candidates]
     if d.named:
         lines.append("named effects (95 % intervals):")
         for label in d.named:
@@ -69,7 +83,8 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
     t = p.t
     chans = p.channels
     paths = [out / name for name in FIGURES]
-    fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {p.recording.label}", title_pt=10,
+    fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {p.recording.label}\n"
+                         f"{d.judged.headline}", title_pt=10,
                          left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     for ax, c in zip(axes, chans, strict=True):
@@ -85,7 +100,7 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
 
     fig = hop.new_figure(9, 2.0 * len(chans), "Residuals in noise units, linear to +-3 then logarithmic\n(thin: each "
                          "sample; thick: 0.5 s mean; dashed: where the mean leaves the noise band)\n"
-                         f"{p.recording.label}", title_pt=9, left_in=0.9, hspace=0.15)
+                         f"{p.recording.label}; {d.judged.headline}", title_pt=9, left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     before, after = band(p, nominal), band(p, refit)
     for ax, c in zip(axes, chans, strict=True):
