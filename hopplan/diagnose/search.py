@@ -25,7 +25,7 @@ from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
 from hopplan.diagnose.locate import Mismatch, locate, rms
 from hopplan.diagnose.prepare import Prepared, prepare
-from hopplan.diagnose.verdict import Verdict, judge
+from hopplan.diagnose.verdict import Verdict, described, judge
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
 
@@ -231,12 +231,8 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
     """The verdict's sentence for named effects: what, by how much, and what explains it about as well."""
-    parts = []
-    for label in chosen.effects:
-        vals = ", ".join(f"{p} = {v:.4g} {chosen.units[label][p]}" for p, v in chosen.values[label].items())
-        parts.append(f"{label} ({vals})")
     also = "".join(f", though {label} alone explains it almost as well (BIC {d:+.1f})"
                    for label, d in alternatives.items())
-    return (f"The recording shows {' and '.join(parts)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
+    return (f"The recording shows {described(chosen)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
             f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"
                                 if mismatch.phase else "") + also + ".")

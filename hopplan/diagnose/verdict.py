@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hopplan.diagnose.fit import Fit
+from hopplan.diagnose.fit import Fit, interval
 from hopplan.diagnose.locate import PHASES, Mismatch, band, band_sigma, locate, phase_of
 from hopplan.diagnose.prepare import JOINT, Prepared
 
@@ -248,6 +248,14 @@ def where(prep: Prepared, pred: dict[str, np.ndarray], test: NoiseTest) -> Where
     return Where(in_phases, float(t0), float(t1), bodies, channels, shapes)
 
 
+def described(f: Fit) -> str:
+    """A fit's effects with their values: 'table_tilt (ax = 0.001 m/s^2, ay = -0.0007 m/s^2) and ...'."""
+    def values(label: str) -> str:
+        return ", ".join(f"{p} = {v:.4g} {f.units[label][p]}" for p, v in f.values[label].items())
+
+    return " and ".join(f"{label} ({values(label)})" for label in f.effects)
+
+
 @dataclass(frozen=True)
 class Candidate:
     """A candidate model: its label, BIC against the nominal's, and the share of the misfit it explains."""
@@ -271,6 +279,7 @@ class Verdict:
     chosen_test: NoiseTest
     where: Where | None  # for "unexplained"
     candidates: tuple[Candidate, ...]  # for "unexplained": the best by BIC
+    best: Fit | None = None  # for "unexplained": the search's best, not named (it leaves the noise)
 
     @property
     def headline(self) -> str:
@@ -290,7 +299,11 @@ class Verdict:
                     "alpha": ALPHA, "nominal": self.nominal_test.to_json(),
                     "best": {"model": self.tested, **self.chosen_test.to_json()}},
                 "where": None if self.where is None else self.where.to_json(),
-                "candidates": [c.to_json() for c in self.candidates]}
+                "candidates": [c.to_json() for c in self.candidates],
+                "best_not_named": None if self.best is None else {
+                    "name": self.best.label, "params": self.best.values, "units": self.best.units,
+                    "ci95": {e: {k: interval(v) for k, v in d.items()} for e, d in self.best.ci95.items()},
+                    "explains": explained(self.nominal_test, self.chosen_test)}}
 
 
 Columns = dict[str, np.ndarray]
@@ -316,10 +329,10 @@ def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: tuple[
                                                                   noise_test(prep, columns_of(f))))
                    for f in best)
     w = where(prep, pred0, test0)
-    named = (f" The search's best, {f1.label}, is not named: it explains {explained(test0, test1):.1%} of the "
-             f"misfit but leaves {test1.summary()}." if f1.effects else "")
+    named = (f" The search's best, {described(f1)}, is not named: it explains {explained(test0, test1):.1%} of "
+             f"the misfit but leaves {test1.summary()}." if f1.effects else "")
     listed = "; ".join(f"{c.label} (BIC {c.delta_bic:+.0f}, explains {c.explains:.1%})" for c in ranked)
     text = (f"Unexplained mismatch: the nominal model misses the recording ({test0.summary()}) and no candidate "
             f"explains it within the noise. The misfit is {w.describe()}.{named}"
             + (f" Best candidates: {listed}." if listed else ""))
-    return Verdict("unexplained", text, test0, f1.label, test1, w, ranked)
+    return Verdict("unexplained", text, test0, f1.label, test1, w, ranked, f1 if f1.effects else None)
