@@ -135,7 +135,7 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
     alternatives = _alternatives(singles, chosen)
     judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *pairs.values()),
                    lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
-    if judged.kind == "unexplained":  # the search's best leaves the recording outside its noise: not named
+    if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
         chosen, pred1, alternatives = nominal, pred0, {}
     final = Hypothesis(_effects_of(chosen, effects))
     if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes

@@ -38,6 +38,7 @@ SHAPE_EXPLAINS = 0.9  # a residual's shape is the simplest form that explains th
 OSCILLATION_CYCLES = 1.5  # an oscillation shows at least this many periods in its window
 CANDIDATES = 3  # the verdict lists this many best candidates
 BODIES = {"ab1": "AB1", "ab2": "AB2", JOINT: "the joint q4"}
+Columns = dict[str, np.ndarray]  # a model's predicted channels
 
 
 def body_of(channel: str) -> str:
@@ -306,9 +307,6 @@ class Verdict:
                     "explains": explained(self.nominal_test, self.chosen_test)}}
 
 
-Columns = dict[str, np.ndarray]
-
-
 def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: tuple[Fit, Columns],
           candidates: tuple[Fit, ...], columns_of: Callable[[Fit], Columns], named_text: str) -> Verdict:
     """The verdict on a search's result: `nominal` (fit, columns, located mismatch), `chosen` (fit
@@ -316,14 +314,14 @@ def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: tuple[
     fit's columns) and the sentence for named effects. An effect whose model still fails the noise
     test is not named: the verdict is then "unexplained"."""
     (f0, pred0, mismatch0), (f1, pred1) = nominal, chosen
-    test0 = NoiseTest(noise_test(prep, pred0, mismatch0).channels, mismatch0)
+    test0 = noise_test(prep, pred0, mismatch0)
     test1 = test0 if f1 is f0 else noise_test(prep, pred1)
     if f1.effects and test1.consistent:
         return Verdict("named", named_text + f" Within the noise: {test1.summary()}.", test0, f1.label, test1,
                        None, ())
-    if not f1.effects and test0.consistent:
+    if test0.consistent:  # (a best that lowers BIC but then leaves the noise band is no finding either)
         return Verdict("nominal", "Nothing significant: the nominal model explains the recording within its noise "
-                                  f"({test0.summary()}).", test0, f1.label, test0, None, ())
+                                  f"({test0.summary()}).", test0, f1.label, test1, None, ())
     best = sorted((f for f in candidates if f.effects), key=lambda f: f.bic)[:CANDIDATES]
     ranked = tuple(Candidate(f.label, f.bic - f0.bic, explained(test0, test1 if f is f1 else
                                                                   noise_test(prep, columns_of(f))))
