@@ -141,3 +141,20 @@ def test_rehearse_diagnose_calibrate_replan_hits(tmp_path):
     speed, direction = misses["calibrated"]
     assert abs(speed) < 0.01 and abs(direction) < 0.3, misses
     assert abs(misses["nominal"][0]) > 0.05, misses  # the nominal plan misses by more than 5 % in speed
+
+
+def test_a_time_offset_is_reported_not_written(tmp_path):
+    """The joint columns late against the mocap clock are the recording's artefact: the report and the
+    JSON say so, the calibrated file's physics stays the input's."""
+    rec, cal, doc = tmp_path / "late.csv", tmp_path / "cal.toml", tmp_path / "d.json"
+    synth = run("synth", NPS, "--effect", "time_offset=dt:0.08", "--seed", 2, "--duration", 6, "--out", rec)
+    assert synth.exit_code == 0
+    result = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", doc, "--calibrated", cal)
+    assert result.exit_code == 0, result.output
+    calibration = json.loads(doc.read_text())["calibrated"]
+    assert any(r.startswith("time_offset") and "not written" in r for r in calibration["reported"]), calibration
+    assert not {k for k in calibration["values"] if not k.startswith("servo.")}, calibration["values"]
+    assert "reported, not written: time_offset" in result.stdout
+    written, nominal = load_problem(cal), load_problem(NPS)
+    assert written.physics == nominal.physics and written.gripper == nominal.gripper and written.links == nominal.links
+    assert "Reported, not written: time_offset" in written.sources

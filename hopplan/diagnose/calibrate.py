@@ -3,9 +3,10 @@
 Each named effect becomes the problem-file value that stands for it (`KEYS`); the diagnosis fits
 an effect on top of the problem file's own [physics] and latency, so tilt, drag, impulse and
 latency are the file's value plus the fitted one. A found body mass replaces the link's mass and
-scales its inertia by the same factor (a body of the same shape and mass distribution); the
-servo model's parameters come from the servo fit (hopplan.diagnose.servofit), which also stands
-for a servo slowdown. What the recording shows that is not physics (a time offset of its joint
+keeps its inertia: the diagnosis fits the mass with the inertia held (a ballast at the body's
+CoM), and the recording cannot tell a ballast from a denser body, so the file says only what was
+fitted. The servo model's parameters come from the servo fit (hopplan.diagnose.servofit), which
+also stands for a servo slowdown. What the recording shows that is not physics (a time offset of its joint
 columns) is reported, not written. Every changed value carries its 95 % interval and the
 recording as a TOML comment, and `sources` lists them. The file keeps the input's text and
 comments (tomlkit) and is validated as a problem file before it is written.
@@ -90,14 +91,10 @@ def _added(key: tuple[str, ...], names: tuple[str, ...], unit: str) -> Mapper:
 
 
 def _mass(problem: Problem, label: str, fit: dict[str, float], ci: dict[str, Interval]) -> list[Value]:
-    vehicle = label.removeprefix("mass_error(").removesuffix(")")
-    link = BODY_LINK[vehicle]
-    spec = getattr(problem.links, link)
-    m, (lo, hi) = fit["mass_kg"], ci["mass_kg"]
-    scale = spec.inertia_kg_m2 / spec.mass_kg  # inertia scaled with the mass: same shape and distribution
-    return [Value(("links", link, "mass_kg"), m, ((lo, hi),), "kg", label),
-            Value(("links", link, "inertia_kg_m2"), m * scale, ((lo * scale, hi * scale),), "kg m^2",
-                  f"{label}, inertia scaled with the mass")]
+    """The body's fitted mass; its inertia is kept, as the diagnosis fitted it (a ballast at the CoM)."""
+    link = BODY_LINK[label.removeprefix("mass_error(").removesuffix(")")]
+    return [Value(("links", link, "mass_kg"), fit["mass_kg"], (ci["mass_kg"],), "kg",
+                  f"{label}; inertia_kg_m2 kept, as fitted")]
 
 
 def _spring(problem: Problem, label: str, fit: dict[str, float], ci: dict[str, Interval]) -> list[Value]:
