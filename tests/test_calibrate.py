@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hopplan import predict
-from hopplan.commands import default_command, make_command
+from hopplan.commands import default_command, read_commands_csv
 from hopplan.model import HopModel
 from hopplan.problem import PhysicsSpec, load_problem
 from hopplan.scenario import Physics, Stack
@@ -78,17 +78,12 @@ TRUE_DELAY_S = 0.06
 TARGET = (-127.5, 0.045)  # AB1's launch direction [deg] and speed [m/s], start angle 90 deg
 
 
-def _fly_plan(folder, planned_with, truth, physics):
-    """The plan's command flown by the testbed: remade from plan.json as the planner makes it from
-    its problem file `planned_with` (it must be commands.csv's), the gripper opened at plan.json's
-    open time; AB1's speed error [fraction] and direction error [deg]."""
-    plan = json.loads((folder / "plan.json").read_text())
-    cmd = make_command(load_problem(planned_with), *(math.radians(plan[k]) for k in (
-        "start_angle_deg", "release_angle_deg", "release_rate_deg_s")), open_on_grid=True)
-    assert cmd.release_time_s == pytest.approx(plan["release_time_s"], abs=1e-9)
-    csv = np.genfromtxt(folder / "commands.csv", delimiter=",", names=True)
-    np.testing.assert_allclose(cmd.sample(100.0)["q4_cmd"][: csv.size], csv["q4_cmd"], atol=1e-8)
-    rel = launch(HopModel(truth), cmd, physics=physics, release_time_s=plan["gripper"]["open_time_s"])
+def _fly_plan(folder, truth, physics):
+    """The plan's commands.csv flown by the testbed (the reference simulator with the testbed's servo
+    and physics; the setpoint read between rows as a servo does, the gripper opened at the first open
+    row): AB1's speed error [fraction] and direction error [deg]."""
+    cmd = read_commands_csv(folder / "commands.csv")
+    rel = launch(HopModel(truth), cmd, physics=physics, release_time_s=cmd.gripper_open_s)
     v = np.array(rel.ab1.velocity_m_s)
     return np.hypot(*v) / TARGET[1] - 1.0, math.degrees(math.atan2(v[1], v[0])) - TARGET[0]
 
@@ -128,7 +123,7 @@ def test_rehearse_diagnose_calibrate_replan_hits(tmp_path):
         planned = run("plan", problem, "--direction", TARGET[0], "--speed", TARGET[1], "--start-angle", 90,
                       "--out", out)
         assert planned.exit_code == 0, planned.output
-        misses[name] = _fly_plan(out, problem, *testbed)
+        misses[name] = _fly_plan(out, *testbed)
     # An edited calibrated file with a bad value: one line, exit 2, for the commands that read it.
     edits = {"gripper.latency_s": (r"latency_s = [0-9.e-]+", "latency_s = -0.01"),
              "physics.tilt_m_s2": (r"\[gripper\]", "[physics]\ntilt_m_s2 = [1.0, 0]\n[gripper]")}
