@@ -153,3 +153,17 @@ def test_a_time_offset_is_reported_not_written(tmp_path):
     written, nominal = load_problem(cal), load_problem(NPS)
     assert written.physics == nominal.physics and written.gripper == nominal.gripper and written.links == nominal.links
     assert "Reported, not written: time_offset" in written.sources
+
+
+def test_the_mujoco_engine_flies_the_files_physics_too(nps):
+    """The independent engine lays the problem file's [physics] under its world: a file with a tilt,
+    drag and impulse flies as the nominal file with that world."""
+    engine = pytest.importorskip("hopplan.engines.mujoco")
+    command = default_command(nps)
+    world = engine.World(tilt_m_s2=TESTBED.tilt_m_s2, drag_per_s=TESTBED.drag_per_s,
+                         release_impulse_n_s=TESTBED.release_impulse_n_s)
+    a = engine.fly(HopModel(nps.model_copy(update={"physics": TESTBED})), command, duration_s=3.0)
+    b = engine.fly(HopModel(nps), command, world, duration_s=3.0)
+    c = engine.fly(HopModel(nps), command, duration_s=3.0)
+    assert a.ab1 == b.ab1 and a.ab1 != c.ab1
+    np.testing.assert_array_equal(a.qpos, b.qpos)

@@ -10,7 +10,8 @@ The run starts with the stack at rest for `rest_s`, then the command's toss (the
 clock is the recording clock minus `rest_s`). The gripper is commanded open when q4
 reaches the release angle (the step is cut to land on it), or at a given time (a plan's
 commands.csv, `reflight`), and the weld goes off `[gripper] latency_s` plus
-`release_delay_s` later. Each effect of the diagnosis's library is physics here
+`release_delay_s` later. The problem file's [physics] (a calibrated file's) lies under the
+world (`with_problem`: it adds). Each effect of the diagnosis's library is physics here
 (`World`), acting from t = 0 (the rest segment included):
 
 - table_tilt: a gravity component (ax, ay) in the table plane on every body;
@@ -56,6 +57,7 @@ from hopplan.errors import InputError
 from hopplan.io.mjcf import GRAVITY_M_S2, mjcf_xml
 from hopplan.limits import torque_limits
 from hopplan.model import BODY_LINK, LINKS, HopModel
+from hopplan.problem import Problem
 
 REST_S = 1.0  # the stack at rest before the toss [s]
 # The engine's step (and its servo loop's period). At the MJCF's 1 ms an explicit PD loop on AB1's
@@ -271,11 +273,23 @@ def build(model: HopModel, world: World, start_rad: float) -> tuple[mujoco.MjMod
     return m, d
 
 
+def with_problem(world: World, problem: Problem) -> World:
+    """The world on top of the problem file's [physics] (a calibrated file's tilt, drag, release
+    impulse, q6 spring): numbers and vectors add, a q6 spring of the world's own replaces the file's."""
+    p = problem.physics
+    return dataclasses.replace(
+        world, tilt_m_s2=tuple(a + b for a, b in zip(world.tilt_m_s2, p.tilt_m_s2, strict=True)),
+        drag_per_s=world.drag_per_s + p.drag_per_s,
+        release_impulse_n_s=tuple(a + b for a, b in zip(world.release_impulse_n_s, p.release_impulse_n_s, strict=True)),
+        q6_spring=world.q6_spring or p.q6_spring)
+
+
 class _Run:
     """One flight in progress: the MuJoCo model and data, the servo, the world's forces, the release."""
 
     def __init__(self, model: HopModel, command: Command, world: World, rest_s: float,
                  open_time_s: float | None) -> None:
+        world = with_problem(world, model.problem)
         m, d = build(model, world, command.start_rad)
         self.m, self.d = m, d
         self.command, self.world, self.rest_s = command, world, rest_s
