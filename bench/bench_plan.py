@@ -11,6 +11,7 @@ Run: python bench/bench_plan.py
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import time
 from functools import partial
@@ -45,7 +46,13 @@ def row(label: str, p: Plan, wall: float, cpu: float) -> str:
             f"{p.verifications} sim  spread {100 * r.worst_speed_frac:.2f} % {r.worst_direction_deg:.2f} deg")
 
 
+def load() -> str:
+    """The machine's load average (1, 5, 15 min): the machine is shared, read the times with it."""
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def main() -> None:
+    print(f"load average at start: {load()}")
     for name, cases in COLD.items():
         model = HopModel(load_problem(ROOT / "problems" / name))
         print(f"{name}")
@@ -80,6 +87,8 @@ def main() -> None:
             prev = p
         print(f"  warm neighbours: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s "
               f"(cpu median {statistics.median(cpus):.3f} s, max {max(cpus):.3f} s)")
+
+    print(f"load average at the end: {load()}")
 
 
 if __name__ == "__main__":

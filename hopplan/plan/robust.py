@@ -33,8 +33,8 @@ from hopplan.simulate import launch
 
 FAMILY_GAINS = (0.4, 1.0, 2.5)  # position-loop gain factors of the family (kp and kd together)
 SETTLE_TIME_CONSTANTS = 3.0  # the cruise lasts this many of the slowest member's time constants
-# Integrator tolerance of a plan's flights (the verification and the family): the launch to ~1e-7,
-# misses 1e4 times below their tolerance, in half the time of the simulator's default 1e-9.
+# Integrator tolerance of a plan's flights (the verification and the family): the launch to a few
+# 1e-6 of itself, 1e3 times below the tolerances, in half the time of the simulator's default 1e-9.
 FLIGHT_RTOL = 1e-6
 INERTIA_GRID = 64  # q4 angles over the joint range the largest effective inertia is sought on
 
