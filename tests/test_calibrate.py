@@ -11,8 +11,12 @@ import pytest
 
 from hopplan import predict
 from hopplan.commands import default_command, read_commands_csv
+from hopplan.diagnose.prepare import prepare
+from hopplan.diagnose.servofit import fit_servo
+from hopplan.diagnose.synth import synthesize
+from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
-from hopplan.problem import PhysicsSpec, load_problem
+from hopplan.problem import PhysicsSpec, load_problem, parse_problem
 from hopplan.scenario import Physics, Stack
 from hopplan.simulate import launch, simulate
 
@@ -167,3 +171,21 @@ def test_the_mujoco_engine_flies_the_files_physics_too(nps):
     c = engine.fly(HopModel(nps), command, duration_s=3.0)
     assert a.ab1 == b.ab1 and a.ab1 != c.ab1
     np.testing.assert_array_equal(a.qpos, b.qpos)
+
+
+def test_the_servo_fit_finds_a_rate_loops_gain_and_rate(tmp_path):
+    """servofit on the rate loop (Eq. 16-18): a recording flown with K4 = 3 N m s/rad and w_max = 0.6 rad/s
+    against a file with 2 and 4.712 gives both back inside their intervals; the joint's misfit falls to
+    about the encoder's noise."""
+    text = NPS.read_text().replace('model = "position_loop"', 'model = "rate_loop"')
+    nominal = parse_problem(text, tmp_path / "file.toml")
+    truth = parse_problem(text.replace("gain_n_m_s_rad = 2.0", "gain_n_m_s_rad = 3.0")
+                          .replace("max_rate_rad_s = 4.712", "max_rate_rad_s = 0.6"), tmp_path / "testbed.toml")
+    cols, meta = synthesize(HopModel(truth), [], 1, duration_s=5.0)
+    write_recording(tmp_path / "r.csv", cols, meta)
+    model = HopModel(nominal)
+    fit = fit_servo(prepare(read_recording(tmp_path / "r.csv"), model), model)
+    for key, value in (("gain_n_m_s_rad", 3.0), ("max_rate_rad_s", 0.6)):
+        lo, hi = fit.ci95[key]
+        assert lo < value < hi and hi - lo < 0.05 * value, (key, fit)
+    assert fit.rms_after_rad < math.radians(0.05) < fit.rms_before_rad

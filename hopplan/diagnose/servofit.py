@@ -6,8 +6,9 @@ through the reference simulator on the given model (the calibrated masses and gr
 the load the servo drives), and the servo model's two main parameters (`FITTED`) are fitted by
 least squares, on a log scale, to the measured q4 from the toss start until SETTLE_S after the
 command has ended, weighted by the joint's noise. The 95 % intervals come from the Jacobian,
-widened by the fit's reduced chi-square where it is above 1. A servo slowdown of the diagnosis
-is this fit's job too: a slow joint is a servo with other parameters.
+widened by the fit's reduced chi-square where it is above 1, combined with MODEL_REL_ERROR. A
+servo slowdown of the diagnosis is this fit's job too: a slow joint is a servo with other
+parameters.
 """
 
 from __future__ import annotations
@@ -29,6 +30,10 @@ from hopplan.servo import SERVOS
 FITTED = {"position_loop": ("kp_n_m_rad", "kd_n_m_s_rad"), "rate_loop": ("gain_n_m_s_rad", "max_rate_rad_s")}
 SETTLE_S = 1.0  # the fit reads the joint this long past the command's end (the brake's settling)
 SMALLEST = 1e-3  # a fitted parameter's lower bound (log scale: positive)
+# Error the fit itself adds, relative to each value, combined with the statistical interval: a
+# quantised encoder at 100 Hz biases a two-parameter fit by a few 1e-4 (a rate loop's w_max came
+# out 0.6003 [0.6001, 0.6005] rad/s for 0.6 without it), more on the position loop (kp 397 for 400).
+MODEL_REL_ERROR = 0.01
 
 
 @dataclass(frozen=True)
@@ -82,7 +87,7 @@ def fit_servo(prep: Prepared, model: HopModel) -> ServoFit | str:
     r0 = residuals(z0)
     sol = least_squares(residuals, z0, bounds=(np.log(SMALLEST), np.log(upper)), diff_step=1e-3, x_scale=1.0)
     chi2, n = float(np.sum(sol.fun**2)), sol.fun.size
-    half = _half_widths(sol.jac, chi2 / max(n - len(keys), 1))
+    half = np.hypot(_half_widths(sol.jac, chi2 / max(n - len(keys), 1)), MODEL_REL_ERROR)  # log scale: relative
     values = {k: float(math.exp(z)) for k, z in zip(keys, sol.x, strict=True)}
     ci = {k: (float(math.exp(z - h)), float(math.exp(z + h))) for k, z, h in zip(keys, sol.x, half, strict=True)}
     return ServoFit(name, values, ci, float(np.sqrt(np.mean(r0**2))) * sigma,
