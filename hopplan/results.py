@@ -49,6 +49,8 @@ class Release:
     ab2: Launch
     ab1_pose: tuple[float, float, float]  # AB1 body (L1) x [m], y [m], theta [rad] at separation
     ab2_pose: tuple[float, float, float]  # AB2 body (L4)
+    separation_time_s: float  # when the vehicles parted: [gripper] latency_s + release_delay_s after time_s
+    ab1_com_m: tuple[float, float]  # AB1's CoM (L1 + L2) then [m]: where its coast starts
 
     def to_json(self) -> dict:
         """The release as report JSON (degrees labelled)."""

@@ -335,7 +335,7 @@ def _toss(
     v2v = ab2.velocity(t_sep, y2)[1]
     spin2 = v2v[2] + (v2v[3] if q6_free else 0.0)  # AB2's body L4 turns with L3 plus q6
     release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2),
-                      tuple(links["L1"][:3]), tuple(links["L4"][:3]))
+                      tuple(links["L1"][:3]), tuple(links["L4"][:3]), t_sep, tuple(y1[0:2]))
     return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
 
 

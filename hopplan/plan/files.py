@@ -16,11 +16,14 @@ from hopplan.commands import write_commands_csv
 from hopplan.io.hopfiles import HOP_FILES, write_hop
 from hopplan.io.output import write_json
 from hopplan.limits import torque_use
+from hopplan.plan.place import PlacePlan
 from hopplan.plan.result import Plan
 from hopplan.results import Hop
+from hopplan.scenario import NOMINAL
 from hopplan.simulate import simulate
 
 PLAN_FILES = ("commands.csv", *HOP_FILES, "plan.json")  # and HOP_ANIMATION with animate=True
+AFTER_PASS_S = 2.0  # a plan to a place is written this long past its pass [s]
 
 
 def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
@@ -69,28 +72,35 @@ def limits_report(p: Plan, hop: Hop, commands: dict[str, np.ndarray]) -> dict:
     }
 
 
-def write_plan(p: Plan, out: Path, *, animate: bool = False) -> list[Path]:
-    """Write an accepted plan into folder `out`; return the paths written.
+def write_plan(p: Plan | PlacePlan, out: Path, *, animate: bool = False) -> list[Path]:
+    """Write an accepted plan (or plan to a place) into folder `out`; return the paths written.
 
     commands.csv (the servo's setpoints at the [command] rate); the verified hop as
-    write_hop writes it, flown [defaults.plan] duration_s past the release
-    (trajectory.csv, summary.json, ghost.png, momentum.png, and hop.gif with
-    `animate`); joint.png redrawn with the planned, commanded and simulated q4; and
-    plan.json, last.
+    write_hop writes it, flown [defaults.plan] duration_s past the release, or for a place
+    with its physics until AFTER_PASS_S past the pass (trajectory.csv, summary.json,
+    ghost.png, momentum.png, and hop.gif with `animate`); joint.png redrawn with the
+    planned, commanded and simulated q4; and plan.json, last.
     """
+    place = p if isinstance(p, PlacePlan) else None
+    p = place.plan if place is not None else p
     prob, cmd = p.problem, p.command
-    hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.gripper_open_s,
-                   duration_s=cmd.release_time_s + prob.defaults.plan.duration_s)
+    duration = cmd.release_time_s + prob.defaults.plan.duration_s
+    if place is not None:
+        duration = max(duration, place.passed.time_s + AFTER_PASS_S)
+    hop = simulate(p.model, cmd, servo=p.servo, release_time_s=cmd.gripper_open_s, duration_s=duration,
+                   physics=NOMINAL if place is None else place.physics)
     paths = [out / PLAN_FILES[0]]
     write_commands_csv(cmd, paths[0], prob.command.rate_hz)
     target = p.target
-    title = (f"{prob.name}: plan for {target.speed_m_s:.3g} m/s toward "
-             f"{math.degrees(target.direction_rad):.1f} deg, {p.servo.name} servo")
+    aim = f"{target.speed_m_s:.3g} m/s toward {math.degrees(target.direction_rad):.1f} deg"
+    if place is not None:
+        aim = f"AB1 past {place.place.label()} ({aim})"
+    title = f"{prob.name}: plan for {aim}, {p.servo.name} servo"
     planned = {"planned (the command, to release)": p.planned()}
     paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan", title=title, joint_series=planned)
     commands = cmd.sample(prob.command.rate_hz)
 
-    doc = p.to_json()
+    doc = (place or p).to_json()
     doc["limits"] = limits_report(p, hop, commands)
     doc["files"] = [path.name for path in paths] + ["plan.json"]
     write_json(out / "plan.json", doc)

@@ -87,27 +87,36 @@ def _meeting(pairs: rmap.Pairs, target: Target) -> tuple[np.ndarray, np.ndarray,
     miss = np.remainder(turn + math.pi, math.tau) - math.pi
     gain = pairs.max_speed / np.maximum(pairs.max_rate, 1e-300)  # launch speed per q4 rate
     rate = target.speed_m_s / np.maximum(gain, 1e-300)
-    j = _crossings(pairs, miss)
+    j = crossings(pairs, miss)
     ok = np.zeros(len(miss), bool)
     ok[j] = rate[j] <= pairs.max_rate[j]
     return ok, rate, miss
 
 
-def _crossings(pairs: rmap.Pairs, miss: np.ndarray) -> np.ndarray:
-    """The pairs that meet the target direction: of two neighbouring release angles between which
-    the signed direction miss [rad] changes sign, the one with the smaller miss."""
-    neighbours = ((pairs.start[1:] == pairs.start[:-1]) & (pairs.release[1:] == pairs.release[:-1] + 1)
-                  & (np.sign(miss[1:]) != np.sign(miss[:-1]))
-                  & (np.abs(miss[1:]) + np.abs(miss[:-1]) < SCREEN_DIRECTION_RAD))
-    j = np.flatnonzero(neighbours)
-    return np.where(np.abs(miss[j]) <= np.abs(miss[j + 1]), j, j + 1)
+def crossings(pairs: rmap.Pairs, miss: np.ndarray) -> np.ndarray:
+    """The pairs that meet the target direction (indices): `crossing_mask` of a (m,) miss."""
+    return np.flatnonzero(crossing_mask(pairs, miss))
+
+
+def crossing_mask(pairs: rmap.Pairs, miss: np.ndarray) -> np.ndarray:
+    """Mask (..., m) of the pairs that meet each target direction, from the signed direction misses
+    [rad] (..., m): of two neighbouring release angles between which the miss changes sign, the one
+    with the smaller miss."""
+    a, b = miss[..., :-1], miss[..., 1:]
+    adjacent = (pairs.start[1:] == pairs.start[:-1]) & (pairs.release[1:] == pairs.release[:-1] + 1)
+    neighbours = adjacent & (np.sign(b) != np.sign(a)) & (np.abs(a) + np.abs(b) < SCREEN_DIRECTION_RAD)
+    first = neighbours & (np.abs(a) <= np.abs(b))
+    mask = np.zeros(miss.shape, bool)
+    mask[..., :-1] |= first
+    mask[..., 1:] |= neighbours & ~first
+    return mask
 
 
 def _closest(pairs: rmap.Pairs, target: Target, miss: np.ndarray) -> tuple[int, np.ndarray, bool]:
     """The closest reachable launch to a target out of reach, its pair, and whether it is in the
     target's direction: the fastest launch in that direction where some pair meets it, else the
     launch in the nearest reachable direction (at the target speed, or as fast as it goes)."""
-    meets = _crossings(pairs, miss)
+    meets = crossings(pairs, miss)
     if meets.size == 0:
         k = int(np.argmin(np.abs(miss)))
         return k, min(target.speed_m_s, float(pairs.max_speed[k])) * pairs.unit[k], False
