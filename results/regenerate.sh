@@ -12,3 +12,4 @@ bash results/make_sweeps.sh          # sweep/, reach/: release angle vs launch t
 bash results/make_export_animate.sh  # export/, animate/: URDFs of both chains, animated hops
 bash results/make_diagnose.sh        # diagnose/: blind study of the diagnosis (confusion matrix, parameter errors)
 bash results/make_mujoco_study.sh    # mujoco/: the diagnosis on recordings from the independent MuJoCo engine
+bash results/make_calibrate.sh       # calibrate/: rehearse, calibrate, replan on the MuJoCo engine (issue 11)

@@ -28,8 +28,7 @@ def command(
     out: OutOpt = None,
     animate: AnimateOpt = False,
 ) -> None:
-    """Plan a hop toward a launch velocity (or a table point), verify it in the simulator, and write
-    plan.json and commands.csv."""
+    """Plan a hop toward a launch velocity or a table point, verify it, write plan.json and commands.csv."""
     from hopplan.figures import worker
     from hopplan.io.hopfiles import HOP_ANIMATION
     from hopplan.model import HopModel

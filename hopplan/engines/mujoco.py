@@ -241,6 +241,19 @@ class Flight:
         """A qpos column (QPOS names) at times t [s], interpolated between steps."""
         return np.interp(t, self.t, self.qpos[:, QPOS.index(name)])
 
+    def com(self, link: str, t: np.ndarray) -> np.ndarray:
+        """(N, 2): the CoM [m] of the subtree at body `link` (L1: AB1's vehicle, L4: AB2's) at the steps
+        nearest times t [s]."""
+        m, d = self.mj_model, mujoco.MjData(self.mj_model)
+        body = m.body(link).id
+        out = np.empty((np.size(t), 2))
+        for k, i in enumerate(np.clip(np.searchsorted(self.t, t), 0, self.t.size - 1)):
+            d.qpos[:] = self.qpos[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            out[k] = d.subtree_com[body][:2]
+        return out
+
     def momentum(self) -> np.ndarray:
         """(N, 3): the system's linear momentum (x, y) [N s] and angular momentum about its CoM [N m s]."""
         m, d = self.mj_model, mujoco.MjData(self.mj_model)

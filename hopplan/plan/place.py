@@ -17,9 +17,12 @@ and when AB1 separates and how far the physics moved its launch off the planned 
 toss under a tilt); re-aim with those, until the pass is within AIM_SHARE of the tolerance
 (room for a servo that is not the model). The plan is accepted on the problem's own servo
 when the pass is within the tolerance (and the time); the servo family's passes are reported
-with it. A point no launch within the limits gets to (in time) is an UnreachableError (exit 3)
-with the closest approach of the nearest launch that is; a pass that does not converge a
-VerificationError (exit 4).
+with it. Where, from the separation known so far, no launch within reach gets there, the
+nearest launch that is (toward the launch needed, else the nearest reachable direction) is
+planned and flown instead, and the iteration goes on from its separation; if the best pass is
+still out of the tolerance, an UnreachableError (exit 3) says why (the direction is out of
+reach, the coast never gets there, the time runs out) with that closest approach. A pass that
+does not converge is a VerificationError (exit 4).
 """
 
 from __future__ import annotations
@@ -277,26 +280,27 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
     p0, t0 = np.array([pose.x_m, pose.y_m]), 0.0  # AB1 at rest: the first estimate of its separation
     drift = np.zeros(2)  # how far the physics moved the flown launch off the planned one [m/s]
     best: tuple[Plan, Release, Pass] | None = None
-    warm, aims = None, 0
+    warm, aims, why = None, 0, None
     while aims < MAX_AIMS:
         aims += 1
         arrival = _arrival(model, p0, t0, physics, place, speed_m_s, start_rad)
-        if not arrival.feasible:
-            raise _unreachable(model, place, physics, arrival, speed_m_s, start_rad, servo)
-        wanted = arrival.velocity - drift
-        p = plan(model, Target(math.atan2(wanted[1], wanted[0]), float(np.hypot(*wanted))),
-                 start_rad=start_rad, warm=warm, servo=servo)
+        if arrival.feasible:
+            wanted = arrival.velocity - drift
+            p = plan(model, Target(math.atan2(wanted[1], wanted[0]), float(np.hypot(*wanted))),
+                     start_rad=start_rad, warm=warm, servo=servo)
+        else:  # the nearest launch within reach, flown to see how close it gets
+            why, wanted, p = _nearest(model, place, arrival, speed_m_s, start_rad, servo)
         rel = _fly(model, p, servo, physics)
         passed = closest_pass(rel, physics, place)
         if best is None or passed.miss_m < best[2].miss_m:
             best = (p, rel, passed)
-        if passed.miss_m <= AIM_SHARE * place.tolerance_m:
-            break
+        if passed.miss_m <= AIM_SHARE * place.tolerance_m or (not arrival.feasible and best[2] is not passed):
+            break  # on the place, or out of reach and no closer than before
         drift = np.array(rel.ab1.velocity_m_s) - wanted
         p0, t0, warm = np.array(rel.ab1_com_m), rel.separation_time_s, p
     p, rel, passed = best
     if passed.miss_m > place.tolerance_m:
-        raise _missed(model, place, p, passed, aims)
+        raise _missed(model, place, p, passed, aims, why if not arrival.feasible else None)
     members = {name: closest_pass(_fly(model, p, member, physics), physics, place)
                for name, member in family(model).items()}
     return PlacePlan(p, place, physics, rel, passed, aims, members)
@@ -313,35 +317,38 @@ def _launch_words(p: Plan) -> str:
             f"{math.degrees(p.command.start_rad):.2f} deg, release {math.degrees(p.command.release_rad):.2f} deg)")
 
 
-def _unreachable(model: HopModel, place: Place, physics: Physics, arrival: _Arrival, speed: float | None,
-                 start_rad: float | None, servo: ServoModel) -> UnreachableError:
-    """No launch within reach gets to the place: the closest approach of the nearest launch that is
-    (toward the launch needed, or the nearest reachable direction; as fast as allowed there)."""
+def _nearest(model: HopModel, place: Place, arrival: _Arrival, speed: float | None, start_rad: float | None,
+             servo: ServoModel) -> tuple[str, np.ndarray, Plan]:
+    """Where no launch within reach gets to the place (as far as the separation is known): why, and
+    the nearest launch that is within reach (toward the launch needed, else the nearest reachable
+    direction; as fast as allowed there) and its plan. UnreachableError where there is none."""
     head = f"--to {place.label()} is not reachable ({model.label})"
     if not arrival.velocity.any():
-        return UnreachableError(f"{head}: the time runs out before AB1 separates")
+        raise UnreachableError(f"{head}: the time runs out before AB1 separates")
     direction = math.atan2(arrival.velocity[1], arrival.velocity[0])
     toward = [direction + s * k * FAN_STEP_RAD for k in range(round(math.pi / FAN_STEP_RAD) + 1) for s in (1, -1)]
     fastest = SPEED_SHARE * fastest_toward(model, np.array(toward), start_rad)
-    usable = fastest >= (speed or 0.0) if speed is not None else fastest > 0
+    usable = fastest >= speed if speed is not None else fastest > 0
     if not usable.any():
-        return UnreachableError(f"{head}: no launch direction is within the limits")
+        raise UnreachableError(f"{head}: no launch direction is within the limits")
     k = int(np.argmax(usable))
     why = ("no launch toward it is within the limits" if k else
            "the time runs out first" if place.within_s is not None else "the coast never gets there")
     target = Target(toward[k], speed or float(fastest[k]))
     try:
-        p = plan(model, target, start_rad=start_rad, servo=servo)
+        return why, target.velocity, plan(model, target, start_rad=start_rad, servo=servo)
     except (UnreachableError, VerificationError) as exc:
-        return UnreachableError(f"{head}: {why}; the nearest launch ({target.speed_m_s:.4g} m/s toward "
-                                f"{math.degrees(target.direction_rad):.2f} deg) cannot be planned either: {exc}")
-    passed = closest_pass(_fly(model, p, servo, physics), physics, place)
-    return UnreachableError(f"{head}: {why}; the closest approach is {passed.miss_m:.3g} m at t = "
-                            f"{passed.time_s:.2f} s, {_launch_words(p)}")
+        raise UnreachableError(f"{head}: {why}; the nearest launch ({target.speed_m_s:.4g} m/s toward "
+                               f"{math.degrees(target.direction_rad):.2f} deg) cannot be planned either: "
+                               f"{exc}") from None
 
 
-def _missed(model: HopModel, place: Place, p: Plan, passed: Pass, aims: int) -> VerificationError:
-    """The aim did not converge onto the place: exit 4 with the best pass."""
+def _missed(model: HopModel, place: Place, p: Plan, passed: Pass, aims: int, why: str | None) -> Exception:
+    """The best pass is out of the tolerance: exit 3 with why and the closest approach where no launch
+    within reach gets there (`why`), else exit 4 (the aim did not converge)."""
+    closest = (f"the closest approach is {passed.miss_m:.3g} m at t = {passed.time_s:.2f} s, {_launch_words(p)}; "
+               f"tolerance {place.tolerance_m:g} m")
+    if why is not None:
+        return UnreachableError(f"--to {place.label()} is not reachable ({model.label}): {why}; {closest}")
     return VerificationError(f"--to {place.label()}: the pass missed after {aims} planned launches "
-                             f"({model.label}): best {passed.miss_m:.3g} m at t = {passed.time_s:.2f} s, "
-                             f"{_launch_words(p)}; tolerance {place.tolerance_m:g} m")
+                             f"({model.label}): {closest}")
