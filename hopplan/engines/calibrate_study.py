@@ -95,6 +95,17 @@ def truth_problem(problem: Problem, truth: Truth) -> Problem:
     return problem.model_copy(update=update)
 
 
+def values(problem: Problem) -> dict[str, float]:
+    """The values a calibration may change, by name (SI): latency, body masses, position-loop gains, tilt."""
+    out = {"latency_s": problem.gripper.latency_s, "L1 mass_kg": problem.links.L1.mass_kg,
+           "L4 mass_kg": problem.links.L4.mass_kg, "L4 inertia_kg_m2": problem.links.L4.inertia_kg_m2,
+           "kp_n_m_rad": problem.servo.position_loop.kp_n_m_rad,
+           "kd_n_m_s_rad": problem.servo.position_loop.kd_n_m_s_rad}
+    if hasattr(problem, "physics"):
+        out["tilt_x_m_s2"], out["tilt_y_m_s2"] = problem.physics.tilt_m_s2
+    return out
+
+
 def calibrated_problem(recording: Path, out: Path) -> Problem | None:
     """`hopplan diagnose REC --problem P --calibrated OUT` as a user runs it; None where the option
     does not exist (or the command fails: the reason goes to stderr)."""
@@ -148,6 +159,8 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
         problems = {"nominal": nominal, "calibrated": calibrated_problem(rec, folder / "calibrated.toml"),
                     "truth": truth_problem(nominal, truth)}
         calibrated_text = (folder / "calibrated.toml").read_text() if problems["calibrated"] else None
+        table = {k: {v: values(pr)[k] if pr is not None and k in values(pr) else None for v, pr in problems.items()}
+                 for k in values(problems["truth"])}
         rows, places = [], []
         for variant, problem in problems.items():
             if problem is None:
@@ -179,7 +192,7 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
                     row["error"] = str(exc)
                 places.append(row)
     return {"scenario": name, "specs": specs, "truth": truth, "rows": rows, "places": places,
-            "calibrated_toml": calibrated_text}
+            "calibrated_toml": calibrated_text, "values": table}
 
 
 def _rad(deg: float | None) -> float | None:
@@ -226,8 +239,17 @@ def summary(results: list[dict], line: str) -> list[str]:
                 cells.append("-" if row is None else f"exit: {row['error'][:60]}" if "error" in row else
                              f"{100 * row['miss_m']:.2f} (t {row['time_s']:.1f} s)")
             lines.append(f"| {r['scenario']} | {p} | {hop} | " + " | ".join(cells) + " |")
-    lines += ["", "## Concealed physics", "", "| scenario | concealed (engine --effect) |", "|---|---|"]
+    lines += ["", "## Concealed physics and the calibrated problem", "",
+              "| scenario | concealed (engine --effect) |", "|---|---|"]
     lines += [f"| {r['scenario']} | {'; '.join(r['specs'])} |" for r in results]
+    lines += ["", "Values (SI) of the problem files: the nominal file, the truth written in, and what "
+              "`diagnose --calibrated` wrote (its 95 % intervals are in calibrated_SCENARIO.toml).", "",
+              "| scenario | value | nominal | truth | calibrated |", "|---|---|---|---|---|"]
+    for r in results:
+        for key, by in r["values"].items():
+            if by["truth"] != by["nominal"] or (by["calibrated"] is not None and by["calibrated"] != by["nominal"]):
+                cells = ["-" if by[v] is None else f"{by[v]:.5g}" for v in ("nominal", "truth", "calibrated")]
+                lines.append(f"| {r['scenario']} | {key} | " + " | ".join(cells) + " |")
     lines += ["", f"Regenerate: {line}"]
     return lines
 
