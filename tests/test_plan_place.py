@@ -115,6 +115,22 @@ def test_cli_to_writes_the_pass(tmp_path):
     assert math.hypot(rows["ab1_com_x"][k] + 0.9, rows["ab1_com_y"][k] + 1.2) <= 2 * TOLERANCE_M
 
 
+def test_cli_plans_with_the_problem_files_physics(tmp_path):
+    """A problem file with a [physics] table (what diagnose --calibrated writes): --to aims the coast
+    with its tilt and drag, and the written hop, flown with them, passes the point."""
+    tilted = tmp_path / "tilted.toml"
+    tilted.write_text(NPS.read_text() + "\n[physics]\ntilt_m_s2 = [2e-4, -1e-4]\ndrag_per_s = 0.002\n")
+    out = tmp_path / "to"
+    r = run("plan", tilted, "--to", "-0.9,-1.2", "--out", out)
+    assert r.exit_code == 0, r.output
+    to = json.loads((out / "plan.json").read_text())["to"]
+    assert to["physics"]["accel_m_s2"] == [2e-4, -1e-4] and to["physics"]["drag_per_s"] == 0.002
+    assert to["miss_m"] <= TOLERANCE_M
+    lines = [x for x in (out / "trajectory.csv").read_text().splitlines() if not x.startswith("#")]
+    rows = dict(zip(lines[0].split(","), np.loadtxt(lines[1:], delimiter=",").T))
+    assert np.min(np.hypot(rows["ab1_com_x"] + 0.9, rows["ab1_com_y"] + 1.2)) <= TOLERANCE_M
+
+
 def test_cli_unreachable_places_exit_3_with_the_closest_approach(tmp_path):
     out = tmp_path / "none"
     late = one_line(run("plan", NPS, "--to", "-0.9,-1.2", "--within", "10", "--start-angle", "90", "--out", out),

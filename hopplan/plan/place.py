@@ -152,7 +152,8 @@ class PlacePlan:
 
     plan: Plan
     place: Place
-    physics: Physics
+    physics: Physics  # what the run adds to the problem file's [physics] (as the simulators take it)
+    coast: Physics  # the two together: what AB1's coast was planned with
     release: Release  # the accepted command flown on the problem's servo with the physics
     passed: Pass
     aims: int  # launches planned and flown
@@ -168,10 +169,10 @@ class PlacePlan:
             "launch": {"ab1_speed": ab1.speed_m_s, "ab1_direction_deg": math.degrees(ab1.direction_rad),
                        "separation_time_s": self.release.separation_time_s,
                        "ab1_com": {"x": self.release.ab1_com_m[0], "y": self.release.ab1_com_m[1]}},
-            "physics": {"accel_m_s2": list(self.physics.accel_m_s2), "drag_per_s": self.physics.drag_per_s,
-                        "drag_xy_per_s": list(self.physics.drag_xy_per_s),
-                        "release_impulse_n_s": list(self.physics.release_impulse_n_s),
-                        "release_delay_s": self.physics.release_delay_s},
+            "physics": {"accel_m_s2": list(self.coast.accel_m_s2), "drag_per_s": self.coast.drag_per_s,
+                        "drag_xy_per_s": list(self.coast.drag_xy_per_s),
+                        "release_impulse_n_s": list(self.coast.release_impulse_n_s),
+                        "release_delay_s": self.coast.release_delay_s},
             "aims": self.aims,
             "family_miss_m": {name: p.miss_m for name, p in self.family.items()},
             "worst_family_miss_m": max(p.miss_m for p in self.family.values()),
@@ -268,7 +269,8 @@ def _arrival(model: HopModel, p0: np.ndarray, t0: float, physics: Physics, place
 
 def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_m_s: float | None = None,
             start_rad: float | None = None, servo: ServoModel | None = None) -> PlacePlan:
-    """Plan and verify a hop whose AB1 CoM passes `place` under `physics`; see the module docstring.
+    """Plan and verify a hop whose AB1 CoM passes `place` under the problem file's [physics] plus
+    `physics`; see the module docstring.
 
     `speed_m_s` fixes the launch speed (else the earliest arrival is chosen); `start_rad` fixes
     the start angle; `servo` replaces the problem's servo in the verification.
@@ -276,6 +278,7 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
     if speed_m_s is not None and not (math.isfinite(speed_m_s) and speed_m_s > 0):
         raise InputError(f"--speed {speed_m_s:g} m/s: the launch speed must be above 0")
     servo = servo or make_servo(model.problem)
+    coast = Physics.of(model.problem).plus(physics)  # the simulators add `physics` to the file's themselves
     pose = model.problem.initial_pose
     p0, t0 = np.array([pose.x_m, pose.y_m]), 0.0  # AB1 at rest: the first estimate of its separation
     drift = np.zeros(2)  # how far the physics moved the flown launch off the planned one [m/s]
@@ -283,7 +286,7 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
     warm, aims, why = None, 0, None
     while aims < MAX_AIMS:
         aims += 1
-        arrival = _arrival(model, p0, t0, physics, place, speed_m_s, start_rad)
+        arrival = _arrival(model, p0, t0, coast, place, speed_m_s, start_rad)
         if arrival.feasible:
             wanted = arrival.velocity - drift
             p = plan(model, Target(math.atan2(wanted[1], wanted[0]), float(np.hypot(*wanted))),
@@ -291,7 +294,7 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
         else:  # the nearest launch within reach, flown to see how close it gets
             why, wanted, p = _nearest(model, place, arrival, speed_m_s, start_rad, servo)
         rel = _fly(model, p, servo, physics)
-        passed = closest_pass(rel, physics, place)
+        passed = closest_pass(rel, coast, place)
         if best is None or passed.miss_m < best[2].miss_m:
             best = (p, rel, passed)
         if passed.miss_m <= AIM_SHARE * place.tolerance_m or (not arrival.feasible and best[2] is not passed):
@@ -301,9 +304,9 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
     p, rel, passed = best
     if passed.miss_m > place.tolerance_m:
         raise _missed(model, place, p, passed, aims, why if not arrival.feasible else None)
-    members = {name: closest_pass(_fly(model, p, member, physics), physics, place)
+    members = {name: closest_pass(_fly(model, p, member, physics), coast, place)
                for name, member in family(model).items()}
-    return PlacePlan(p, place, physics, rel, passed, aims, members)
+    return PlacePlan(p, place, physics, coast, rel, passed, aims, members)
 
 
 def _fly(model: HopModel, p: Plan, servo: ServoModel, physics: Physics) -> Release:
