@@ -192,7 +192,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     first = next(e for e in effects if e.label == best.label)
     if not (significant(best, nominal) and distinct(best, first, sample_s)):
         return nominal
-    ranked = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)
+    names = {e.label: e.name for e in effects}  # the first's other variants (the other vehicle's mass) take no place
+    ranked = sorted((f for f in singles if names.get(f.label, f.label) != first.name), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:1 if first.on_demand is not None else PAIR_SHORTLIST]}
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
     tried = []
