@@ -4,8 +4,8 @@ A nominal hop from hopplan's simulator is written as OptiTrack Motive exports it
 metres, quaternions, 100 Hz, each vehicle a rigid body defined level (its local y up, its
 pivot at the body CoM, its local x along the body link). The import must find the table's
 up axis from the motion, give back the simulator's planar poses, reconstruct q4 from the
-bodies' headings up to the release (what a mocap-only lab has), and, with the joint columns
-a lab adds from its arm's own log, diagnose as nominal.
+bodies' headings up to the release (what a mocap-only lab has), and diagnose as nominal both
+so and with the joint columns a lab adds from its arm's own log.
 """
 
 from __future__ import annotations
@@ -111,6 +111,19 @@ def test_with_the_arms_log_the_import_diagnoses_as_nominal(imported, hop, tmp_pa
     assert diagnosis["effects"] == [], diagnosis["verdict"]
     assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
     assert diagnosis["verdict_kind"] == "nominal"
+
+
+def test_without_a_logged_q4_the_import_diagnoses_as_nominal(imported, tmp_path) -> None:
+    """What a mocap-only lab has: the import's own output, q4 reconstructed from the poses."""
+    out, _ = imported
+    result = run("diagnose", out, "--problem", PROBLEM, "--out", tmp_path / "d", "--json", tmp_path / "d.json")
+    assert result.exit_code == 0, result.output
+    diagnosis = json.loads((tmp_path / "d.json").read_text())
+    assert diagnosis["effects"] == [], diagnosis["verdict"]
+    assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
+    assert diagnosis["estimated"]["joint_replayed_from"] == "q4_pose"
+    assert "q4 not measured: reconstructed from the bodies' relative pose up to the release" in result.output
+    assert any("its q4_pose column" in n for n in diagnosis["notes"]), diagnosis["notes"]
 
 
 def test_a_wrong_tracking_axis_is_refused(hop, tmp_path) -> None:

@@ -139,6 +139,7 @@ class Effect:
     more_starts: tuple[tuple[float, ...], ...] = ()  # further starts where the misfit has several minima
     scan: tuple[tuple[float, ...], ...] = ()  # a grid scanned on the toss's first second for the start
     needs: tuple[str, ...] = ()  # recording columns without which it cannot be told from the nominal model
+    #                               ("a|b": either will do)
     needs_why: str = ""  # why, for the report
     on_demand: OnDemand | None = None  # slow: fitted only where a channel asks
     nuisances: tuple[Nuisance, ...] = ()  # brought into every fit that has this effect
@@ -239,7 +240,8 @@ TIME_OFFSET = Effect(
     "time_offset", "the joint columns are late against the motion-capture clock",
     (Param("dt", "s", -0.3, 0.3, 0.01, floor_samples=0.25, meaning="the joint columns' lateness"),),
     lambda s, p: dataclasses.replace(s, joint_delay_s=p["dt"]), (0.0,),
-    lambda rng, e: {"dt": signed(rng, 0.03, 0.1)}, more_starts=((0.05,), (-0.05,)))
+    lambda rng, e: {"dt": signed(rng, 0.03, 0.1)}, more_starts=((0.05,), (-0.05,)), needs=("q4|q4_cmd",),
+    needs_why="q4 reconstructed from the poses has the poses' clock")
 
 LIBRARY: tuple[Effect, ...] = (TABLE_TILT, DRAG, RELEASE_IMPULSE, RELEASE_DELAY, _mass("AB1"), _mass("AB2"),
                                COUPLING_COMPLIANCE, SERVO_SLOWDOWN, TIME_OFFSET)

@@ -22,7 +22,7 @@ from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import Uncertainty
 from hopplan.diagnose.replay import Replay, tracking_basis
 from hopplan.errors import HopplanError, InputError
-from hopplan.io.recording import POSE_COLUMNS, Recording
+from hopplan.io.recording import POSE_COLUMNS, Recording, diff_noise, q4_from_poses
 from hopplan.model import HopModel
 from hopplan.problem import Problem
 from hopplan.scenario import Stack
@@ -35,6 +35,10 @@ TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_L
 TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
 REMADE_TOLERANCE_DEG = 0.5  # a command remade from the header agrees with the recorded one this well
 ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
+POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise levels at the toss start
+POSE_MISFIT_Z = 1.5  # the servo model's q4 further than this (RMS, in noise levels) from the poses' is noted
+POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose within this of the heading's
+POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +55,7 @@ class Prepared:
     release_source: str
     stack: Stack
     joint: Replay  # the joint motion the vehicles are predicted with
-    joint_source: str  # "q4" (measured) or "q4_cmd"
+    joint_source: str  # "q4" (measured), "q4_cmd" or "q4_pose" (from the bodies' relative pose)
     command: Replay | None  # the q4_cmd column, interpolated
     tracking: np.ndarray | None  # q4 as the command through the fitted linear tracker (nominal servo)
     release_angle_rad: float
@@ -109,7 +113,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     notes: list[str] = []
     res = math.radians(model.problem.servo.encoder_resolution_deg)
     if not (rec.has("q4") or rec.has("q4_cmd")):
-        raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded: the joint motion is unknown")
+        return _from_poses(rec, model)
     command, t0 = _command_and_start(rec, res)
     observed = {c: rec.columns[c] for c in CHANNELS}
     if rec.has("q4"):
@@ -130,6 +134,123 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
                   else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
     return Prepared(rec, model, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,
                     tracking, rec.release_angle_rad, max(rate_prior, 1e-4), tuple(notes))
+
+
+def _from_poses(rec: Recording, model: HopModel) -> Prepared:
+    """A recording with poses only (a motion-capture lab): q4 reconstructed from the bodies' relative
+    pose while both grip the handrail, so up to the release only (the header's release time says
+    where that ends).
+
+    The heading difference (the `q4_pose` column, else `recording.q4_from_poses`) is as noisy as
+    two headings, too noisy to give the joint's state at release itself, so the command is remade
+    (Ruckig, the header's angles) with the release rate and start that fit the whole relative pose
+    best over the toss (`_pose_refit`), and flown through the problem's servo model (as `_servo_joint`
+    does with a recorded q4_cmd). After the release AB1's arm is not observed: AB1's channels are
+    left out of the fit from then on (its arm is shown braking as commanded); AB2, free of it, is
+    fitted throughout."""
+    t, t_rel, notes = rec.t, rec.release_time_s, []
+    if t_rel is None:
+        raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded, and without the header's release_time "
+                         "the bodies' headings (q4 while both grip) cannot be told from their coast")
+    if rec.has("q4_pose"):
+        q, how = np.where(t <= t_rel, rec.columns["q4_pose"], np.nan), "its q4_pose column"
+    else:
+        q, _ = q4_from_poses(t, rec.columns["ab1_theta"], rec.columns["ab2_theta"], rec.start_angle_rad, t_rel)
+        how = "ab2_theta - ab1_theta"
+    noise_q = diff_noise(q)
+    t0 = _toss_start(t, q, POSE_ONSET_Z * noise_q)
+    late = np.isfinite(q) & (t > max(t0, t_rel - 0.3))
+    if not t0 < t_rel or late.sum() < 3:
+        raise InputError(f"{rec.label}: the bodies' relative heading does not move before the release "
+                         f"({t_rel:g} s): no toss to reconstruct q4 from")
+    observed = {c: np.where(t > t_rel, np.nan, rec.columns[c]) if c.startswith("ab1") else rec.columns[c]
+                for c in CHANNELS}
+    sigma, at_start = _rest_segment(t, observed, t0, 0.0, notes)
+    stack = _stack(model, at_start, rec.start_angle_rad, sigma)
+    command, t0 = _pose_refit(model, rec, stack, abs(np.polyfit(t[late], q[late], 1)[0]), observed, sigma, t0,
+                              notes)
+    times = np.concatenate([[0.0], t[t > t0] - t0])
+    flown = simulators.fly(model, command, stack=stack, release_time_s=t_rel - t0, times=times).columns["q4"]
+    joint = Replay.from_samples(times + t0, flown, lam=1e-12)
+    toss = np.isfinite(q) & (t > t0)
+    misfit = float(np.sqrt(np.mean((q[toss] - joint.values(t[toss])[0]) ** 2)))
+    notes.append(f"q4 is not recorded: reconstructed from the bodies' relative pose ({how}; q5 and q6 held, as a "
+                 "rigid grasp holds them) up to the release, and replayed as the command remade from the header's "
+                 f"angles at the release rate and start that fit the poses "
+                 f"({math.degrees(abs(command.release_rate_rad_s)):.4g} deg/s) through the "
+                 f"{model.problem.servo.model} servo model (RMS {math.degrees(misfit):.3g} deg from the heading "
+                 f"difference, its noise {math.degrees(noise_q):.3g} deg); after the release AB1's arm is not "
+                 f"observed, so AB1's channels are not fitted after {t_rel:.3f} s")
+    if misfit > POSE_MISFIT_Z * noise_q:
+        notes.append(f"the servo model's q4 is {misfit / noise_q:.1f} noise levels from the heading difference "
+                     "over the toss: the lab's servo or command differs, and the diagnosis may blame that on physics")
+    return Prepared(rec, model, t, observed, sigma, t0, t_rel, "header", stack, joint, "q4_pose", None, None,
+                    rec.release_angle_rad, max(POSE_RATE_PRIOR_Z * noise_q, 1e-4), tuple(notes))
+
+
+def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, observed: dict[str, np.ndarray],
+                sigma: dict[str, float], t0: float, notes: list[str]) -> tuple[JointCommand, float]:
+    """The command from the header's angles, and its start [s], that fit the bodies' relative pose best
+    up to the release (AB2's CoM and heading in AB1's body frame: the stack's kinematics at q4, q5
+    and q6, whatever forces act on it).
+
+    The fit starts at `rate` and `t0` on the heading difference alone (the command tracked exactly).
+    That leaves the start a few ms off, and so q4 at the release a few hundredths of a degree: enough
+    to bend AB2's coast by more than its noise. So the start is then tied to the release as hopplan's
+    commands are flown (the command reaches the release angle [gripper] latency_s after the header's
+    release_time), the servo's tracking error taken from one flight of the command, and the rate
+    refitted to the whole relative pose. Where the heading puts the start further than POSE_SHIFT_S
+    from that tie, the command was not flown so: the start is refitted with the rate instead."""
+    t, t_rel, problem = rec.t, rec.release_time_s, model.problem
+    top, latency = problem.command.max_velocity_rad_s, problem.gripper.latency_s
+    before = t <= t_rel
+    ok = before & np.isfinite(observed["ab1_theta"])  # AB1's heading turns smoothly: smoothed, its noise
+    th1 = make_smoothing_spline(t[ok], observed["ab1_theta"][ok])(t[before])  # no longer swings AB2's offset
+    d = np.column_stack([observed["ab2_x"][before] - observed["ab1_x"][before],
+                         observed["ab2_y"][before] - observed["ab1_y"][before]])
+    c, s = np.cos(th1), np.sin(th1)
+    rel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])  # in AB1's body frame
+    heading = observed["ab2_theta"][before] - th1
+    sig_p, sig_th = math.hypot(sigma["ab1_x"], sigma["ab2_x"]), sigma["ab2_theta"]
+    grid = np.arange(0.0, t_rel - t0 + 1.0, 0.0025)
+
+    def remade(x: float) -> JointCommand:
+        return make_command(problem, rec.start_angle_rad, rec.release_angle_rad, min(max(x, 1e-3 * top), top))
+
+    def tied(cmd: JointCommand) -> float:
+        return t_rel + latency - cmd.release_time_s
+
+    def res(x: np.ndarray, lag: np.ndarray | None) -> np.ndarray:
+        """The relative pose's residuals with the servo's `lag` (rate, and the start unless tied); without
+        it, the heading's to the command."""
+        cmd = remade(x[0])
+        q4 = np.array([cmd.at(v)[0] for v in grid]) + (0.0 if lag is None else lag)
+        start = x[1] if len(x) > 1 else tied(cmd)
+        offset, angle = simulators.body_offset(model, np.interp(t[before] - start, grid, q4), stack.q5_rad,
+                                               stack.q6_rad)
+        r = (heading - angle) / sig_th
+        if lag is not None:
+            r = np.concatenate([((rel - offset) / sig_p).ravel(), r])
+        return np.where(np.isfinite(r), r, 0.0)
+
+    try:
+        sol = least_squares(res, [min(max(rate, 1e-3 * top), top), t0], x_scale=[0.1 * top, 0.05], args=(None,),
+                            bounds=([1e-3 * top, t0 - 0.5], [top, t_rel]))
+        first, t0 = remade(float(sol.x[0])), float(sol.x[1])
+        lag = (simulators.fly(model, first, stack=stack, release_time_s=t_rel - t0, times=grid).columns["q4"]
+               - np.array([first.at(x)[0] for x in grid]))
+        if abs(tied(first) - t0) <= POSE_SHIFT_S:
+            sol = least_squares(res, sol.x[:1], x_scale=[0.01 * sol.x[0]], args=(lag,), bounds=([1e-3 * top], [top]))
+            command = remade(float(sol.x[0]))
+            return command, tied(command)
+        notes.append(f"the heading difference starts the toss {t0 - tied(first):+.3f} s from where a hopplan "
+                     "command released at the header's release_time starts it: the start is fitted, not tied")
+        sol = least_squares(res, sol.x, x_scale=[0.01 * sol.x[0], 0.005], args=(lag,),
+                            bounds=([1e-3 * top, t0 - POSE_SHIFT_S], [top, t0 + POSE_SHIFT_S]))
+        return remade(float(sol.x[0])), float(sol.x[1])
+    except HopplanError as exc:
+        raise InputError(f"{rec.label}: q4 is not recorded, and no command from the header's angles can be "
+                         f"remade to fit the bodies' relative pose ({exc})") from None
 
 
 def _command_and_start(rec: Recording, encoder_rad: float) -> tuple[Replay | None, float]:
@@ -159,7 +280,7 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
         unit = "rad" if c.endswith("theta") or c == JOINT else "m"
         at_start[c], s, drift = _rest_fit(x[rest], t[rest])
         if not long_rest or not math.isfinite(s):
-            s = _diff_noise(x)
+            s = diff_noise(x)
         floor = encoder_rad / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
         sigma[c] = max(s, floor)
         if c != JOINT and long_rest and drift > 10.0 * sigma[c] / math.sqrt(np.sum(rest)):
@@ -194,7 +315,7 @@ def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None) -> tu
 def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
                   notes: list[str]) -> float:
     """The joint's noise: the rest shows the encoder still; in motion its timing's jitter shows too."""
-    in_motion = _diff_noise(q4[t > t0] - joint.values(t[t > t0])[0])
+    in_motion = diff_noise(q4[t > t0] - joint.values(t[t > t0])[0])
     if in_motion > 1.5 * at_rest:
         notes.append(f"q4 is noisier in motion ({math.degrees(in_motion):.3g} deg) than at rest "
                      f"({math.degrees(at_rest):.3g} deg): its samples' timing jitters; the larger is used")
@@ -213,12 +334,6 @@ def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
     coef = np.polyfit(t[ok] - tm, x[ok], 2)
     fit = np.polyval(coef, t[ok] - tm)
     return float(np.mean(x[ok])), float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
-
-
-def _diff_noise(x: np.ndarray) -> float:
-    """Noise from second differences (smooth motion at 100 Hz has almost none of its own)."""
-    d2 = np.diff(x[np.isfinite(x)], 2)
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
 def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:

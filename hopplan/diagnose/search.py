@@ -150,9 +150,11 @@ def applicable_effects(prep: Prepared, library: tuple[Effect, ...]) -> tuple[lis
     the others cannot be fitted (a column they need is not recorded)."""
     out, left_out = [], {}
     for e in library:
-        missing = [c for c in e.needs if not prep.recording.has(c)]
+        missing = [c for c in e.needs if not any(prep.recording.has(x) for x in c.split("|"))]
         if missing:
-            left_out[e.label] = f"{', '.join(missing)} is not recorded: {e.needs_why}"
+            said = [f"neither {c.replace('|', ' nor ')} is recorded" if "|" in c else f"{c} is not recorded"
+                    for c in missing]
+            left_out[e.label] = f"{', '.join(said)}: {e.needs_why}"
             continue
         out.append(e.bounded(prep.model))
     return out, left_out

@@ -28,10 +28,12 @@ def poses(model: HopModel, stack: Stack, profile: VectorProfile, t: np.ndarray, 
                            rate_offset_rad_s=scenario.rate_offset_rad_s, ringing_offset=scenario.ringing_offset)
 
 
-def body_offset(model: HopModel, q4: float, q5: float, q6: float) -> tuple[np.ndarray, float]:
-    """AB2's body (L4) CoM [m] in AB1's body (L1) frame, from L1's CoM, and L4's angle there [rad]."""
+def body_offset(model: HopModel, q4: np.ndarray | float, q5: float, q6: float) -> tuple[np.ndarray, np.ndarray | float]:
+    """AB2's body (L4) CoM [m] in AB1's body (L1) frame, from L1's CoM, and L4's angle there [rad]:
+    the stack's relative pose, (2,) and a number for a number q4, (N, 2) and (N,) for N angles."""
     sh = predict.shape(model, LINKS, q4, q5, q6, cached=False)
-    return sh.rel["L4"][0] - sh.rel["L1"][0], q4 + q5 + q6
+    offset = sh.rel["L4"] - sh.rel["L1"]
+    return (offset if np.ndim(q4) else offset[0]), q4 + q5 + q6
 
 
 def body_levers(model: HopModel, theta1: np.ndarray, theta4: np.ndarray, q4: np.ndarray,

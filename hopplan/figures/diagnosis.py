@@ -19,6 +19,8 @@ from hopplan.figures import hop
 
 FIGURES = ("trajectories.png", "residuals.png")
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
+JOINT_FROM = {"q4": "joint replayed from the measured q4", "q4_cmd": "joint from q4_cmd (see notes)",
+              "q4_pose": "q4 not measured: reconstructed from the bodies' relative pose up to the release (see notes)"}
 
 
 def _unit(channel: str) -> tuple[str, float]:
@@ -30,7 +32,7 @@ def report(d: Diagnosis) -> str:
     p, m = d.prepared, d.mismatch
     lines = [f"diagnosis of {p.recording.label} ({p.problem.name})",
              f"  toss starts {p.toss_start_s:.3f} s, release {p.release_time_s:.3f} s ({p.release_source}); "
-             + ("joint replayed from the measured q4" if p.joint_source == "q4" else "joint from q4_cmd (see notes)"),
+             + JOINT_FROM[p.joint_source],
              "  noise (rest segment): " + ", ".join(
                  f"{c} {p.sigma[c] * _unit(c)[1]:.3g} {_unit(c)[0]}" for c in p.channels)]
     if m.phase is None:

@@ -237,6 +237,33 @@ def _check_cells(label: str, columns: dict[str, np.ndarray], header_line: int) -
                              f"degrees; angles in a recording are radians")
 
 
+def diff_noise(x: np.ndarray) -> float:
+    """A signal's noise from its second differences, robust, over its finite samples (0 with fewer
+    than three): smooth motion at 100 Hz has almost none of its own."""
+    d2 = np.diff(x[np.isfinite(x)], 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0)) if d2.size else 0.0
+
+
+def q4_from_poses(t: np.ndarray, ab1_theta: np.ndarray, ab2_theta: np.ndarray, start_rad: float,
+                  release_s: float) -> tuple[np.ndarray, float]:
+    """AB1's q4 [rad] from the bodies' headings where no joint is recorded (the `q4_pose` column), and
+    the end of the rest it is referred to [s].
+
+    While both grip the handrail, AB2's heading - AB1's = q4 + q5 + q6 with q5 + q6 held, so q4 is
+    the start angle plus that difference's change since the rest (the samples before it first leaves
+    its start by 5 noise levels, at least 0.5 deg). Up to the release only (NaN after): past it the
+    difference says nothing of q4."""
+    rel = ab2_theta - ab1_theta
+    ok = np.isfinite(rel)
+    moved = np.abs(rel - np.nanmedian(rel[ok][:10])) > max(5.0 * diff_noise(rel), math.radians(0.5))
+    rest = ok & (np.cumsum(moved) == 0)
+    if rest.sum() < 3:
+        rest = ok & (np.arange(t.size) < 10)
+    q = start_rad + rel - float(np.mean(rel[rest]))
+    q[t > release_s] = np.nan
+    return q, float(t[rest][-1])
+
+
 def unwrap(angle: np.ndarray) -> np.ndarray:
     """Unwrap an angle column at +-pi, stepping over dropped (NaN) samples."""
     out = angle.copy()

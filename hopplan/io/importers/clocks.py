@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hopplan.io.importers.tracks import PoseTrack, Series, body_axes
+from hopplan.io.recording import diff_noise
 from hopplan.problem import VehicleTracking
 
 MAX_CLOCK_OFFSET_S = 2.0  # the two robots' clock offsets searched
@@ -27,12 +28,6 @@ def planar(track: PoseTrack, spec: VehicleTracking, basis: np.ndarray) -> np.nda
     com, xaxis, _ = body_axes(rot, track.position[ok], spec)
     return np.vstack([track.t[ok], com @ basis[0], com @ basis[1],
                       np.unwrap(np.arctan2(xaxis @ basis[1], xaxis @ basis[0]))])
-
-
-def noise(x: np.ndarray) -> float:
-    """A signal's noise from its second differences (robust)."""
-    d2 = np.diff(x, 2)
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0)) if d2.size else 0.0
 
 
 @dataclass(frozen=True)
@@ -52,7 +47,7 @@ def clock_offset(p1: np.ndarray, p2: np.ndarray, tq: np.ndarray, q4: np.ndarray,
 
     Uses the samples from up to 2 s before the joint first moves to `t_end` (the release): the rest
     pins the constants, the toss the shift. None where the joint does not move there."""
-    moved = np.flatnonzero(np.abs(q4 - q4[0]) > max(5.0 * noise(q4), math.radians(0.5)))
+    moved = np.flatnonzero(np.abs(q4 - q4[0]) > max(5.0 * diff_noise(q4), math.radians(0.5)))
     if moved.size == 0 or tq[moved[0]] >= t_end:
         return None
     t1 = p1[0]
@@ -106,7 +101,7 @@ def clock_offset(p1: np.ndarray, p2: np.ndarray, tq: np.ndarray, q4: np.ndarray,
             return None
         r, m = residuals(float(coarse[int(np.argmin(costs))]))
         k = int(m.sum())
-        scale = np.array([max(noise(r[j * k:(j + 1) * k]), 1e-12) for j in range(3)])
+        scale = np.array([max(diff_noise(r[j * k:(j + 1) * k]), 1e-12) for j in range(3)])
     # Near it, on the samples AB2 covers at every shift tried (so the cost is smooth in d): a parabola.
     centre = float(coarse[int(np.argmin(costs))])
     fine = centre + np.arange(-0.02, 0.02 + 1e-9, 0.0005)

@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from hopplan.errors import InputError
 from hopplan.io.importers.checks import MIN_RATE_HZ, check_geometry, check_joint, rate_hz, summary
-from hopplan.io.importers.clocks import align, noise
+from hopplan.io.importers.clocks import align
 from hopplan.io.importers.frames import tracked_frames
 from hopplan.io.importers.tracks import (
     Imported,
@@ -44,7 +44,7 @@ from hopplan.io.importers.tracks import (
     resample_series,
     unit,
 )
-from hopplan.io.recording import unwrap
+from hopplan.io.recording import q4_from_poses, unwrap
 from hopplan.problem import Problem
 
 __all__ = ["Imported", "PoseTrack", "Series", "Tracks", "assemble"]
@@ -222,21 +222,10 @@ def _release(tracks: Tracks, t0: float) -> tuple[float, str] | None:
 
 
 def _q4_from_poses(columns: dict[str, np.ndarray], start: float, release_s: float) -> tuple[np.ndarray, str]:
-    """AB1's q4 from the bodies' headings where no joint is recorded: while both grip the handrail,
-    AB2's heading - AB1's = q4 + q5 + q6 with q5 + q6 held, so q4 is the start angle plus that
-    difference's change since the rest (the samples before it first leaves its start by 5 noise
-    levels, at least 0.5 deg). Up to the release only: past it the difference says nothing of q4."""
-    t = columns["t"]
-    rel = columns["ab2_theta"] - columns["ab1_theta"]
-    ok = np.isfinite(rel)
-    moved = np.abs(rel - np.nanmedian(rel[ok][:10])) > max(5.0 * noise(rel[ok]), math.radians(0.5))
-    rest = ok & (np.cumsum(moved) == 0)
-    if rest.sum() < 3:
-        rest = ok & (np.arange(t.size) < 10)
-    q = start + rel - float(np.mean(rel[rest]))
-    q[t > release_s] = np.nan
+    """q4_pose (recording.q4_from_poses) and its header note."""
+    q, rest_end = q4_from_poses(columns["t"], columns["ab1_theta"], columns["ab2_theta"], start, release_s)
     return q, (f"not measured: AB1's q4 from the bodies' headings, the start angle plus the change of ab2_theta - "
-               f"ab1_theta since the rest (t < {t[rest][-1]:.3f} s), q5 and q6 held; up to the release only")
+               f"ab1_theta since the rest (t < {rest_end:.3f} s), q5 and q6 held; up to the release only")
 
 
 def _held_command(cmds: Series, q4s: Series | None, times: np.ndarray,
