@@ -1,5 +1,5 @@
-"""Long sweeps and reach runs: an estimate line before they start and a progress bar with the time left,
-both on stderr (stdout keeps only the results)."""
+"""Long sweeps, reach runs and studies: an estimate line before they start and a progress bar with the
+time left, both on stderr (stdout keeps only the results)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 from typer.testing import CliRunner
 
 from hopplan.cli import _sweeping, build_app
+from hopplan.diagnose import study
 
 NPS = Path(__file__).resolve().parents[1] / "problems" / "nps_fss_s3.toml"
 ESTIMATE = re.compile(r"^(sweep|reach) nps_fss_s3 \((servo|max) mode\): (\d+) rows on (1 process|\d+ processes), "
@@ -54,3 +55,15 @@ def test_progress_bar_shows_rows_elapsed_and_time_left_on_a_terminal(tmp_path, m
     # the last frame: description, bar, rows done/total, elapsed, remaining (ETA)
     assert re.search(r"sweep nps_fss_s3 \(servo mode\) .*7/7 \d:\d\d:\d\d \d:\d\d:\d\d", text), text[-500:]
     assert "\x1b" not in result.stdout and "7/7" not in result.stdout
+
+
+def test_the_diagnosis_study_prints_its_estimate_and_its_progress(tmp_path, monkeypatch, capsys) -> None:
+    """results/make_diagnose.sh runs for minutes: it says how long first, then shows recordings done and time left."""
+    monkeypatch.setattr(study, "STUDIED", ("nominal",))  # two short recordings, not the 110 of the results
+    monkeypatch.setenv("TTY_COMPATIBLE", "1")
+    study.main([str(tmp_path / "s"), "--per-effect", "2", "--duration", "3", "--workers", "1"])
+    err = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", capsys.readouterr().err)
+    assert re.match(r"diagnosis study: 2 recordings on 1 process, about \d+ s of diagnosing the rest \(the first "
+                    r"took \d+ s here; others may take longer\)\n", err), err[:300]
+    assert re.search(r"diagnosis study .*2/2 \d:\d\d:\d\d \d:\d\d:\d\d", err), err[-300:]
+    assert "first named effect right: 2/2" in (tmp_path / "s" / "summary.md").read_text()

@@ -150,6 +150,31 @@ def test_a_failure_while_writing_leaves_the_previous_set(tmp_path, monkeypatch):
     assert tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("command", ["sweep", "diagnose"])
+def test_ctrl_c_while_a_sweep_or_a_diagnosis_writes_leaves_the_previous_set(tmp_path, monkeypatch, command):
+    out = tmp_path / "o"
+    if command == "sweep":
+        first, second = (["sweep", NPS, "--release-angles", angles, "--workers", 1, "--out", out]
+                         for angles in ("45,30", "50,30"))
+        where = "hopplan.figures.sweep.direction_plot"  # sweep.csv, sweep.md and launch_speed.png are written
+    else:
+        first, second = (["diagnose", _recording(tmp_path / f"r{seed}.csv", seed), "--problem", NPS, "--out", out,
+                          "--json", tmp_path / "d.json"] for seed in (1, 2))
+        where = "hopplan.io.output.write_json"  # both figures are written by then
+    assert run(*first).exit_code == 0
+    before = tree(tmp_path)
+    _interrupt_in(monkeypatch, where)
+    one_line(run(*second), 130, "interrupted")
+    assert tree(tmp_path) == before
+
+
+def _recording(path: Path, seed: int) -> Path:
+    """A short synthetic NPS recording (2 s after the rest)."""
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], seed, duration_s=2.0)
+    write_recording(path, cols, meta)
+    return path
+
+
 def test_library_writes_outside_a_command_run_are_immediate(tmp_path):
     with command_outputs():
         check_output(tmp_path / "claimed", "--out", folder=True)

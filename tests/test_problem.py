@@ -11,7 +11,7 @@ from hopplan.cli import build_app
 from hopplan.errors import InputError
 from hopplan.problem import load_problem
 
-from .conftest import AMES, NPS
+from .conftest import AMES, NPS, refused
 
 BAD = {
     "missing": (r"mass_kg = 10.0\n", "", "links.L1.mass_kg: missing value", 1),
@@ -91,3 +91,13 @@ def test_both_repository_problems_load():
         problem = load_problem(path)
         assert problem.joints.q4.lower_deg == -120.0 and problem.joints.q4.upper_deg == 90.0
         assert problem.sources.strip()
+
+
+@pytest.mark.parametrize("args", [["plan", "--direction", "120", "--speed", "0.04"], ["reach", "--step", "30"]])
+def test_infinite_joint_limits_are_refused_by_plan_and_reach_too(tmp_path, args):
+    """Issue 12: +-inf limits gave a pydantic traceback in plan and an OverflowError in reach."""
+    path = tmp_path / "bad.toml"
+    path.write_text(NPS.read_text().replace("upper_deg = 90.0", "upper_deg = inf", 1))
+    result = CliRunner().invoke(build_app(), [args[0], str(path), *args[1:], "--out", str(tmp_path / "o")])
+    refused(result, str(path), "joints.q4.upper_deg: Input should be a finite")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]

@@ -1,4 +1,5 @@
-"""What `hopplan sweep` and `hopplan reach` share: angle lists, run options, the estimate, the progress bar.
+"""What `hopplan sweep` and `hopplan reach` share: angle lists, run options, the estimate (the line and
+the progress bar are hopplan.progress's).
 
 Not a subcommand itself (it defines no `command`). The estimate and the bar go to stderr, so that
 stdout keeps only the results.
@@ -7,15 +8,14 @@ stdout keeps only the results.
 from __future__ import annotations
 
 import math
-import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from hopplan.errors import InputError, RunFailedError
+from hopplan.progress import duration, estimate_line
 
 if TYPE_CHECKING:  # the sweep library is imported inside each command, not at --help
     from hopplan.sweep import PairFlyer, SweepPoint, SweepRow
@@ -83,12 +83,6 @@ def one_of(first: tuple[str, str | None], second: tuple[str, str | None],
     return [math.radians(default_deg)]
 
 
-def _duration(seconds: float) -> str:
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    return f"{seconds / 60:.1f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
-
-
 def estimate(flyer: PairFlyer, points: Sequence[SweepPoint], what: str, workers: int | None,
              scheduler: str | None) -> str | None:
     """For a run of ESTIMATE_ROWS rows or more: one line with its rows and the expected wall time of
@@ -108,31 +102,9 @@ def estimate(flyer: PairFlyer, points: Sequence[SweepPoint], what: str, workers:
     per_row = (time.perf_counter() - start) / len(sample)
     timed = f"{per_row * 1e3:.0f} ms a row, timed on {len(sample)} rows here"
     if procs is None:
-        return (f"{what}: {n} rows on the Dask cluster at {scheduler}: {_duration(n * per_row)} of work "
+        return (f"{what}: {n} rows on the Dask cluster at {scheduler}: {duration(n * per_row)} of work "
                 f"to share among its workers ({timed})")
-    on = "1 process" if procs == 1 else f"{procs} processes"
-    return f"{what}: {n} rows on {on}, about {_duration(n * per_row / procs)} of flying them ({timed})"
-
-
-def announce(line: str | None) -> None:
-    """Print an estimate line (if any) on stderr before the run starts."""
-    if line is not None:
-        print(line, file=sys.stderr, flush=True)
-
-
-@contextmanager
-def progress_bar(total: int, what: str) -> Iterator[Callable[[SweepRow], None]]:
-    """A rich progress bar on the terminal (stderr) while rows complete, with the time left (ETA);
-    yields the per-row callback."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
-
-    console = Console(stderr=True)
-    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-               TimeRemainingColumn())
-    with Progress(*columns, console=console, disable=not console.is_terminal) as bar:
-        task = bar.add_task(what, total=total)
-        yield lambda row: bar.advance(task)
+    return estimate_line(what, f"{n} rows", n * per_row / procs, procs, "flying them", timed)
 
 
 def report_failures(rows: Sequence[SweepRow], out: Callable[[str], None]) -> None:

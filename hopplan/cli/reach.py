@@ -11,12 +11,11 @@ from hopplan.cli._sweeping import (
     ModeOpt,
     SchedulerOpt,
     WorkersOpt,
-    announce,
     estimate,
-    progress_bar,
     report_failures,
 )
 from hopplan.cli.common import OutOpt, ProblemArg, out_dir, out_folder, user_errors
+from hopplan.progress import announce, progress_bar
 
 DEFAULT_STEP_DEG = 10.0  # 22 angles across a 210 deg joint range: 462 pairs
 DEFAULT_SECTOR_DEG = 5.0

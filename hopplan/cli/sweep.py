@@ -11,15 +11,14 @@ from hopplan.cli._sweeping import (
     ModeOpt,
     SchedulerOpt,
     WorkersOpt,
-    announce,
     degrees_list,
     degrees_range,
     estimate,
     one_of,
-    progress_bar,
     report_failures,
 )
 from hopplan.cli.common import OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
+from hopplan.progress import announce, progress_bar
 from hopplan.servo import servo_names
 
 SHOWN_ROWS = 20  # print the rows themselves up to this many

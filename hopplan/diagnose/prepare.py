@@ -158,17 +158,12 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
         q, _ = q4_from_poses(t, rec.columns["ab1_theta"], rec.columns["ab2_theta"], rec.start_angle_rad, t_rel)
         how = "ab2_theta - ab1_theta"
     noise_q = diff_noise(q)
-    t0 = _toss_start(t, q, POSE_ONSET_Z * noise_q)
-    late = np.isfinite(q) & (t > max(t0, t_rel - 0.3))
-    if not t0 < t_rel or late.sum() < 3:
-        raise InputError(f"{rec.label}: the bodies' relative heading does not move before the release "
-                         f"({t_rel:g} s): no toss to reconstruct q4 from")
+    rate, t0 = _heading_fit(model.problem, rec, q, _toss_start(t, q, POSE_ONSET_Z * noise_q))
     observed = {c: np.where(t > t_rel, np.nan, rec.columns[c]) if c.startswith("ab1") else rec.columns[c]
                 for c in CHANNELS}
     sigma, at_start = _rest_segment(t, observed, t0, 0.0, notes)
     stack = _stack(model, at_start, rec.start_angle_rad, sigma)
-    command, t0 = _pose_refit(model, rec, stack, abs(np.polyfit(t[late], q[late], 1)[0]), observed, sigma, t0,
-                              notes)
+    command, t0 = _pose_refit(model, rec, stack, rate, observed, sigma, t0, notes)
     times = np.concatenate([[0.0], t[t > t0] - t0])
     flown = simulators.fly(model, command, stack=stack, release_time_s=t_rel - t0, times=times).columns["q4"]
     joint = Replay.from_samples(times + t0, flown, lam=1e-12)
@@ -188,19 +183,45 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
                     rec.release_angle_rad, max(POSE_RATE_PRIOR_Z * noise_q, 1e-4), tuple(notes))
 
 
+def _heading_fit(problem: Problem, rec: Recording, q: np.ndarray, t_guess: float) -> tuple[float, float]:
+    """The release rate [rad/s] and start [s] of the command from the header's angles that fit the
+    heading difference `q` best up to the release (the command tracked exactly), from the onset
+    `t_guess` and the rate over the last 0.3 s."""
+    t, t_rel, top = rec.t, rec.release_time_s, problem.command.max_velocity_rad_s
+    ok = np.isfinite(q) & (t > t_guess - 0.5)
+    tt, qq = t[ok], q[ok]
+    late = tt > max(t_guess, t_rel - 0.3)
+    if not t_guess < t_rel or late.sum() < 3:
+        raise InputError(f"{rec.label}: the bodies' relative heading does not move before the release "
+                         f"({t_rel:g} s): no toss to reconstruct q4 from")
+    guess = min(max(abs(np.polyfit(tt[late], qq[late], 1)[0]), 1e-3 * top), top)
+
+    def res(x: np.ndarray) -> np.ndarray:
+        cmd = make_command(problem, rec.start_angle_rad, rec.release_angle_rad, x[0])
+        return np.array([cmd.at(v - x[1])[0] for v in tt]) - qq
+
+    try:
+        sol = least_squares(res, [guess, t_guess], x_scale=[0.1 * top, 0.05],
+                            bounds=([1e-3 * top, t_guess - 0.5], [top, t_rel]))
+    except HopplanError as exc:
+        raise InputError(f"{rec.label}: q4 is not recorded, and no command from the header's angles can be "
+                         f"remade to fit the bodies' relative heading ({exc})") from None
+    return float(sol.x[0]), float(sol.x[1])
+
+
 def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, observed: dict[str, np.ndarray],
                 sigma: dict[str, float], t0: float, notes: list[str]) -> tuple[JointCommand, float]:
     """The command from the header's angles, and its start [s], that fit the bodies' relative pose best
     up to the release (AB2's CoM and heading in AB1's body frame: the stack's kinematics at q4, q5
-    and q6, whatever forces act on it).
+    and q6, whatever forces act on it), from the heading fit's `rate` and start `t0`.
 
-    The fit starts at `rate` and `t0` on the heading difference alone (the command tracked exactly).
-    That leaves the start a few ms off, and so q4 at the release a few hundredths of a degree: enough
-    to bend AB2's coast by more than its noise. So the start is then tied to the release as hopplan's
-    commands are flown (the command reaches the release angle [gripper] latency_s after the header's
-    release_time), the servo's tracking error taken from one flight of the command, and the rate
-    refitted to the whole relative pose. Where the heading puts the start further than POSE_SHIFT_S
-    from that tie, the command was not flown so: the start is refitted with the rate instead."""
+    The heading difference alone leaves the start a few ms off, and so q4 at the release a few
+    hundredths of a degree: enough to bend AB2's coast by more than its noise. So the start is tied
+    to the release as hopplan's commands are flown (the command reaches the release angle [gripper]
+    latency_s after the header's release_time), the servo's tracking error taken from one flight of
+    the command, and the rate refitted to the whole relative pose. Where the heading puts the start
+    further than POSE_SHIFT_S from that tie, the command was not flown so: the start is refitted
+    with the rate instead (and a note says so)."""
     t, t_rel, problem = rec.t, rec.release_time_s, model.problem
     top, latency = problem.command.max_velocity_rad_s, problem.gripper.latency_s
     before = t <= t_rel
@@ -220,32 +241,27 @@ def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, obse
     def tied(cmd: JointCommand) -> float:
         return t_rel + latency - cmd.release_time_s
 
-    def res(x: np.ndarray, lag: np.ndarray | None) -> np.ndarray:
-        """The relative pose's residuals with the servo's `lag` (rate, and the start unless tied); without
-        it, the heading's to the command."""
+    first = remade(rate)  # the heading fit made it already
+    lag = (simulators.fly(model, first, stack=stack, release_time_s=t_rel - t0, times=grid).columns["q4"]
+           - np.array([first.at(x)[0] for x in grid]))
+
+    def res(x: np.ndarray) -> np.ndarray:
+        """The relative pose's residuals at the rate x[0] and the start x[1] (else tied)."""
         cmd = remade(x[0])
-        q4 = np.array([cmd.at(v)[0] for v in grid]) + (0.0 if lag is None else lag)
-        start = x[1] if len(x) > 1 else tied(cmd)
-        offset, angle = simulators.body_offset(model, np.interp(t[before] - start, grid, q4), stack.q5_rad,
-                                               stack.q6_rad)
-        r = (heading - angle) / sig_th
-        if lag is not None:
-            r = np.concatenate([((rel - offset) / sig_p).ravel(), r])
+        q4 = np.interp(t[before] - (x[1] if len(x) > 1 else tied(cmd)), grid,
+                       np.array([cmd.at(v)[0] for v in grid]) + lag)
+        offset, angle = simulators.body_offset(model, q4, stack.q5_rad, stack.q6_rad)
+        r = np.concatenate([((rel - offset) / sig_p).ravel(), (heading - angle) / sig_th])
         return np.where(np.isfinite(r), r, 0.0)
 
     try:
-        sol = least_squares(res, [min(max(rate, 1e-3 * top), top), t0], x_scale=[0.1 * top, 0.05], args=(None,),
-                            bounds=([1e-3 * top, t0 - 0.5], [top, t_rel]))
-        first, t0 = remade(float(sol.x[0])), float(sol.x[1])
-        lag = (simulators.fly(model, first, stack=stack, release_time_s=t_rel - t0, times=grid).columns["q4"]
-               - np.array([first.at(x)[0] for x in grid]))
         if abs(tied(first) - t0) <= POSE_SHIFT_S:
-            sol = least_squares(res, sol.x[:1], x_scale=[0.01 * sol.x[0]], args=(lag,), bounds=([1e-3 * top], [top]))
+            sol = least_squares(res, [rate], x_scale=[0.01 * rate], bounds=([1e-3 * top], [top]))
             command = remade(float(sol.x[0]))
             return command, tied(command)
         notes.append(f"the heading difference starts the toss {t0 - tied(first):+.3f} s from where a hopplan "
                      "command released at the header's release_time starts it: the start is fitted, not tied")
-        sol = least_squares(res, sol.x, x_scale=[0.01 * sol.x[0], 0.005], args=(lag,),
+        sol = least_squares(res, [rate, t0], x_scale=[0.01 * rate, 0.005],
                             bounds=([1e-3 * top, t0 - POSE_SHIFT_S], [top, t0 + POSE_SHIFT_S]))
         return remade(float(sol.x[0])), float(sol.x[1])
     except HopplanError as exc:

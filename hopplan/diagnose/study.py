@@ -2,7 +2,8 @@
 
 `python -m hopplan.diagnose.study results/diagnose [--per-effect N] [--duration S] [--seed K]`
 writes confusion.csv (true effect vs named effect), params.csv (recovered parameters,
-their 95 % intervals, errors), and summary.md. The random draws (`draw`) are the same
+their 95 % intervals, errors), and summary.md; it starts with an estimate line and shows a
+progress bar on the terminal (hopplan.progress). The random draws (`draw`) are the same
 ones the tests use: each effect sized to be clearly present, random signs and seeds.
 Two classes must name nothing: nominal runs, and nominal runs with a stiff but not rigid
 grasp and q6 (the kind of imperfection any other engine has).
@@ -13,7 +14,6 @@ from __future__ import annotations
 import argparse
 import csv
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,7 @@ import numpy as np
 from hopplan.diagnose.effects import IMPERFECT_ENGINE, LIBRARY, NAMES, Effect
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
+from hopplan.progress import run_timed
 
 PROBLEM = Path(__file__).resolve().parents[2] / "problems" / "nps_fss_s3.toml"
 
@@ -106,8 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     jobs = [(name, a.seed + 100 * i + k, a.duration) for i, name in enumerate(STUDIED) for k in range(a.per_effect)]
-    with ProcessPoolExecutor(a.workers) as pool:
-        rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
+    rows = run_timed(run_one, jobs, a.workers, "diagnosis study", "recordings", "diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
     _write_confusion(a.out / "confusion.csv", rows)
     _write_params(a.out / "params.csv", rows)

@@ -21,7 +21,6 @@ import cmath
 import csv
 import math
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +29,7 @@ from hopplan.diagnose.study import PROBLEM, confusion_table, draw, outcome
 from hopplan.engines.mujoco import OUTSIDE_LIBRARY, Measurement, synthesize
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
+from hopplan.progress import run_timed
 
 OUTSIDE = OUTSIDE_LIBRARY  # physics the library does not have: an unexplained mismatch is the right answer
 CLASSES = ("nominal", "servo_gains", "table_tilt", "drag", "release_impulse", "release_delay", "mass_error",
@@ -175,8 +175,7 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     jobs = [(name, a.seed + 100 * i + k, a.duration, a.scale) for i, name in enumerate(CLASSES)
             for k in range(a.per_effect)]
-    with ProcessPoolExecutor(a.workers) as pool:
-        rows = list(pool.map(run_one, *zip(*jobs, strict=True)))
+    rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
     named = sorted({r["named"] for r in rows} | {"nothing"})
     with (a.out / "confusion.csv").open("w", newline="") as fh:
