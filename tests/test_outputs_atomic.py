@@ -105,6 +105,22 @@ def test_concurrent_synth_runs_leave_one_whole_recording(tmp_path):
     assert sorted(tree(tmp_path)) == ["x.csv"]
 
 
+def test_concurrent_sweeps_into_one_folder_leave_one_whole_set(tmp_path):
+    """Issue 12: two sweeps into one --out folder gave a traceback in 1 of 3 trials."""
+    out = tmp_path / "sw"
+    runs = [hopplan("sweep", NPS, "--release-angles", angles, "--workers", 1, "--out", out)
+            for angles in ("60,45", "45,30")]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in runs]
+    for rc, err in results:
+        assert "Traceback" not in err, err
+        assert rc == 0 or (rc == 2 and "another hopplan run" in err and len(err.strip().splitlines()) == 1), err
+    assert any(rc == 0 for rc, _ in results)
+    assert sorted(tree(tmp_path)) == ["sw", "sw/launch_direction.png", "sw/launch_speed.png", "sw/sweep.csv",
+                                      "sw/sweep.md"]
+    rows = (out / "sweep.csv").read_text().strip().splitlines()[1:]
+    assert [r.split(",")[1] for r in rows] in (["60", "45"], ["45", "30"]), rows  # one run's rows, whole
+
+
 # --- an interrupted or failed run leaves the previous complete set ---------------------------------------
 
 

@@ -93,11 +93,22 @@ def test_both_repository_problems_load():
         assert problem.sources.strip()
 
 
-@pytest.mark.parametrize("args", [["plan", "--direction", "120", "--speed", "0.04"], ["reach", "--step", "30"]])
-def test_infinite_joint_limits_are_refused_by_plan_and_reach_too(tmp_path, args):
-    """Issue 12: +-inf limits gave a pydantic traceback in plan and an OverflowError in reach."""
+PLAN = ["plan", "--direction", "120", "--speed", "0.04"]
+INF_UPPER = ("upper_deg = 90.0", "upper_deg = inf")
+
+
+@pytest.mark.parametrize(("args", "edit", "expected"), [
+    (PLAN, INF_UPPER, "joints.q4.upper_deg: Input should be a finite"),
+    (["reach", "--step", "30"], INF_UPPER, "joints.q4.upper_deg: Input should be a finite"),
+    (PLAN, ("rate_hz = 100.0", "rate_hz = 1e9"), "command.rate_hz: Input should be less than or equal to 10000"),
+])
+def test_plan_and_reach_refuse_what_crashed_them(tmp_path, args, edit, expected):
+    """Issue 12: +-inf limits gave a pydantic traceback in plan and an OverflowError in reach, and
+    [command] rate_hz = 1e9 was OOM-killed in plan."""
     path = tmp_path / "bad.toml"
-    path.write_text(NPS.read_text().replace("upper_deg = 90.0", "upper_deg = inf", 1))
+    text = NPS.read_text()
+    assert edit[0] in text
+    path.write_text(text.replace(*edit, 1))
     result = CliRunner().invoke(build_app(), [args[0], str(path), *args[1:], "--out", str(tmp_path / "o")])
-    refused(result, str(path), "joints.q4.upper_deg: Input should be a finite")
+    refused(result, str(path), expected)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
