@@ -1,8 +1,9 @@
 """hopplan diagnose of a recording with poses only (a motion-capture lab: no q4, no q4_cmd).
 
 q4 is reconstructed from the bodies' relative pose during the toss; after the release AB1's
-arm is not observed, so AB1's channels are not fitted there. Such a recording must diagnose
-as nominal when nominal, name what is concealed in it, and say that q4 was reconstructed.
+arm is not observed: it is taken to brake as commanded where the servo model's toss matches
+the poses, else AB1's channels are not fitted there. Such a recording must diagnose as
+nominal when nominal, name what is concealed in it, and say that q4 was reconstructed.
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ def test_a_nominal_pose_only_recording_names_nothing_and_says_q4_was_reconstruct
     assert out["estimated"]["joint_replayed_from"] == "q4_pose"
     assert abs(out["estimated"]["toss_start_s"] - 1.0) < 0.01  # the synthetic rest is 1 s
     assert RECONSTRUCTED in report
-    assert any("reconstructed from the bodies' relative pose" in n and "AB1's channels are not fitted after" in n
-               for n in out["notes"]), out["notes"]
+    assert any("reconstructed from the bodies' relative pose" in n for n in out["notes"]), out["notes"]
+    assert "after the release AB1's arm is not observed: it is taken to brake as commanded, through the servo model " \
+           "that the toss has checked" in out["notes"]
     assert out["not_fitted"]["time_offset"].startswith("neither q4 nor q4_cmd is recorded")
     assert (tmp_path / "d" / "trajectories.png").exists() and (tmp_path / "d" / "residuals.png").exists()
 
@@ -71,3 +73,13 @@ def test_a_pose_only_recording_without_its_release_time_is_refused(tmp_path: Pat
     result = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d")
     refused(result, "neither q4 nor q4_cmd is recorded", "release_time")
     assert not (tmp_path / "d").exists()
+
+
+def test_a_joint_unlike_the_servo_models_leaves_ab1_unfitted_after_the_release(tmp_path: Path) -> None:
+    """A servo that slows down before the release (not a hopplan command flown by the model): its brake
+    is not trusted either, so AB1's channels are not fitted after the release, and nothing is invented."""
+    out, _ = _diagnose(tmp_path, _poses_only(tmp_path / "rec.csv", "servo_slowdown=gain:5,max_rate:0.3", seed=5))
+    assert any("AB1's channels are not fitted after 2.615 s (its arm is not observed then)" in n
+               for n in out["notes"]), out["notes"]
+    assert out["effects"] == [], out["verdict"]
+    assert out["not_fitted"]["servo_slowdown"].startswith("q4_cmd is not recorded")

@@ -36,7 +36,7 @@ TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
 REMADE_TOLERANCE_DEG = 0.5  # a command remade from the header agrees with the recorded one this well
 ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
 POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise levels at the toss start
-POSE_MISFIT_Z = 1.5  # the servo model's q4 further than this (RMS, in noise levels) from the poses' is noted
+POSE_MISFIT_Z = 1.5  # the servo model's q4 within this (RMS, in noise levels) of the poses': its brake is trusted
 POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose within this of the heading's
 POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
 
@@ -145,9 +145,10 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
     two headings, too noisy to give the joint's state at release itself, so the command is remade
     (Ruckig, the header's angles) with the release rate and start that fit the whole relative pose
     best over the toss (`_pose_refit`), and flown through the problem's servo model (as `_servo_joint`
-    does with a recorded q4_cmd). After the release AB1's arm is not observed: AB1's channels are
-    left out of the fit from then on (its arm is shown braking as commanded); AB2, free of it, is
-    fitted throughout."""
+    does with a recorded q4_cmd). After the release AB1's arm is not observed: it is taken to brake
+    as commanded through the servo model where that model's q4 is within POSE_MISFIT_Z noise levels
+    of the heading difference over the toss; else AB1's channels are left out of the fit from the
+    release on (AB2, free of the arm, is fitted throughout)."""
     t, t_rel, notes = rec.t, rec.release_time_s, []
     if t_rel is None:
         raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded, and without the header's release_time "
@@ -159,11 +160,10 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
         how = "ab2_theta - ab1_theta"
     noise_q = diff_noise(q)
     rate, t0 = _heading_fit(model.problem, rec, q, _toss_start(t, q, POSE_ONSET_Z * noise_q))
-    observed = {c: np.where(t > t_rel, np.nan, rec.columns[c]) if c.startswith("ab1") else rec.columns[c]
-                for c in CHANNELS}
+    observed = {c: rec.columns[c] for c in CHANNELS}
     sigma, at_start = _rest_segment(t, observed, t0, 0.0, notes)
     stack = _stack(model, at_start, rec.start_angle_rad, sigma)
-    command, t0 = _pose_refit(model, rec, stack, rate, observed, sigma, t0, notes)
+    command, t0, tied = _pose_refit(model, rec, stack, rate, observed, sigma, t0)
     times = np.concatenate([[0.0], t[t > t0] - t0])
     flown = simulators.fly(model, command, stack=stack, release_time_s=t_rel - t0, times=times).columns["q4"]
     joint = Replay.from_samples(times + t0, flown, lam=1e-12)
@@ -174,11 +174,18 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
                  f"angles at the release rate and start that fit the poses "
                  f"({math.degrees(abs(command.release_rate_rad_s)):.4g} deg/s) through the "
                  f"{model.problem.servo.model} servo model (RMS {math.degrees(misfit):.3g} deg from the heading "
-                 f"difference, its noise {math.degrees(noise_q):.3g} deg); after the release AB1's arm is not "
-                 f"observed, so AB1's channels are not fitted after {t_rel:.3f} s")
-    if misfit > POSE_MISFIT_Z * noise_q:
-        notes.append(f"the servo model's q4 is {misfit / noise_q:.1f} noise levels from the heading difference "
-                     "over the toss: the lab's servo or command differs, and the diagnosis may blame that on physics")
+                 f"difference, its noise {math.degrees(noise_q):.3g} deg)")
+    if tied and misfit <= POSE_MISFIT_Z * noise_q:
+        notes.append("after the release AB1's arm is not observed: it is taken to brake as commanded, through the "
+                     "servo model that the toss has checked")
+    else:
+        observed = {c: np.where(t > t_rel, np.nan, x) if c.startswith("ab1") else x for c, x in observed.items()}
+        why = (f"the servo model's q4 is {misfit / noise_q:.1f} noise levels from the heading difference over the "
+               f"toss (more than {POSE_MISFIT_Z:g})" if tied else "the heading difference does not start the toss "
+               "where a hopplan command released at the header's release_time starts it (the start is fitted)")
+        notes.append(f"{why}: the lab's servo or command is not the model's, so its brake after the release is not "
+                     f"trusted either, and AB1's channels are not fitted after {t_rel:.3f} s (its arm is not "
+                     "observed then)")
     return Prepared(rec, model, t, observed, sigma, t0, t_rel, "header", stack, joint, "q4_pose", None, None,
                     rec.release_angle_rad, max(POSE_RATE_PRIOR_Z * noise_q, 1e-4), tuple(notes))
 
@@ -210,7 +217,7 @@ def _heading_fit(problem: Problem, rec: Recording, q: np.ndarray, t_guess: float
 
 
 def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, observed: dict[str, np.ndarray],
-                sigma: dict[str, float], t0: float, notes: list[str]) -> tuple[JointCommand, float]:
+                sigma: dict[str, float], t0: float) -> tuple[JointCommand, float, bool]:
     """The command from the header's angles, and its start [s], that fit the bodies' relative pose best
     up to the release (AB2's CoM and heading in AB1's body frame: the stack's kinematics at q4, q5
     and q6, whatever forces act on it), from the heading fit's `rate` and start `t0`.
@@ -221,7 +228,7 @@ def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, obse
     latency_s after the header's release_time), the servo's tracking error taken from one flight of
     the command, and the rate refitted to the whole relative pose. Where the heading puts the start
     further than POSE_SHIFT_S from that tie, the command was not flown so: the start is refitted
-    with the rate instead (and a note says so)."""
+    with the rate instead. Returns the command, its start and whether the start is tied."""
     t, t_rel, problem = rec.t, rec.release_time_s, model.problem
     top, latency = problem.command.max_velocity_rad_s, problem.gripper.latency_s
     before = t <= t_rel
@@ -258,12 +265,10 @@ def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, obse
         if abs(tied(first) - t0) <= POSE_SHIFT_S:
             sol = least_squares(res, [rate], x_scale=[0.01 * rate], bounds=([1e-3 * top], [top]))
             command = remade(float(sol.x[0]))
-            return command, tied(command)
-        notes.append(f"the heading difference starts the toss {t0 - tied(first):+.3f} s from where a hopplan "
-                     "command released at the header's release_time starts it: the start is fitted, not tied")
+            return command, tied(command), True
         sol = least_squares(res, [rate, t0], x_scale=[0.01 * rate, 0.005],
                             bounds=([1e-3 * top, t0 - POSE_SHIFT_S], [top, t0 + POSE_SHIFT_S]))
-        return remade(float(sol.x[0])), float(sol.x[1])
+        return remade(float(sol.x[0])), float(sol.x[1]), False
     except HopplanError as exc:
         raise InputError(f"{rec.label}: q4 is not recorded, and no command from the header's angles can be "
                          f"remade to fit the bodies' relative pose ({exc})") from None
