@@ -9,6 +9,11 @@ machine is shared, so the slower runs measure the neighbours) and the CPU time
                                                         (the same hop, 1 ms step, a Python PD servo loop)
     hopplan plan (the paper's NPS hop)                  at most 1.0 s
 
+The header line gives the load and the scheduling priority the runs had: on a machine shared
+with other work, `echo -19 > /proc/self/autogroup` in the shell that runs the bench (Linux
+autogroup scheduling) gives its runs most of the CPU, close to a quiet machine (the peer's
+time, measured in the same run, shows how close).
+
 The console script is the one installed beside this interpreter (a version manager's shim,
 such as pyenv's, adds its own start-up of about 0.1 s in front of it and is not counted).
 `--imports` also prints where each command's import time goes (python -X importtime).
@@ -19,6 +24,7 @@ Run: python bench/bench_cli.py [--repeat N] [--imports]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import shutil
@@ -34,6 +40,15 @@ PEER = ROOT / "bench" / "peer_mujoco.py"
 HELP_TARGET_S = 0.15
 PLAN_TARGET_S = 1.0
 SIMULATE_RATIO_TARGET = 2.0
+
+
+def conditions() -> str:
+    """The machine's cores and load, and this process's scheduling priority (its nice value, and on
+    Linux with autogroup scheduling its session group's, which is what weighs against other sessions)."""
+    out = f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, nice {os.nice(0)}"
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        out += f", autogroup nice {int(Path('/proc/self/autogroup').read_text().split()[-1])}"
+    return out
 
 
 def hopplan() -> list[str]:
@@ -110,7 +125,7 @@ def main() -> None:
         else:
             print(f"(no {PEER.relative_to(ROOT)}: the simulate target has no peer to compare with)")
         print(f"{cli[-1] if cli[-1] != 'hopplan' else 'python -m hopplan'}; best of {args.repeat} runs; "
-              f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+              f"{conditions()}")
         times = {label: best(argv, args.repeat) for label, argv in cases.items()}
         if peer is not None:
             times["peer: MuJoCo, the same hop (bench/peer_mujoco.py)"] = best(peer, args.repeat)

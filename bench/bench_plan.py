@@ -1,21 +1,28 @@
 """Bench: time per verified plan (solve, command, verification, servo family), cold and warm.
 
 Targets on this 2-core machine (issue 14): at most 0.15 s per cold plan after start-up (the
-CasADi functions and the collocation problem of the problem file built once), and at most
-0.07 s per plan warm-started from a neighbour. Wall and CPU times are printed (the machine
-is shared), and each plan's servo-family spread (worst speed and direction miss).
+CasADi functions and the collocation problem of the problem file built once), at most
+0.07 s per plan warm-started from a neighbour, and at most 1.5 s for the whole `hopplan plan`
+process (start-up, imports, the plan, its files and figures; timed as bench/bench_cli.py
+times it, best of `--repeat` runs). Wall and CPU times are printed (the machine is shared),
+and each plan's servo-family spread (worst speed and direction miss).
 
-Run: python bench/bench_plan.py
+Run: python bench/bench_plan.py [--repeat N]
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
+import shutil
 import statistics
+import tempfile
 import time
 from functools import partial
 from pathlib import Path
+
+from bench_cli import best, conditions, hopplan
 
 from hopplan.model import HopModel
 from hopplan.plan import Plan, Target, plan
@@ -31,6 +38,8 @@ COLD = {
 # a walk of neighbouring targets, each planned warm from the one before
 WALK = {"nps_fss_s3.toml": ((-23, 0.05, None), 1.0, 0.001), "ames_irg_s3.toml": ((-23, 0.02, -20), -0.3, 0.0005)}
 WALK_STEPS = 10
+PROCESS_TARGET_S = 1.5
+PROCESS_CASE = ("--direction", "-127.5", "--speed", "0.035", "--start-angle", "90")  # bench_cli's plan case
 
 
 def timed(fn):
@@ -51,8 +60,25 @@ def load() -> str:
     return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
+def whole_process(repeat: int) -> str:
+    """The whole `hopplan plan` process on the NPS problem, against its target."""
+    out = Path(tempfile.mkdtemp(prefix="bench_plan_"))
+    try:
+        wall, cpu = best([*hopplan(), "plan", "problems/nps_fss_s3.toml", *PROCESS_CASE, "--out", str(out / "p")],
+                         repeat)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    verdict = "met" if wall <= PROCESS_TARGET_S else "NOT MET"
+    return (f"whole process: hopplan plan nps_fss_s3.toml {' '.join(PROCESS_CASE)}: {wall:.3f} s wall, "
+            f"{cpu:.3f} s cpu (best of {repeat}; cpu includes the figure worker); target <= {PROCESS_TARGET_S} s: "
+            f"{verdict}")
+
+
 def main() -> None:
-    print(f"load average at start: {load()}")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5, help="runs of the whole process; the best counts (default 5)")
+    args = ap.parse_args()
+    print(f"{conditions()}; load average at start: {load()}")
     for name, cases in COLD.items():
         model = HopModel(load_problem(ROOT / "problems" / name))
         print(f"{name}")
@@ -87,7 +113,7 @@ def main() -> None:
             prev = p
         print(f"  warm neighbours: median {statistics.median(walls):.3f} s, max {max(walls):.3f} s "
               f"(cpu median {statistics.median(cpus):.3f} s, max {max(cpus):.3f} s)")
-
+    print(whole_process(args.repeat))
     print(f"load average at the end: {load()}")
 
 
