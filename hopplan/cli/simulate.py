@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
 from hopplan.servo import servo_names
+
+if TYPE_CHECKING:
+    from hopplan.problem import Problem
 
 
 @user_errors
@@ -48,14 +51,18 @@ def command(
         hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration_s,
                        release_time_s=release_time_s)
         written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
-        _print(hop.summary(), written)
+        _print(hop.summary(), written, prob)
 
-def _print(s: dict, written: list[Path]) -> None:
+def _print(s: dict, written: list[Path], problem: Problem) -> None:
     a1, a2 = s["ab1"], s["ab2"]
     print(f"released at t = {s['release_time_s']:.3f} s, q4 = {s['release_angle_deg']:.2f} deg, "
           f"rate {s['release_rate_deg_s']:.2f} deg/s ({s['servo']} servo)")
     for name, a in (("AB1", a1), ("AB2", a2)):
         print(f"{name}: {a['speed']:.4f} m/s toward {a['direction_deg']:.2f} deg, spin {a['spin_deg_s']:.2f} deg/s")
     m = s["momentum_check"]
-    print(f"momentum conserved to {m['relative_error']:.1e} (relative), system CoM moved {m['com_drift_m']:.1e} m")
+    p = problem.physics  # a tilt and a drag are external forces: then momentum is not conserved
+    forces = [name for name, acts in (("tilt", any(p.tilt_m_s2)), ("drag", p.drag_per_s > 0)) if acts]
+    change = (f"momentum changed by {m['relative_error']:.1e} (relative) under the [physics] "
+              f"{' and '.join(forces)}" if forces else f"momentum conserved to {m['relative_error']:.1e} (relative)")
+    print(f"{change}, system CoM moved {m['com_drift_m']:.1e} m")
     print("wrote " + ", ".join(str(p) for p in written))
