@@ -4,12 +4,17 @@ The diagnosis fits effects by predicting the recording hundreds of times, so it 
 in milliseconds, not seconds. It is the model of docs/physics.md, as `hopplan.simulate` (the
 reference, which checks this module in tests/test_predict.py), with q4 prescribed:
 
-- rest: the stack as it is held before the toss.
-- toss: the stack's shape is a function of the joints. No force on the stack makes a torque
-  about its CoM (uniform acceleration, drag at the CoM), so its angular momentum stays zero:
-  theta1' = -(J4 q4' + J6 q6') / I. The CoM obeys `scenario.translate` from rest. With a rigid
-  q6 that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) the
-  base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by CVODES.
+- rest: the stack still where its rest begins, then carried by the field as one rigid body
+  (`Stack.drift`).
+- toss: the stack's shape is a function of the joints. A uniform field makes no torque about
+  the stack's CoM, so without drag its angular momentum stays zero: theta1' = -(J4 q4' + J6
+  q6') / I. The CoM obeys `scenario.translate` from where the rest left it. With a rigid q6
+  that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) the
+  base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by CVODES. The
+  drag on each vehicle's CoM makes a couple as the vehicles move apart: the angular momentum
+  it builds up, L' = couple(L), a linear ODE along that path, turns the stack by the integral
+  of L / I (`_drag_turn`; exact for a rigid q6 and isotropic drag; with a q6 spring its small
+  effect on q6 is left out).
 - separation, `[gripper] latency_s` after the open command (and any release delay later): each
   vehicle takes its links' momentum plus the release impulse (`model.handoff`).
 - coast: AB1's angular momentum about its CoM is constant, so theta1' = (l1 - J(q4) q4') / I(q4)
@@ -132,13 +137,15 @@ class Separation:
 
 @dataclass(frozen=True)
 class _Toss:
-    """The toss at times tt: q4, q4', q6, q6', L1's angle (N,) and the stack's CoM, its velocity (N, 2)."""
+    """The toss at times tt: q4, q4', q6, q6', L1's angle, the stack's angular momentum about its
+    CoM (N,) and the stack's CoM, its velocity (N, 2)."""
 
     q4: np.ndarray
     q4d: np.ndarray
     q6: np.ndarray
     q6d: np.ndarray
     theta: np.ndarray
+    momentum: np.ndarray
     com: np.ndarray
     com_velocity: np.ndarray
 
@@ -168,7 +175,8 @@ def predict(
     rate_offset_rad_s: float = 0.0,
     ringing_offset: tuple[float, float] = (0.0, 0.0),
 ) -> dict[str, np.ndarray]:
-    """Body poses (POSE_COLUMNS) at times t [s] (t = 0: toss start; t < 0: the stack at rest).
+    """Body poses (POSE_COLUMNS) at times t [s] (t = 0: toss start; t < 0: the stack's rest,
+    still until -`stack.rest_s`).
 
     `profile` gives q4 on the toss clock. `release_time_s` is the gripper's open command; the
     vehicles part `[gripper] latency_s` plus `physics.release_delay_s` later, as in the reference
@@ -186,19 +194,25 @@ def predict(
     t_sep = release_time_s + model.problem.gripper.latency_s + physics.release_delay_s
     out = {c: np.empty_like(t) for c in POSE_COLUMNS}
 
-    # Rest: the stack as it was held before the toss.
+    # Rest: the stack still where its rest begins, then carried by the field as one rigid body.
     q0 = float(_values(profile, np.array([0.0]))[0][0])
     s0 = shape(model, hm.LINKS, np.array([q0]), q5, stack.q6_rad)
-    c0 = np.array([stack.x_m, stack.y_m]) + rotate(np.array(th0), s0.com[0])
-    _poses(out, t < 0, np.array([[stack.x_m, stack.y_m]]), np.array([th0]),
-           c0 + rotate(np.array(th0), s0.rel["L4"]), np.array([th0 + q0 + q5 + stack.q6_rad]))
+    x1 = np.array([stack.x_m, stack.y_m])
+    c_rest = x1 + rotate(np.array(th0), s0.com[0])
+    rest = t < 0
+    dx, _ = stack.drift(physics, t[rest] + stack.rest_s)
+    _poses(out, rest, x1 + dx, np.full(dx.shape[0], th0), c_rest + rotate(np.array(th0), s0.rel["L4"]) + dx,
+           np.full(dx.shape[0], th0 + q0 + q5 + stack.q6_rad))
+    dx, dv = stack.drift(physics, np.array([stack.rest_s]))
+    c0, v0 = c_rest + dx[0], dv[0]  # the CoM where the toss starts, and its velocity
 
     toss, coast = (t >= 0) & (t <= t_sep), t > t_sep
     if not np.any(toss | coast):
         return out
     # The toss at its samples and, if the coast is asked for, at separation.
     tout = np.append(t[toss & (t < t_sep)], t_sep) if np.any(coast) else t[toss]
-    path = (_compliant_toss if physics.q6_spring else _rigid_toss)(model, stack, profile, physics, t_sep, tout, c0)
+    path = (_compliant_toss if physics.q6_spring else _rigid_toss)(model, stack, profile, physics, t_sep, tout,
+                                                                    c0, v0)
     if np.any(toss):
         n = int(np.sum(toss))
         q6 = path.q6[:n] if physics.q6_spring else stack.q6_rad
@@ -225,17 +239,56 @@ def _poses(out: dict[str, np.ndarray], where: np.ndarray, x1: np.ndarray, th1: n
 
 
 def _rigid_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: Physics, t_sep: float,
-                tout: np.ndarray, c0: np.ndarray) -> _Toss:
-    """The toss with q6 rigid: L1's turn is a quadrature of -J4/I along the q4 path."""
+                tout: np.ndarray, c0: np.ndarray, v0: np.ndarray) -> _Toss:
+    """The toss with q6 rigid: L1's turn is a quadrature of -J4/I along the q4 path (and of L / I
+    with drag's couple)."""
     q5, q6 = stack.q5_rad, stack.q6_rad
     grid = _grid(0.0, t_sep)
     qg, qdg = _values(profile, grid)
     sg = shape(model, hm.LINKS, qg, q5, q6)
-    dth = cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, grid)
+    th = stack.theta_rad + cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, grid)
+    zero = np.zeros(grid.shape)
+    th, lg = _drag_turn(model, sg, grid, th, qdg, zero, physics)
     q4, q4d = _values(profile, tout)
-    c, cd = translate(c0, np.zeros(2), tout, physics, "stack")
-    return _Toss(q4, q4d, np.full(tout.shape, q6), np.zeros(tout.shape), stack.theta_rad + np.interp(tout, grid, dth),
-                 c, cd)
+    c, cd = translate(c0, v0, tout, physics, "stack")
+    return _Toss(q4, q4d, np.full(tout.shape, q6), np.zeros(tout.shape), np.interp(tout, grid, th),
+                 np.interp(tout, grid, lg), c, cd)
+
+
+def _drag_turn(model: HopModel, sh: Shape, tt: np.ndarray, theta: np.ndarray, q4d: np.ndarray, q6d: np.ndarray,
+               physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+    """L1's angle and the stack's angular momentum L about its CoM (N,) at the toss's times tt (from
+    0, fine enough for a quadrature) with the drag on each vehicle's CoM, from the path without it.
+
+    The vehicles' CoMs r_v (from the stack's) move at u_v = w perp(r_v) + R dr_v/dq q'; their drags
+    -C m_v (v_c + u_v) sum to the CoM's (`translate`) and make the couple sum r_v x (-C m_v u_v).
+    With w = w0 + L / I that is L' = tau0 - a L / I, solved by its integrating factor. With
+    isotropic drag neither a nor tau0 depends on the turn (exact); anisotropic drag's are taken
+    again along the turned path (its error is then of second order in the couple's turn)."""
+    drag = physics.drag("stack")
+    if not np.any(drag):
+        return theta, np.zeros(tt.shape)
+    w0 = -(sh.coupling["q4"] * q4d + sh.coupling["q6"] * q6d) / sh.inertia
+    turned = theta
+    for _ in range(1 if drag[0] == drag[1] else 2):
+        tau0, a = np.zeros(tt.shape), np.zeros(tt.shape)
+        for links in hm.VEHICLES.values():
+            m = sum(model.mass[n] for n in links)
+            r = rotate(turned, sum(model.mass[n] * sh.rel[n] for n in links) / m)
+            dr = rotate(turned, sum(model.mass[n] * (sh.d["q4"][n] * q4d[:, None] + sh.d["q6"][n] * q6d[:, None])
+                                    for n in links) / m)
+            cp = drag * _perp(r)
+            a += m * _cross(r, cp)
+            tau0 -= m * _cross(r, cp * w0[:, None] + drag * dr)
+        e = cumulative_simpson(a / sh.inertia, tt)
+        lg = np.exp(-e) * cumulative_simpson(np.exp(e) * tau0, tt)
+        turned = theta + cumulative_simpson(lg / sh.inertia, tt)
+    return turned, lg
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """z of a x b for vectors (N, 2)."""
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
 def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset: float,
@@ -245,7 +298,8 @@ def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset
     q4, q4d, q6, q6d = float(path.q4[-1]), float(path.q4d[-1]) + rate_offset, float(path.q6[-1]), float(path.q6d[-1])
     th, c, cd = float(path.theta[-1]), path.com[-1], path.com_velocity[-1]
     sh = shape(model, hm.LINKS, q4, q5, q6, cached=False)
-    thd = -(float(sh.coupling["q4"][0]) * q4d + float(sh.coupling["q6"][0]) * q6d) / float(sh.inertia[0])
+    thd = (float(path.momentum[-1]) - float(sh.coupling["q4"][0]) * q4d - float(sh.coupling["q6"][0]) * q6d) \
+        / float(sh.inertia[0])
     phi = {"L1": 0.0, "L2": q4, "L3": q4 + q5, "L4": q4 + q5 + q6}
     rates = {"L1": 0.0, "L2": q4d, "L3": q4d, "L4": q4d + q6d}
     links = {}
@@ -342,7 +396,7 @@ def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
 
 
 def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: Physics, t_sep: float,
-                    tout: np.ndarray, c0: np.ndarray) -> _Toss:
+                    tout: np.ndarray, c0: np.ndarray, v0: np.ndarray) -> _Toss:
     """The toss with q6 a spring-damper: y = (q6, q6', theta1) by CVODES (a fit's finite differences
     in what acts at separation or after reuse it: kept on the profile)."""
     q5, q6_rest = stack.q5_rad, stack.q6_rad
@@ -361,8 +415,17 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
     q6, q6d, th = _memo(profile, ("predict.toss.y", *key, q6_rest, stack.theta_rad, k, c),
                         lambda: _run(run, [q6_rest, 0.0, stack.theta_rad], [k, c, q6_rest]))
     q4, q4d = profile.values(tout)
-    com, cd = translate(c0, np.zeros(2), tout, physics, "stack")
-    return _Toss(q4, q4d, q6, q6d, th, com, cd)
+    com, cd = translate(c0, v0, tout, physics, "stack")
+    lg = np.zeros(tout.shape)
+    if np.any(physics.drag("stack")):  # drag's couple along the path, on a quadrature grid
+        tt = np.union1d(_grid(0.0, t_sep), tout)
+        q6g, q6dg = (np.interp(tt, tout, x) for x in (q6, q6d))
+        sh = shape(model, hm.LINKS, *_values(profile, tt)[:1], q5, q6g, cached=False)
+        turn = stack.theta_rad + cumulative_simpson(-(sh.coupling["q4"] * _values(profile, tt)[1]
+                                                      + sh.coupling["q6"] * q6dg) / sh.inertia, tt)
+        thg, lgg = _drag_turn(model, sh, tt, turn, _values(profile, tt)[1], q6dg, physics)
+        th, lg = th + np.interp(tout, tt, thg - turn), np.interp(tout, tt, lgg)
+    return _Toss(q4, q4d, q6, q6d, th, lg, com, cd)
 
 
 def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float,

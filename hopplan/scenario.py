@@ -6,7 +6,9 @@ simulator, and one `Effect` in the diagnosis's library (hopplan.diagnose.effects
 
 - a force on a CoM (a field, a drag; per body: "stack" in the toss, "AB1", "AB2" in the coast):
   `Physics.ambient` (the ODE of the reference `hopplan.simulate`) and `translate` (the closed
-  form both simulators use where nothing else moves the CoM), both here;
+  form both simulators use where nothing else moves the CoM), both here. In the toss the drag
+  on each vehicle also makes a couple about the stack's CoM (the vehicles move apart):
+  `simulate._Phase.couple` and `predict._drag_turn`;
 - a torque on a joint: `simulate._Phase.torque`; the fast predictor replays q4 and models q6
   only (`predict._compliant_toss`, `predict._compliant_coast_ab2`);
 - at separation: `simulate._handoff` and `predict._separate` (the momenta themselves are
@@ -36,7 +38,7 @@ class Physics:
     """What the simulation adds to the nominal model; the defaults are the nominal model."""
 
     accel_m_s2: tuple[float, float] = (0.0, 0.0)  # uniform in-plane acceleration on every body
-    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (on the stack's CoM in the toss)
+    drag_per_s: float = 0.0  # F = -c m v at each vehicle's CoM (in the toss too: a couple on the stack)
     drag_xy_per_s: tuple[float, float] = (0.0, 0.0)  # more drag along the table's x and y (anisotropic)
     release_impulse_n_s: tuple[float, float] = (0.0, 0.0)  # on AB1 at the grasp, opposite on AB2
     release_delay_s: float = 0.0  # the vehicles separate this long after the release instant
@@ -85,7 +87,10 @@ NOMINAL = Physics()  # nothing beyond the nominal model
 
 @dataclass(frozen=True)
 class Stack:
-    """The stack at rest before the toss: AB1 body pose and the three joint angles [m, rad]."""
+    """The stack before the toss: AB1 body pose and the three joint angles [m, rad] where its rest
+    begins, `rest_s` [s] before the toss starts. It is still then; over the rest it moves as one
+    rigid body under what acts on every CoM (a tilt's field, and drag once it moves: no torque on
+    it), so that it starts the toss where that has carried it, and as fast (`drift`)."""
 
     x_m: float
     y_m: float
@@ -93,6 +98,13 @@ class Stack:
     q4_rad: float
     q5_rad: float
     q6_rad: float
+    rest_s: float = 0.0
+
+    def drift(self, physics: Physics, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """How far [m] (N, 2) and how fast [m/s] (N, 2) the resting stack has moved tau [s] (N,)
+        after its rest began (tau is held within the rest, 0 to `rest_s`)."""
+        tau = np.clip(np.asarray(tau, dtype=float), 0.0, self.rest_s)
+        return translate(np.zeros(2), np.zeros(2), tau, physics, "stack")
 
     @classmethod
     def nominal(cls, model: HopModel, start_rad: float) -> Stack:

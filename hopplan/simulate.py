@@ -67,6 +67,7 @@ class _Phase:
     physics: Physics
     released: bool
     q0: dict[str, float]  # spring rest angles
+    masses: dict[str, float]  # link -> mass [kg] (for the drag on each vehicle)
     data: pin.Data = field(init=False)
     integrated: tuple[str, ...] = field(init=False)  # joints carried in y, in chain order
     body: str = field(init=False)  # for what acts on the CoM: "stack" (the toss), "AB1" or "AB2"
@@ -157,7 +158,7 @@ class _Phase:
         dy = np.empty_like(y)
         dy[0:2] = y[2:4]
         dy[2:4] = self.physics.ambient(y[2:4], self.body)
-        dy[4] = 0.0
+        dy[4] = self.couple(q, v)
         dy[5] = v[2]
         if self.n:
             a, _ = self.dynamics(t, q, v, qddj)
@@ -167,6 +168,24 @@ class _Phase:
                 dy[6 + self.n + i] = a[k]
         return dy
 
+
+    def couple(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Torque [N m] about the stack's CoM in the toss from the drag on each vehicle's CoM: the
+        vehicles move apart, so their drags (whose sum `ambient` has) also turn the stack. Zero
+        for a vehicle's own chain (its drag acts at its CoM) and without drag."""
+        drag = self.physics.drag(self.body)
+        if self.body != "stack" or not np.any(drag):
+            return 0.0
+        ch, data = self.chain, self.data
+        pin.forwardKinematics(ch.model, data, q, v)
+        pin.updateFramePlacements(ch.model, data)
+        at, force = [], []
+        for links in hm.VEHICLES.values():
+            m = sum(self.masses[n] for n in links)
+            at.append(sum(self.masses[n] * data.oMf[ch.frame_ids[n]].translation[:2] for n in links) / m)
+            force.append(-drag * sum(self.masses[n] * hm.frame_velocity(ch, data, n)[:2] for n in links))
+        com = sum(self.masses[n] * data.oMf[ch.frame_ids[n]].translation[:2] for n in ch.links) / ch.mass_kg
+        return float(sum((x[0] - com[0]) * f[1] - (x[1] - com[1]) * f[0] for x, f in zip(at, force)))
 
     def initial(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Phase state y from a Pinocchio (q, v) of this chain."""
@@ -204,7 +223,7 @@ class _Phase:
         qj = self.joints(t, y)[0]
         locked = {**self.chain.locked, **dict(zip(self.chain.joints, qj))}
         ch = model.chain(self.chain.links, (), locked)
-        rigid = _Phase(ch, self.command, self.servo, None, self.physics, self.released, self.q0)
+        rigid = _Phase(ch, self.command, self.servo, None, self.physics, self.released, self.q0, self.masses)
         return rigid, y[:6].copy()
 
 
@@ -302,7 +321,8 @@ def _toss(
     max_time_s: float,
     rtol: float = RTOL,
 ) -> _Separated:
-    """Toss from rest until release, then hand each vehicle its links' momentum (`_handoff`);
+    """Toss from rest until release, then hand each vehicle its links' momentum (`_handoff`); the
+    stack's rest before it (`Stack.rest_s`, toss-clock times from -rest_s) is a rigid segment;
     `physics` is what the run adds to the problem file's [physics]."""
     physics = Physics.of(model.problem).plus(physics)
     locks = {"q5": stack.q5_rad, "q6": stack.q6_rad}
@@ -310,14 +330,22 @@ def _toss(
 
     def phase(links: tuple[str, ...], free: tuple[str, ...], released: bool) -> _Phase:
         return _Phase(model.chain(links, free, locks), command, servo,
-                      profile if "q4" in free else None, physics, released, locks)
+                      profile if "q4" in free else None, physics, released, locks, model.mass)
 
     toss = phase(hm.LINKS, ("q4", *springy), False)
     qj = [stack.q4_rad] + [locks[j] for j in springy]
-    y0 = toss.initial(hm.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
-                      np.zeros(toss.chain.model.nv))
+    y_rest = toss.initial(hm.configuration(stack.x_m, stack.y_m, stack.theta_rad, qj),
+                          np.zeros(toss.chain.model.nv))
+    rest: list[_Segment] = []
+    y0 = y_rest.copy()
+    if stack.rest_s > 0:  # still where its rest began, then carried by the field as one rigid body
+        dx, dv = stack.drift(physics, np.array([stack.rest_s]))
+        y0[0:2] += dx[0]
+        y0[2:4] = dv[0]
+        rest = [_Segment(toss.locked(model, 0.0, y_rest)[0], -stack.rest_s, 0.0, y_rest[:6].copy())]
 
     segments, t_rel, y_rel = _until_release(toss, y0, command, servo.name, release_time_s, max_time_s, rtol)
+    segments = rest + segments
     q4_rel, q4d_rel = (float(x[0]) for x in toss.joints(t_rel, y_rel)[:2])
     # The grippers part [gripper] latency_s after the open command (and may part a little later still).
     delay = model.problem.gripper.latency_s + physics.release_delay_s
@@ -415,8 +443,8 @@ def simulate(
     Release (the gripper's open command) is when q4 reaches the command's release angle, or at
     `release_time_s`; `[gripper] latency_s` plus `physics.release_delay_s` later the vehicles
     separate. `physics` is what the run adds to the problem file's [physics] (`Physics.plus`). The
-    columns are sampled at `output_rate_hz` from 0 to `duration_s`, or at the
-    given `times` [s] (t = 0: toss start).
+    columns are sampled at `output_rate_hz` from 0 to `duration_s`, or at the given `times` [s]
+    (t = 0: toss start; from -`stack.rest_s`, the stack's rest).
     """
     d = model.problem.defaults.simulate
     if times is not None:

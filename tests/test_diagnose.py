@@ -83,7 +83,7 @@ def test_json_names_the_effect_in_the_issue_shape(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert (tmp_path / "o" / "compare.gif").read_bytes()[:3] == b"GIF"
     d = json.loads(js.read_text())
-    assert d["mismatch"]["phase"] in ("toss", "coast") and d["mismatch"]["channels"]
+    assert d["mismatch"]["phase"] in ("rest", "toss", "coast") and d["mismatch"]["channels"]  # a tilt: from the rest
     (eff,) = d["effects"]
     assert eff["name"] == "table_tilt" and eff["delta_bic"] < 0
     for name, true in (("ax", 0.0015), ("ay", -0.001)):
@@ -252,3 +252,15 @@ def test_a_confounded_parameter_gets_its_profile_interval(tmp_path: Path) -> Non
     for name, true in (("gain", 4.0), ("max_rate", 0.8)):
         lo, hi = d.chosen.ci95["servo_slowdown"][name]
         assert lo <= true <= hi, (name, lo, hi)
+
+
+def test_the_study_draws_pairs_and_scores_them_in_either_order() -> None:
+    from hopplan.diagnose.study import draw, exactly_right, first_right
+
+    model = HopModel(load_problem(PROBLEM))
+    pair = draw("table_tilt+mass_error", np.random.default_rng(3), model)
+    assert [e.name for e, _ in pair] == ["table_tilt", "mass_error"] and all(v for _, v in pair)
+    want = "table_tilt+mass_error"
+    assert exactly_right("mass_error+table_tilt", want) and first_right("mass_error+table_tilt", want)
+    assert not exactly_right("table_tilt", want) and first_right("table_tilt", want)
+    assert not exactly_right("drag", "nothing") and exactly_right("nothing", "nothing")

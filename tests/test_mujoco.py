@@ -267,9 +267,9 @@ def test_a_mujoco_tilt_is_named_in_its_direction(tilt_fit: dict[str, float]) -> 
     assert abs(math.degrees(error)) < 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10: the diagnosis starts the stack at rest at the toss start, but "
-                   "on a tilted table it already slides in the rest segment; the tilt comes out ~33 % too high")
 def test_a_mujoco_tilt_magnitude_within_15_percent(tilt_fit: dict[str, float]) -> None:
+    """The stack slides on the tilted table in the rest segment too: the diagnosis has it still at the
+    recording's first sample, then carried by the field (it once had it still at the toss start: 33 % high)."""
     assert math.hypot(tilt_fit["ax"], tilt_fit["ay"]) == pytest.approx(math.hypot(*TILT), rel=0.15)
 
 

@@ -42,7 +42,7 @@ ANISOTROPIC_DRAG = Effect(
 
 def test_both_simulators_have_the_new_physics() -> None:
     """The fast predictor agrees with the reference simulator under anisotropic drag, and the
-    drag along x slows the x motion only."""
+    drag along x slows the system's x motion only (on each vehicle it also turns the stack)."""
     model = HopModel(load_problem(PROBLEM))
     cmd = default_command(model.problem)
     stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
@@ -56,7 +56,8 @@ def test_both_simulators_have_the_new_physics() -> None:
     free = simulate(model, cmd, servo=make_servo(model.problem, "ideal"), stack=stack,
                     release_time_s=cmd.release_time_s, times=t).columns
     assert abs(ref["ab1_x"][-1] - free["ab1_x"][-1]) > 1e-3  # x slowed
-    assert abs(ref["ab1_y"][-1] - free["ab1_y"][-1]) < 1e-7  # y untouched
+    assert abs(ref["com_y"][-1] - free["com_y"][-1]) < 1e-7  # the system's y untouched
+    assert abs(ref["ab1_theta"][-1] - free["ab1_theta"][-1]) > 1e-4  # each vehicle's drag: a couple in the toss
 
 
 def test_a_new_effect_is_synthesized_and_named(tmp_path: Path) -> None:

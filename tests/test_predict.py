@@ -22,24 +22,37 @@ from tests.conftest import CommandProfile
 
 
 def test_fast_predictor_matches_the_simulator() -> None:
+    """Under every modelled field at once, the stack's 1 s rest included (the tilt carries it
+    before the toss; drag on each vehicle turns it in the toss)."""
     p = load_problem(PROBLEM)
     cmd = default_command(p)
-    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03, rest_s=1.0)
     phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
                    release_delay_s=0.05)
-    t = np.arange(0.0, 5.0, 0.01)
+    t = np.arange(-1.0, 5.0, 0.01)
     ref = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
                    release_time_s=cmd.release_time_s, times=t).columns
     fast = predict.predict(HopModel(p), stack, CommandProfile(cmd), t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < 1e-5, c
+    rest = t < 0
+    drift = np.hypot(ref["ab1_x"][rest] - 0.1, ref["ab1_y"][rest] + 0.2)
+    assert drift[0] < 1e-15 and drift[-1] == pytest.approx(  # drag: 2 % less than the parabola
+        0.5 * np.hypot(0.002, 0.001) * 0.99**2, rel=0.03)
+    assert np.ptp(ref["ab1_theta"][rest]) < 1e-12  # the field does not turn it
+    still = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), physics=phys,
+                     stack=dataclasses.replace(stack, rest_s=0.0), release_time_s=cmd.release_time_s,
+                     times=t[~rest]).columns
+    assert abs(still["ab1_theta"][-1] - ref["ab1_theta"][-1]) < 1e-7  # isotropic drag's couple: no matter how fast
+    assert abs(ref["com_x"][-1] - still["com_x"][-1] - 0.002 * (5.0 - 0.01 + 0.5)) < 2e-3  # ~ a T_rest (t + T_rest/2)
 
 
 def test_compliant_predictor_matches_the_simulator() -> None:
     p = load_problem(PROBLEM)
     cmd = default_command(p)
     stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
-    phys = Physics(accel_m_s2=(0.002, -0.001), release_impulse_n_s=(0.01, -0.02), q6_spring=(8.0, 0.1))
+    phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
+                   q6_spring=(8.0, 0.1))
     t = np.arange(0.0, 5.0, 0.01)
     ref = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
                    release_time_s=cmd.release_time_s, times=t).columns

@@ -35,10 +35,13 @@ def test_synth_writes_a_concealed_measured_recording(tmp_path: Path) -> None:
     res = math.radians(0.088)
     k = rec.columns["q4"] / res
     assert np.allclose(k, np.round(k), atol=1e-6)  # encoder quantised at 0.088 deg
-    # The tilt is in there: against the same run without it, AB1 is a t^2 / 2 further along.
+    # The tilt is in there from the recording's start (the 1 s rest too): against the same run
+    # without it, AB1 is a t^2 / 2 further along, and already slides in the rest.
     nominal, _ = synthesize(HopModel(load_problem(PROBLEM)), [], 3, duration_s=4)
-    assert rec.columns["ab1_x"][-1] - nominal["ab1_x"][-1] == pytest.approx(0.5 * 0.002 * 4.0**2, rel=0.05)
-    assert rec.columns["ab1_y"][-1] - nominal["ab1_y"][-1] == pytest.approx(-0.5 * 0.001 * 4.0**2, rel=0.05)
+    assert rec.columns["ab1_x"][-1] - nominal["ab1_x"][-1] == pytest.approx(0.5 * 0.002 * 5.0**2, rel=0.05)
+    assert rec.columns["ab1_y"][-1] - nominal["ab1_y"][-1] == pytest.approx(-0.5 * 0.001 * 5.0**2, rel=0.05)
+    at_toss = np.flatnonzero(t <= 1.0)[-1]
+    assert rec.columns["ab1_x"][at_toss] - nominal["ab1_x"][at_toss] == pytest.approx(0.5 * 0.002, rel=0.05)
 
 
 def test_synth_rejects_a_bad_effect(tmp_path: Path) -> None:

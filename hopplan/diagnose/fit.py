@@ -3,10 +3,12 @@
 Least squares (scipy, bounded, scaled variables) over the effects' parameters and the
 nuisances (`effects.Nuisance`: the joint rate at separation in every fit, and what the
 effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too.
-The 95 % intervals come from the Jacobian, widened by the fit's reduced chi-square when
-above 1 and combined with MODEL_REL_ERROR of the value or the parameter's typical size (the
-replayed joint's own error, which the study measures); a confounded parameter's interval is
-widened to its profile likelihood's (`profiled`).
+The 95 % intervals come from the Jacobian with the misfit's own size and correlation (a
+Newey-West sandwich: what a model leaves unexplained is not white noise, and an engine's
+misfit is correlated over a fraction of a second), never narrower than the noise alone
+makes them, combined with MODEL_REL_ERROR of the effect's size (the replayed joint's own
+error, a bias the residuals cannot show); a confounded parameter's interval is widened to
+its profile likelihood's (`profiled`).
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
 from hopplan.diagnose.prepare import JOINT, Prepared
 
-MODEL_REL_ERROR = 0.04  # error the replayed-joint model adds, relative to the value or at least the
-#                        parameter's typical size (calibrated on the study, results/diagnose)
+MISFIT_MEMORY_S = 0.5  # the sandwich's window: a model's misfit is taken as correlated up to this long
+MODEL_REL_ERROR = 0.04  # what the replayed joint's own error adds, relative to the value (a bias the
+#                        residuals cannot show: the own study's release delays come out ~4 % short)
 CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
 SCAN_WINDOWS_S = (1.0, 2.0, 4.0, 8.0, 16.0)  # from the toss start: a scan sees the first, the fits
 #                                              that follow it each next one
@@ -83,7 +86,8 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> 
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    out = simulators.poses(prep.model_for(scenario.masses_kg), prep.stack, profile, t - origin,
+    stack = dataclasses.replace(prep.stack, rest_s=max(origin - float(prep.t[0]), 0.0))  # still at the first sample
+    out = simulators.poses(prep.model_for(scenario.masses_kg), stack, profile, t - origin,
                            prep.release_time_s - origin, scenario)
     if prep.has_joint_channel:  # q4 from its command: the fitted linear tracker, or the slowed servo's motion
         out[JOINT] = (slowdown.values(t - prep.toss_start_s)[0] if slowdown is not None
@@ -127,6 +131,7 @@ class Fit:
     warnings: tuple[str, ...]
     x: tuple[float, ...] = field(repr=False)
     confounded: tuple[int, ...] = ()  # effect parameters nearly confounded with another variable
+    dispersion: float = 1.0  # the misfit's long-run variance per sample in noise units (1: white noise)
 
     @property
     def bic(self) -> float:
@@ -158,7 +163,12 @@ def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None) -> Fit
         return residuals(prep, hyp, z * scale)
 
     best = _solve(prep, hyp, fun, scale, lo, hi, start)
-    return _summary(hyp, best, scale)
+    return _summary(hyp, best, scale, _memory(prep))
+
+
+def _memory(prep: Prepared) -> int:
+    """The sandwich's window in samples (MISFIT_MEMORY_S at the recording's median rate)."""
+    return max(1, round(MISFIT_MEMORY_S / float(np.median(np.diff(prep.t)))))
 
 
 def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarray], scale: np.ndarray,
@@ -182,21 +192,22 @@ def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarr
     return best
 
 
-def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray) -> Fit:
+def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int) -> Fit:
     """The fit's values, 95 % intervals, BIC terms and warnings from the solver's result."""
     k, n_nuisance = len(hyp.params), len(hyp.nuisances)
     x, r = best.x * scale, best.fun
     chi2 = float(np.sum(r[:-n_nuisance] ** 2))
     n = r.size - n_nuisance
     k_bic = k + n_nuisance - 1  # every model fits the rate; the others count
-    cov = _covariance(best.jac, scale, chi2 / max(n - k_bic - 1, 1))
+    cov, dispersion = _covariance(best.jac, r, n, lags, scale)
     values: dict[str, dict[str, float]] = {}
     ci: dict[str, dict[str, tuple[float, float]]] = {}
     units: dict[str, dict[str, str]] = {}
     warnings: list[str] = []
+    size = _sizes(hyp, x)
     for i, (e, p) in enumerate(hyp.params):
         stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
-        half = math.hypot(stat, MODEL_REL_ERROR * max(abs(x[i]), p.scale))
+        half = math.hypot(stat, MODEL_REL_ERROR * size[i])
         values.setdefault(e.label, {})[p.name] = float(x[i])
         ci.setdefault(e.label, {})[p.name] = (float(x[i] - half), float(x[i] + half))
         units.setdefault(e.label, {})[p.name] = p.unit
@@ -206,7 +217,17 @@ def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray) -> Fit:
     confounded = _confounded(hyp, cov, names, k, warnings)
     nuisance = {nu.name: (float(v), nu.unit) for nu, v in zip(hyp.nuisances, x[k:], strict=True)}
     return Fit(hyp.label, tuple(e.label for e in hyp.effects), values, ci, units, chi2, n, k_bic, nuisance,
-               tuple(warnings), tuple(float(v) for v in x), confounded)
+               tuple(warnings), tuple(float(v) for v in x), confounded, dispersion)
+
+
+def _sizes(hyp: Hypothesis, x: np.ndarray) -> list[float]:
+    """Each parameter's effect size for the model error: its distance from "no effect", or for a
+    vector (an effect's parameters in one unit: a tilt's ax, ay) the vector's magnitude."""
+    out = []
+    for e, p in hyp.params:
+        same = [i for i, (f, q) in enumerate(hyp.params) if f is e and q.unit == p.unit]
+        out.append(math.sqrt(sum((x[i] - (hyp.params[i][1].null or 0.0)) ** 2 for i in same)))
+    return out
 
 
 def _confounded(hyp: Hypothesis, cov: np.ndarray | None, names: list[str], k: int,
@@ -285,12 +306,13 @@ def _layout(prep: Prepared, hyp: Hypothesis) -> tuple[np.ndarray, np.ndarray, np
 def profiled(prep: Prepared, hyp: Hypothesis, f: Fit) -> Fit:
     """A confounded parameter's linear interval can be far too narrow where the misfit is not
     quadratic: widen it to the profile-likelihood interval (the parameter held at a value, all
-    the rest refitted, out to where the objective has risen by PROFILE_LEVEL reduced chi2)."""
+    the rest refitted, out to where the objective has risen by PROFILE_LEVEL times the misfit's
+    dispersion)."""
     if not f.confounded:
         return f
     scale, lo, hi = _layout(prep, hyp)
     z_best = np.array(f.x) / scale
-    s2 = max(f.chi2 / max(f.n - f.k - 1, 1), 1.0)
+    s2 = max(f.dispersion, 1.0)
     level = float(np.sum(residuals(prep, hyp, z_best * scale) ** 2)) + PROFILE_LEVEL * s2
 
     def objective(i: int, zi: float) -> float:
@@ -341,13 +363,32 @@ def _refit(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, free: np.ndar
     return sol
 
 
-def _covariance(jac: np.ndarray, scale: np.ndarray, reduced_chi2: float) -> np.ndarray | None:
-    """Parameter covariance from the Jacobian (scaled variables), widened if the fit is poor."""
+def _covariance(jac: np.ndarray, r: np.ndarray, n: int, lags: int,
+                scale: np.ndarray) -> tuple[np.ndarray | None, float]:
+    """Parameter covariance from the Jacobian (scaled variables) and the misfit's dispersion.
+
+    The classical (J^T J)^-1 holds where the residuals r are the measured noise alone. What a model
+    leaves unexplained is larger and correlated in time, so each variance is widened to the
+    Newey-West sandwich's, B (sum over lags up to `lags` of Bartlett-weighted g_i g_(i+l)^T, g_i = J_i
+    r_i, over the n data rows; the priors' rows at lag 0) B, B = (J^T J)^-1, where that is wider; the
+    correlations stay the classical ones. The dispersion is the residuals' long-run variance per
+    sample (1 for white noise of the measured size)."""
     jtj = jac.T @ jac
     try:
         cov_z = np.linalg.inv(jtj)
     except np.linalg.LinAlgError:
-        return None
+        return None, 1.0
+    g = jac * r[:, None]
+    meat = g.T @ g
+    data, rd = g[:n], r[:n]
+    long_run = float(rd @ rd)
+    for lag in range(1, min(lags, n - 1) + 1):
+        w = 1.0 - lag / (lags + 1.0)
+        c = data[:-lag].T @ data[lag:]
+        meat += w * (c + c.T)
+        long_run += 2.0 * w * float(rd[:-lag] @ rd[lag:])
+    dispersion = max(long_run / max(n, 1), 0.0)
     if not np.all(np.isfinite(cov_z)) or np.linalg.cond(jtj) > 1e14:
-        return None
-    return cov_z * np.outer(scale, scale) * max(reduced_chi2, 1.0)
+        return None, dispersion
+    widen = np.sqrt(np.maximum(np.diag(cov_z @ meat @ cov_z) / np.maximum(np.diag(cov_z), 1e-300), 1.0))
+    return cov_z * np.outer(scale * widen, scale * widen), dispersion

@@ -122,12 +122,12 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     t_rel, rel_source = _release(rec, command, t0)
     if rec.has("q4"):
         joint, tracking = _measured_joint(t, rec.columns["q4"], command)
-        stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma)
+        stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
         source = "q4"
     else:
         tracking = None
-        stack = _stack(model, at_start, float(command.values(np.array([t0]))[0][0]), sigma)
+        stack = _stack(model, at_start, float(command.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         joint, source = _servo_joint(model, rec, command, stack, t0, t_rel, notes), "q4_cmd"
     # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
     rate_prior = (sigma.get(JOINT, res) * 6.0 if rec.has("q4")
@@ -287,8 +287,9 @@ def _command_and_start(rec: Recording, encoder_rad: float) -> tuple[Replay | Non
 
 def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, encoder_rad: float,
                   notes: list[str]) -> tuple[dict[str, float], dict[str, float]]:
-    """Each channel's noise and its value at the toss start, from the rest segment before it
-    (from second differences and the first samples where that is short)."""
+    """Each channel's noise and its value where the stack's rest begins (the recording's first
+    sample), from the rest segment before the toss (from second differences and the first samples
+    where that is short)."""
     rest = t < t0 - 0.05
     long_rest = np.sum(rest) >= MIN_REST_S * 100
     if not long_rest:
@@ -299,7 +300,7 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
     at_start: dict[str, float] = {}
     for c, x in observed.items():
         unit = "rad" if c.endswith("theta") or c == JOINT else "m"
-        at_start[c], s, drift = _rest_fit(x[rest], t[rest])
+        at_start[c], s, drift = _rest_fit(x[rest], t[rest], float(t[0]), unit == "m")
         if not long_rest or not math.isfinite(s):
             s = diff_noise(x)
         floor = encoder_rad / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
@@ -307,7 +308,8 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
         if c != JOINT and long_rest and drift > 10.0 * sigma[c] / math.sqrt(np.sum(rest)):
             notes.append(f"{c} drifts by {drift * (1e3 if unit == 'm' else math.degrees(1.0)):.3g} "
                          f"{'mm' if unit == 'm' else 'deg'} during the rest segment: something moves the "
-                         f"stack before the toss (the model starts it at rest at the toss start)")
+                         f"stack before the toss (the model has it still at the recording's first sample, "
+                         f"then moved by the fitted field only)")
     return sigma, at_start
 
 
@@ -343,18 +345,25 @@ def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_re
     return max(at_rest, in_motion)
 
 
-def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
-    """The rest segment: (mean, noise about a quadratic, drift of that quadratic over the segment).
+def _rest_fit(x: np.ndarray, t: np.ndarray, start: float, moves: bool) -> tuple[float, float, float]:
+    """The rest segment: (the value where the rest begins, noise about a quadratic, drift of that
+    quadratic over the segment).
 
-    A still stack drifts within the noise; one that an external force already moves shows its
-    drift, which the diagnosis reports (the mean is the stack's pose: the model starts at rest)."""
+    The stack is still at the recording's first sample `start`; a field (a tilted table) then
+    moves its positions as (t - start)^2 and turns it not at all. So a position's value is that of
+    the fit p + b (t - start)^2 at `start`, a heading's its mean. A still stack drifts within the
+    noise; one that a force moves shows its drift, which the diagnosis reports."""
     ok = np.isfinite(x)
     if ok.sum() < 8:
         return math.nan, math.nan, 0.0
     tm = t[ok].mean()
     coef = np.polyfit(t[ok] - tm, x[ok], 2)
     fit = np.polyval(coef, t[ok] - tm)
-    return float(np.mean(x[ok])), float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
+    value = float(np.mean(x[ok]))
+    if moves:
+        basis = np.column_stack([np.ones(ok.sum()), (t[ok] - start) ** 2])
+        value = float(np.linalg.lstsq(basis, x[ok], rcond=None)[0][0])
+    return value, float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
 
 
 def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
@@ -442,8 +451,9 @@ def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: floa
     return float(tt[k[0]])
 
 
-def _stack(model: HopModel, m: dict[str, float], q4: float, sigma: dict[str, float]) -> Stack:
-    """Stack at the toss start: AB1's pose from the rest fit; q5, q6 from where AB2 sits relative to AB1."""
+def _stack(model: HopModel, m: dict[str, float], q4: float, sigma: dict[str, float], rest_s: float) -> Stack:
+    """The stack where its rest begins, `rest_s` before the toss: AB1's pose from the rest fit; q5,
+    q6 from where AB2 sits relative to AB1."""
     th1 = m["ab1_theta"]
 
     def res(x: np.ndarray) -> np.ndarray:
@@ -455,4 +465,4 @@ def _stack(model: HopModel, m: dict[str, float], q4: float, sigma: dict[str, flo
 
     x0 = np.array([model.problem.joints.q5.initial, model.problem.joints.q6.initial])
     sol = least_squares(res, x0)
-    return Stack(m["ab1_x"], m["ab1_y"], th1, q4, float(sol.x[0]), float(sol.x[1]))
+    return Stack(m["ab1_x"], m["ab1_y"], th1, q4, float(sol.x[0]), float(sol.x[1]), max(rest_s, 0.0))

@@ -7,10 +7,11 @@ share of the nominal model's excess misfit, and a parameter's 95 % interval excl
 effect" value, so that a real engine's small imperfections are not named. A slow effect
 (`Effect.on_demand`: a ringing ODE) is fitted only where its channel is still out of its band
 after the search of the others. Another single effect within AMBIGUOUS_DBIC of the named one
-explains the recording about as well: it is reported as an alternative. The verdict
-(`verdict.judge`) names the chosen effects only where their model explains the recording within
-its noise; otherwise, or where nothing is chosen and the nominal model misses, it is an
-"unexplained mismatch" with where, which channels, what shape and the best candidates.
+(counted in units of the misfit's dispersion) explains the recording about as well: it is
+reported as an alternative. The verdict (`verdict.judge`) names the chosen effects only where
+their model explains the recording within its noise; otherwise, or where nothing is chosen and
+the nominal model misses, it is an "unexplained mismatch" with where, which channels, what
+shape and the best candidates.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and b
 SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
 SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model's excess misfit
 PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
-AMBIGUOUS_DBIC = 10.0  # another single this close in BIC explains the recording about as well
+AMBIGUOUS_DBIC = 10.0  # another single this close in BIC (per unit of the misfit's dispersion) explains the
+#                       recording about as well
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,13 +216,16 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
 
 
 def _alternatives(singles: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
-    """Other single effects whose BIC is within AMBIGUOUS_DBIC of the first named one's: they
-    explain the recording about as well (e.g. a short release delay and a release impulse)."""
+    """Other single effects whose BIC is within AMBIGUOUS_DBIC of the first named one's, counted
+    in units of that fit's dispersion (a misfit correlated in time, as any real engine leaves,
+    makes BIC differences larger than the evidence): they explain the recording about as well
+    (e.g. a short release delay and a release impulse)."""
     if not chosen.effects:
         return {}
     named = next(f for f in singles if f.label == chosen.effects[0])
+    unit = max(named.dispersion, 1.0)
     return {f.label: f.bic - named.bic for f in sorted(singles, key=lambda f: f.bic)
-            if f.label not in chosen.effects and f.bic - named.bic < AMBIGUOUS_DBIC}
+            if f.label not in chosen.effects and (f.bic - named.bic) / unit < AMBIGUOUS_DBIC}
 
 
 def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:

@@ -28,8 +28,11 @@ PROBLEM = Path(__file__).resolve().parents[2] / "problems" / "nps_fss_s3.toml"
 
 def draw(name: str, rng: np.random.Generator, model: HopModel) -> list[tuple[Effect, dict[str, float]]]:
     """Random values of the study class `name`: an effect of the library (one of its variants,
-    e.g. a vehicle, at random) at its `Effect.draw`, clearly above the noise; 'nominal': none;
-    'engine_imperfection': what any other engine has (`effects.IMPERFECT_ENGINE`)."""
+    e.g. a vehicle, at random) at its `Effect.draw`, clearly above the noise; 'a+b': a pair, each
+    drawn so; 'nominal': none; 'engine_imperfection': what any other engine has
+    (`effects.IMPERFECT_ENGINE`)."""
+    if "+" in name:
+        return [e for part in name.split("+") for e in draw(part, rng, model)]
     if name == "nominal":
         return []
     if name == "engine_imperfection":
@@ -47,6 +50,16 @@ NOTHING = ("nominal", "engine_imperfection")  # recordings that must name no eff
 def expected(name: str) -> str:
     """What the diagnosis should name for the study class `name`."""
     return "nothing" if name in NOTHING else name
+
+
+def exactly_right(named: str, want: str) -> bool:
+    """`named` is what a recording should name (`expected`: 'a+b' for a pair, in either order) and nothing more."""
+    return sorted(named.split("+")) == sorted(want.split("+"))
+
+
+def first_right(named: str, want: str) -> bool:
+    """The first effect `named` is one of what the recording should name (`expected`)."""
+    return named.split("+")[0] in want.split("+")
 
 
 def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None) -> dict:
@@ -72,17 +85,18 @@ def outcome(d, name: str, seed: int, effects: list[tuple[Effect, dict[str, float
     an unexplained mismatch, with where it is), and each concealed parameter's estimate and 95 %
     interval against its true value (none for the classes in `nothing`, whose recordings must
     name no effect)."""
-    truth = effects[0] if effects and name not in nothing else None
     judged = d.judged
     named = ("unexplained" if judged.kind == "unexplained"
              else "+".join(x.split("(")[0] for x in d.named) or "nothing")
     row = {"true": name, "seed": seed, "named": named, "alternatives": [x.split("(")[0] for x in d.alternatives],
            "params": [], "where": None if judged.where is None else judged.where.to_json()}
-    if truth is not None and truth[0].label in d.chosen.values:
-        for p, v in truth[1].items():
-            est = d.chosen.values[truth[0].label][p]
-            lo, hi = d.chosen.ci95[truth[0].label][p]
-            row["params"].append({"param": f"{truth[0].label}.{p}", "true": v, "estimate": est, "lo": lo,
+    for effect, values in ([] if name in nothing else effects):
+        if effect.label not in d.chosen.values:
+            continue
+        for p, v in values.items():
+            est = d.chosen.values[effect.label][p]
+            lo, hi = d.chosen.ci95[effect.label][p]
+            row["params"].append({"param": f"{effect.label}.{p}", "true": v, "estimate": est, "lo": lo,
                                   "hi": hi, "inside": bool(lo <= v <= hi)})
     return row
 
@@ -143,9 +157,9 @@ def _write_params(path: Path, rows: list[dict]) -> None:
 
 def _summary(rows: list[dict], duration_s: float, seed: int) -> list[str]:
     """summary.md's lines: the scores, the confusion table, the parameter errors."""
-    right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
-    exact = sum(r["named"] == expected(r["true"]) for r in rows)
-    flagged = sum(r["named"].split("+")[0] != expected(r["true"]) and r["true"] in r["alternatives"] for r in rows)
+    right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
+    exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
+    flagged = sum(not first_right(r["named"], expected(r["true"])) and r["true"] in r["alternatives"] for r in rows)
     params = [p for r in rows for p in r["params"]]
     inside = sum(p["inside"] for p in params)
     med: dict[str, list[float]] = {}

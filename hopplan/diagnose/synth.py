@@ -2,8 +2,10 @@
 
 The hop is flown with the reference simulator (the problem's servo on the nominal
 command, or a slowed servo) with the effects' physics; the gripper is commanded
-open at the end of the command's toss segment. Before the toss the stack is held
-still for a rest segment. Then it is measured: motion capture with Gaussian noise
+open at the end of the command's toss segment. Before the toss the stack rests
+for a rest segment: still at the recording's first sample, then carried by a field
+where the effects have one (a tilted table acts from the start, as in the MuJoCo
+engine). Then it is measured: motion capture with Gaussian noise
 (0.5 mm on positions, 0.003 rad on headings), the encoder quantised at the
 problem's resolution (0.088 deg), all on a 100 Hz clock. The header says only
 what a testbed would: problem, commanded angles, the commanded release time.
@@ -11,6 +13,7 @@ what a testbed would: problem, commanded angles, the commanded release time.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -22,6 +25,7 @@ from hopplan.diagnose.effects import Effect, Scenario, SlowdownProfile, scenario
 from hopplan.errors import InputError
 from hopplan.model import HopModel
 from hopplan.problem import Problem, check_run_length
+from hopplan.scenario import Stack
 
 MOCAP_POSITION_NOISE_M = 0.5e-3
 MOCAP_ANGLE_NOISE_RAD = 0.003
@@ -75,10 +79,10 @@ def synthesize(
     t_toss = np.arange(0.0, duration_s + 0.5 * dt, dt)
     # The joint columns are read joint_delay_s late: the joint value at t is the truth at t - delay.
     t_joint = t_toss - scenario.joint_delay_s
-    truth = _fly(model, command, scenario, duration_s, np.concatenate([t_toss, t_joint]))
     n_rest = round(rest_s * RATE_HZ)
     t = np.concatenate([np.arange(n_rest) * dt, rest_s + t_toss])
-    toss = np.concatenate([np.zeros(n_rest), t_toss])  # the toss clock (held at 0 while at rest)
+    toss = t - rest_s  # the toss clock (the rest before 0)
+    truth = _fly(model, command, scenario, rest_s, duration_s, np.concatenate([toss, t_joint]))
     joint = np.concatenate([np.full(n_rest, -1.0), t_joint])
     cols = _measure(truth, t, toss, joint, np.random.default_rng(seed), position_noise_m, angle_noise_rad,
                     math.radians(problem.servo.encoder_resolution_deg))
@@ -89,21 +93,25 @@ def synthesize(
 Truth = Callable[[str, np.ndarray], np.ndarray]  # column, toss-clock times -> the simulated values
 
 
-def _fly(model: HopModel, command: JointCommand, scenario: Scenario, duration_s: float, needed: np.ndarray) -> Truth:
-    """The hop flown with the scenario (the problem's servo on the command, or a slowed servo),
-    as a function of the column and the toss-clock times (held at the ends)."""
+def _fly(model: HopModel, command: JointCommand, scenario: Scenario, rest_s: float, duration_s: float,
+         needed: np.ndarray) -> Truth:
+    """The hop flown with the scenario (the problem's servo on the command, or a slowed servo)
+    after the stack's rest of `rest_s`, as a function of the column and the toss-clock times
+    (held at the ends)."""
     profile = None
     if scenario.slowdown is not None:
         grid = np.arange(0.0, duration_s + 1.0, 0.001)
         cq, cqd, _ = np.array([command.at(x) for x in grid]).T
         profile = SlowdownProfile(scenario.slowdown, command.release_rad, grid, cq, cqd)
-    times = np.unique(np.clip(needed, 0.0, duration_s))
-    hop = simulators.fly(scenario.model(model), command, profile=profile, physics=scenario.physics,
+    times = np.unique(np.clip(needed, -rest_s, duration_s))
+    flown = scenario.model(model)
+    stack = dataclasses.replace(Stack.nominal(flown, command.start_rad), rest_s=rest_s)
+    hop = simulators.fly(flown, command, profile=profile, physics=scenario.physics, stack=stack,
                          release_time_s=command.gripper_open_s, times=times)
     c = hop.columns
 
     def at(name: str, tt: np.ndarray) -> np.ndarray:
-        return np.interp(np.clip(tt, 0.0, duration_s), c["t"], c[name])
+        return np.interp(np.clip(tt, -rest_s, duration_s), c["t"], c[name])
 
     return at
 

@@ -1,8 +1,10 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
-`python -m hopplan.engines.study results/mujoco [--per-effect N] [--duration S] [--seed K] [--scale F]`
-flies each class in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
-(diagnose study `draw`: each effect clearly present), measures it with random testbed
+`python -m hopplan.engines.study results/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
+[--scale F]`
+flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
+diagnosis study's own random draws (diagnose study `draw`: each effect clearly present; `--scale`
+shrinks them toward no effect), measures it with random testbed
 artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, mocap noise
 0.5-2 mm and 0.003-0.01 rad, the quantised encoder), diagnoses it as `hopplan diagnose`
 does, and writes confusion.csv, params.csv and summary.md. Two classes must name nothing:
@@ -25,15 +27,20 @@ from pathlib import Path
 
 import numpy as np
 
-from hopplan.diagnose.study import PROBLEM, confusion_table, draw, outcome
+from hopplan.diagnose.study import PROBLEM, confusion_table, draw, exactly_right, first_right, outcome
 from hopplan.engines.mujoco import OUTSIDE_LIBRARY, Measurement, synthesize
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.progress import run_timed
 
 OUTSIDE = OUTSIDE_LIBRARY  # physics the library does not have: an unexplained mismatch is the right answer
-CLASSES = ("nominal", "servo_gains", "table_tilt", "drag", "release_impulse", "release_delay", "mass_error",
-           "coupling_compliance", "time_offset", *OUTSIDE)
+SINGLES = ("nominal", "servo_gains", "table_tilt", "drag", "release_impulse", "release_delay", "mass_error",
+           "coupling_compliance", "time_offset")
+# Pairs that a testbed may well show together: a tilted table with drag, with a mass error, with a
+# soft q6; a kick at the release with a mass error; a late release with drag.
+PAIRS = ("table_tilt+drag", "table_tilt+mass_error", "release_impulse+mass_error", "drag+release_delay",
+         "table_tilt+coupling_compliance")
+CLASSES = (*SINGLES, *OUTSIDE, *PAIRS)
 NOTHING = ("nominal", "servo_gains")
 
 
@@ -114,8 +121,8 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scale: float) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
-    right = sum(r["named"].split("+")[0] == expected(r["true"]) for r in rows)
-    exact = sum(r["named"] == expected(r["true"]) for r in rows)
+    right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
+    exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
     nothing = [r for r in rows if r["true"] in NOTHING]
     outside = [r for r in rows if r["true"] in OUTSIDE]
     params = [p for r in rows for p in r["params"]]
@@ -167,14 +174,16 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
     ap.add_argument("--per-effect", type=int, default=2)
+    ap.add_argument("--per-pair", type=int, default=None, help="recordings of each pair class (default: --per-effect)")
     ap.add_argument("--duration", type=float, default=10.0, help="run length after the rest segment [s]")
     ap.add_argument("--seed", type=int, default=5000)
     ap.add_argument("--scale", type=float, default=1.0,
                     help="each effect this fraction of its draw (toward no effect; 0.1: subtle ones)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
+    per_pair = a.per_effect if a.per_pair is None else a.per_pair
     jobs = [(name, a.seed + 100 * i + k, a.duration, a.scale) for i, name in enumerate(CLASSES)
-            for k in range(a.per_effect)]
+            for k in range(per_pair if name in PAIRS else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
     named = sorted({r["named"] for r in rows} | {"nothing"})
@@ -192,8 +201,8 @@ def main(argv: list[str] | None = None) -> None:
                 w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
                             f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
                             p["inside"]])
-    line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --duration {a.duration:g} "
-            f"--seed {a.seed} --scale {a.scale:g}")
+    line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --per-pair {per_pair} "
+            f"--duration {a.duration:g} --seed {a.seed} --scale {a.scale:g}")
     lines = summary(rows, line, a.duration, a.seed, a.scale)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
