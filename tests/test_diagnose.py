@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable
 from pathlib import Path
@@ -264,3 +265,27 @@ def test_the_study_draws_pairs_and_scores_them_in_either_order() -> None:
     assert exactly_right("mass_error+table_tilt", want) and first_right("mass_error+table_tilt", want)
     assert not exactly_right("table_tilt", want) and first_right("table_tilt", want)
     assert not exactly_right("drag", "nothing") and exactly_right("nothing", "nothing")
+
+
+def _fit(effects: dict[str, tuple[float, float, float]], chi2: float, dispersion: float = 1.0):
+    """A Fit of effects label -> (value, lo, hi) of one parameter 'p', k = 1 per effect, N = 1000."""
+    from hopplan.diagnose.fit import Fit
+
+    return Fit(" + ".join(effects) or "nominal", tuple(effects), {e: {"p": v[0]} for e, v in effects.items()},
+               {e: {"p": v[1:]} for e, v in effects.items()}, {e: {"p": "s"} for e in effects}, chi2, 1000,
+               len(effects), {}, (), (), (), dispersion)
+
+
+def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion() -> None:
+    """With a misfit 5 times the noise's long-run variance, a rival 30 BIC worse is as good; a fit
+    with one more effect that is as good moves the named parameter, and its interval holds that."""
+    from hopplan.diagnose.search import _alternatives, _widened
+
+    delay = _fit({"release_delay": (0.06, 0.058, 0.062)}, 1000.0, dispersion=5.0)
+    impulse = _fit({"release_impulse": (0.01, 0.009, 0.011)}, 1030.0)
+    both = _fit({"release_delay": (0.066, 0.063, 0.069), "drag": (0.001, 0.0, 0.002)}, 995.0)
+    far = _fit({"drag": (0.1, 0.09, 0.11)}, 1100.0)
+    assert _alternatives((delay, impulse, both, far), delay) == {"release_impulse": pytest.approx(30.0)}
+    assert _alternatives((delay, impulse), dataclasses.replace(delay, dispersion=1.0)) == {}
+    assert _widened(delay, (impulse, both, far)).ci95["release_delay"]["p"] == (0.058, 0.069)
+    assert _widened(delay, (impulse, far)).ci95 == delay.ci95

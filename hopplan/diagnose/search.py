@@ -17,6 +17,7 @@ shape and the best candidates.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -55,7 +56,7 @@ class Diagnosis:
     nominal_columns: dict[str, np.ndarray] = field(repr=False)
     refit_columns: dict[str, np.ndarray] = field(repr=False)
     not_fitted: dict[str, str] = field(default_factory=dict)  # effect -> why it was not fitted
-    alternatives: dict[str, float] = field(default_factory=dict)  # single -> its BIC above the named one's
+    alternatives: dict[str, float] = field(default_factory=dict)  # fit label -> its BIC above the chosen one's
     named_effects: tuple[Effect, ...] = ()  # the named effects themselves
 
     @property
@@ -134,7 +135,7 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
     if asked:
         chosen = _forward(prep, nominal, singles, effects, pairs)
     pred1 = _prediction(prep, chosen, effects)
-    alternatives = _alternatives(singles, chosen)
+    alternatives = _alternatives((*singles, *pairs.values()), chosen)
     judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *pairs.values()),
                    lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
     if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
@@ -142,6 +143,7 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
     final = Hypothesis(_effects_of(chosen, effects))
     if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
         chosen = profiled(prep, final, chosen)
+    chosen = _widened(chosen, (*singles, *pairs.values()))
     return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
                      rms(prep, pred0), rms(prep, pred1), judged, pred0, pred1,
                      not_fitted, alternatives, final.effects)
@@ -189,8 +191,10 @@ def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
              pairs: dict[str, Fit]) -> Fit:
     """The forward search: the best single where it improves clearly and is told apart from its
-    absence, then the best pair with it where that does the same again (nominal: nothing).
-    `pairs` collects the pair fits (label -> fit), so that a second search refits none."""
+    absence, then the best pair where that does the same again (nominal: nothing): the best single
+    with each of the next few, and those next few in pairs among themselves (where two effects
+    are both present, one wrong single can beat each of them alone). `pairs` collects the pair fits (label -> fit), so
+    that a second search refits none."""
     sample_s = float(np.median(np.diff(prep.t)))
     best = min(singles, key=lambda f: f.bic)
     first = next(e for e in effects if e.label == best.label)
@@ -200,14 +204,19 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     ranked = sorted((f for f in singles if names.get(f.label, f.label) != first.name), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:1 if first.on_demand is not None else PAIR_SHORTLIST]}
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
+    by_label = {e.label: e for e in effects}
+    candidates = [(best, e) for e in effects if e.label in shortlist and e.name != first.name]
+    runners = [f for f in ranked[:PAIR_SHORTLIST] if significant(f, nominal) and by_label[f.label].on_demand is None]
+    candidates += [(a, by_label[b.label]) for a, b in itertools.combinations(runners, 2)
+                   if by_label[a.label].name != by_label[b.label].name]
     tried = []
-    for e in effects:
-        if e.label in shortlist and e.name != first.name:
-            hyp = Hypothesis((first, e))
-            if hyp.label not in pairs:  # the second, from its own start, added to the first where that ended
-                second = starts_of(prep, Hypothesis((e,)))[0]
-                pairs[hyp.label] = fit(prep, hyp, np.concatenate([best.x[:len(first.params)], second]))
-            tried.append(pairs[hyp.label])
+    for one, e in candidates:
+        lead = by_label[one.label]
+        hyp = Hypothesis((lead, e))
+        if hyp.label not in pairs:  # the second, from its own start, added to the first where that ended
+            second = starts_of(prep, Hypothesis((e,)))[0]
+            pairs[hyp.label] = fit(prep, hyp, np.concatenate([one.x[:len(lead.params)], second]))
+        tried.append(pairs[hyp.label])
     best_pair = min(tried, key=lambda f: f.bic) if tried else None
     if best_pair is not None and significant(best_pair, best) and all(
             distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
@@ -215,17 +224,35 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     return best
 
 
-def _alternatives(singles: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
-    """Other single effects whose BIC is within AMBIGUOUS_DBIC of the first named one's, counted
-    in units of that fit's dispersion (a misfit correlated in time, as any real engine leaves,
-    makes BIC differences larger than the evidence): they explain the recording about as well
-    (e.g. a short release delay and a release impulse)."""
+def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
+    """Other fits (singles, pairs) without all of the named effects whose BIC is within
+    AMBIGUOUS_DBIC of the chosen fit's, counted in units of its dispersion (a misfit correlated in
+    time, as any real engine leaves, makes BIC differences larger than the evidence): they explain
+    the recording about as well (e.g. a short release delay and a release impulse)."""
     if not chosen.effects:
         return {}
-    named = next(f for f in singles if f.label == chosen.effects[0])
-    unit = max(named.dispersion, 1.0)
-    return {f.label: f.bic - named.bic for f in sorted(singles, key=lambda f: f.bic)
-            if f.label not in chosen.effects and (f.bic - named.bic) / unit < AMBIGUOUS_DBIC}
+    unit = max(chosen.dispersion, 1.0)
+    return {f.label: f.bic - chosen.bic for f in sorted(fits, key=lambda f: f.bic)
+            if not set(chosen.effects) <= set(f.effects) and (f.bic - chosen.bic) / unit < AMBIGUOUS_DBIC}
+
+
+def _widened(chosen: Fit, fits: tuple[Fit, ...]) -> Fit:
+    """The chosen fit with each interval widened to hold the intervals of the same parameters in
+    the other fits that have the chosen effects and explain the recording about as well (BIC
+    within AMBIGUOUS_DBIC per unit of the misfit's dispersion): how far an estimate moves when
+    another effect is let in is part of its uncertainty."""
+    unit = max(chosen.dispersion, 1.0)
+    ci = {label: dict(v) for label, v in chosen.ci95.items()}
+    for f in fits:
+        if f.label == chosen.label or not set(chosen.effects) <= set(f.effects) or \
+                (f.bic - chosen.bic) / unit >= AMBIGUOUS_DBIC:
+            continue
+        for label, params in ci.items():
+            for name, (lo, hi) in params.items():
+                a, b = f.ci95[label][name]
+                if math.isfinite(a) and math.isfinite(b):
+                    params[name] = (min(lo, a), max(hi, b))
+    return dataclasses.replace(chosen, ci95=ci)
 
 
 def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:
