@@ -1,4 +1,4 @@
-"""Bench: diagnose a 20 s recording with every candidate (target: under 20 s on 2 cores).
+"""Bench: diagnose a 20 s recording with every candidate (target, issue 10: at most 10 s on 2 cores).
 
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
 CVODES, per evaluation, started by a scan): its line shows what such a recording costs; the last

@@ -16,9 +16,8 @@ world (`with_problem`: it adds). Each effect of the diagnosis's library is physi
 
 - table_tilt: a gravity component (ax, ay) in the table plane on every body;
 - drag: F = -c m v at each vehicle's CoM, its own velocity, in the toss too (the two
-  vehicles' forces then sum to zero but make a small couple on the stack; the library's
-  effect has none there). Not on each link: that would also damp each vehicle's spin,
-  a torque the library leaves out;
+  vehicles' forces then also make a couple on the stack, as in hopplan's simulators). Not
+  on each link: that would also damp each vehicle's spin, a torque the library leaves out;
 - mass_error: the body link's mass (a ballast at its CoM: its inertia is unchanged);
 - release_impulse: a force pair at J23 (+ on L2, - on L3) over IMPULSE_S after separation;
 - release_delay: the weld switched off late;
