@@ -251,18 +251,12 @@ TILT = (0.001, -0.0007)  # [m/s^2]
 def tilt_fit(tmp_path_factory) -> dict[str, float]:
     d = _diagnose(tmp_path_factory.mktemp("tilt"), f"table_tilt=ax:{TILT[0]},ay:{TILT[1]}", seed=22)
     named = {e["name"]: e["params"] for e in d["effects"]}
-    if d["verdict_kind"] == "unexplained":  # the tilt fitted, but outside the noise (the rest-segment slide below)
-        best = d["assessment"]["best_not_named"]
-        assert best["name"].startswith("table_tilt") and best["explains"] > 0.95, d["verdict"]
-        named = {"table_tilt": best["params"]["table_tilt"]}
-    assert "table_tilt" in named, d["verdict"]
+    assert d["verdict_kind"] == "named" and list(named) == ["table_tilt"], d["verdict"]  # alone, within the noise
     return named["table_tilt"]
 
 
 def test_a_mujoco_tilt_is_named_in_its_direction(tilt_fit: dict[str, float]) -> None:
-    """The tilt is found, its direction right within 2 deg (its magnitude: see the next test). Found:
-    named, or, while the model leaves this engine's tilt outside the noise, the search's best that an
-    unexplained verdict reports (not named)."""
+    """The tilt is named alone, its direction right within 2 deg (its magnitude: see the next test)."""
     error = math.atan2(tilt_fit["ay"], tilt_fit["ax"]) - math.atan2(TILT[1], TILT[0])
     assert abs(math.degrees(error)) < 2.0
 
