@@ -192,9 +192,10 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
              pairs: dict[str, Fit]) -> Fit:
     """The forward search: the best single where it improves clearly and is told apart from its
     absence, then the best pair where that does the same again (nominal: nothing): the best single
-    with each of the next few, and those next few in pairs among themselves (where two effects
-    are both present, one wrong single can beat each of them alone). `pairs` collects the pair fits (label -> fit), so
-    that a second search refits none."""
+    with each of the next few, and the next few singles (its own variants among them: the other
+    vehicle's mass) in pairs among themselves, since where two effects are both present one wrong
+    single can beat each of them alone. `pairs` collects the pair fits (label -> fit), so that a
+    second search refits none."""
     sample_s = float(np.median(np.diff(prep.t)))
     best = min(singles, key=lambda f: f.bic)
     first = next(e for e in effects if e.label == best.label)
@@ -206,7 +207,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
     by_label = {e.label: e for e in effects}
     candidates = [(best, e) for e in effects if e.label in shortlist and e.name != first.name]
-    runners = [f for f in ranked[:PAIR_SHORTLIST] if significant(f, nominal) and by_label[f.label].on_demand is None]
+    others = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)  # the first's variants too
+    runners = [f for f in others[:PAIR_SHORTLIST] if significant(f, nominal) and by_label[f.label].on_demand is None]
     candidates += [(a, by_label[b.label]) for a, b in itertools.combinations(runners, 2)
                    if by_label[a.label].name != by_label[b.label].name]
     tried = []
