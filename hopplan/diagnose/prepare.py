@@ -162,7 +162,7 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
     rate, t0 = _heading_fit(model.problem, rec, q, _toss_start(t, q, POSE_ONSET_Z * noise_q))
     observed = {c: rec.columns[c] for c in CHANNELS}
     sigma, at_start = _rest_segment(t, observed, t0, 0.0, notes)
-    stack = _stack(model, at_start, rec.start_angle_rad, sigma)
+    stack = _stack(model, at_start, rec.start_angle_rad, sigma, t0 - t[0])
     command, t0, tied = _pose_refit(model, rec, stack, rate, observed, sigma, t0)
     times = np.concatenate([[0.0], t[t > t0] - t0])
     flown = simulators.fly(model, command, stack=stack, release_time_s=t_rel - t0, times=times).columns["q4"]
