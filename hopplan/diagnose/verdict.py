@@ -114,8 +114,7 @@ class NoiseTest:
 
 def noise_test(prep: Prepared, pred: dict[str, np.ndarray], mismatch: Mismatch | None = None) -> NoiseTest:
     """The noise test of a model's predicted columns (`mismatch`: its located mismatch, if known)."""
-    from scipy.stats import chi2 as chi2_dist
-    from scipy.stats import f as f_dist
+    from scipy.special import chdtri, fdtri  # inverse survival of chi2, inverse CDF of F (not scipy.stats: 0.5 s)
 
     rest = prep.t < prep.toss_start_s
     level = ALPHA / len(prep.channels)
@@ -127,7 +126,7 @@ def noise_test(prep: Prepared, pred: dict[str, np.ndarray], mismatch: Mismatch |
         n = int(ok.sum())
         fixed = c == JOINT and band_sigma(prep, c) > prep.sigma[c]  # q4 against its encoder-step tolerance
         nu = math.inf if fixed else float(max(np.sum(ok & rest) - 3, 1))
-        limit = (float(chi2_dist.isf(level, n)) / n if math.isinf(nu) else float(f_dist.isf(level, n, nu)))
+        limit = float(chdtri(n, level)) / n if math.isinf(nu) else float(fdtri(n, nu, 1.0 - level))
         tests.append(ChannelTest(c, n, nu, float(np.sum(z * z)), limit))
     return NoiseTest(tuple(tests), mismatch if mismatch is not None else locate(prep, pred))
 
@@ -288,7 +287,7 @@ class Verdict:
         if self.kind == "nominal":
             return "verdict: nothing significant, the nominal model fits within the noise"
         if self.kind == "named":
-            return "verdict: named effects fit within the noise"
+            return f"verdict: {self.tested}, within the noise"
         w = self.where
         return (f"verdict: UNEXPLAINED mismatch, {' and '.join(w.phases)} {w.t_start:.1f}-{w.t_end:.1f} s, "
                 f"{' and '.join(w.main_bodies)}")
