@@ -24,6 +24,7 @@ from scipy.optimize import OptimizeResult, least_squares
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
 from hopplan.diagnose.prepare import JOINT, Prepared
+from hopplan.scenario import Physics, Stack, translate
 
 MISFIT_MEMORY_S = 0.5  # the sandwich's window: a model's misfit is taken as correlated up to this long
 MODEL_REL_ERROR = 0.04  # what the replayed joint's own error adds, relative to the value (a bias the
@@ -86,13 +87,26 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> 
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    stack = dataclasses.replace(prep.stack, rest_s=max(origin - float(prep.t[0]), 0.0))  # still at the first sample
+    stack = _at_rest_start(prep, scenario, max(origin - float(prep.t[0]), 0.0))
     out = simulators.poses(prep.model_for(scenario.masses_kg), stack, profile, t - origin,
                            prep.release_time_s - origin, scenario)
     if prep.has_joint_channel:  # q4 from its command: the fitted linear tracker, or the slowed servo's motion
         out[JOINT] = (slowdown.values(t - prep.toss_start_s)[0] if slowdown is not None
                       else np.interp(t, prep.t, prep.tracking))
     return out
+
+
+def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float) -> Stack:
+    """The stack still at the recording's first sample, `rest_s` before the toss: the rest segment's
+    mean pose less the scenario's field's mean slide over the rest samples (none without a field:
+    the mean, the least noisy estimate; with one, unbiased)."""
+    physics = Physics.of(prep.problem).plus(scenario.physics)
+    tau = prep.rest_t - float(prep.t[0])
+    if not tau.size or not np.any(physics.accel_m_s2):
+        return dataclasses.replace(prep.stack, rest_s=rest_s)
+    slide = np.mean(translate(np.zeros(2), np.zeros(2), tau, physics, "stack")[0], axis=0)
+    return dataclasses.replace(prep.stack, x_m=prep.stack.x_m - float(slide[0]), y_m=prep.stack.y_m - float(slide[1]),
+                               rest_s=rest_s)
 
 
 def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:

@@ -62,6 +62,7 @@ class Prepared:
     rate_prior_rad_s: float
     notes: tuple[str, ...] = ()
     models: dict = field(default_factory=dict, repr=False)  # masses -> HopModel (each with its caches)
+    rest_t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # the rest samples' times [s]
     scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
 
     @property
@@ -118,7 +119,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     observed = {c: rec.columns[c] for c in CHANNELS}
     if rec.has("q4"):
         observed[JOINT] = rec.columns["q4"]
-    sigma, at_start = _rest_segment(t, observed, t0, res, notes)
+    sigma, at_start, rest_t = _rest_segment(t, observed, t0, res, notes)
     t_rel, rel_source = _release(rec, command, t0)
     if rec.has("q4"):
         joint, tracking = _measured_joint(t, rec.columns["q4"], command)
@@ -133,7 +134,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     rate_prior = (sigma.get(JOINT, res) * 6.0 if rec.has("q4")
                   else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
     return Prepared(rec, model, t, observed, sigma, t0, t_rel, rel_source, stack, joint, source, command,
-                    tracking, rec.release_angle_rad, max(rate_prior, 1e-4), tuple(notes))
+                    tracking, rec.release_angle_rad, max(rate_prior, 1e-4), tuple(notes), rest_t=rest_t)
 
 
 def _from_poses(rec: Recording, model: HopModel) -> Prepared:
@@ -161,7 +162,7 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
     noise_q = diff_noise(q)
     rate, t0 = _heading_fit(model.problem, rec, q, _toss_start(t, q, POSE_ONSET_Z * noise_q))
     observed = {c: rec.columns[c] for c in CHANNELS}
-    sigma, at_start = _rest_segment(t, observed, t0, 0.0, notes)
+    sigma, at_start, rest_t = _rest_segment(t, observed, t0, 0.0, notes)
     stack = _stack(model, at_start, rec.start_angle_rad, sigma, t0 - t[0])
     command, t0, tied = _pose_refit(model, rec, stack, rate, observed, sigma, t0)
     times = np.concatenate([[0.0], t[t > t0] - t0])
@@ -187,7 +188,7 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
                      f"trusted either, and AB1's channels are not fitted after {t_rel:.3f} s (its arm is not "
                      "observed then)")
     return Prepared(rec, model, t, observed, sigma, t0, t_rel, "header", stack, joint, "q4_pose", None, None,
-                    rec.release_angle_rad, max(POSE_RATE_PRIOR_Z * noise_q, 1e-4), tuple(notes))
+                    rec.release_angle_rad, max(POSE_RATE_PRIOR_Z * noise_q, 1e-4), tuple(notes), rest_t=rest_t)
 
 
 def _heading_fit(problem: Problem, rec: Recording, q: np.ndarray, t_guess: float) -> tuple[float, float]:
@@ -286,10 +287,9 @@ def _command_and_start(rec: Recording, encoder_rad: float) -> tuple[Replay | Non
 
 
 def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, encoder_rad: float,
-                  notes: list[str]) -> tuple[dict[str, float], dict[str, float]]:
-    """Each channel's noise and its value where the stack's rest begins (the recording's first
-    sample), from the rest segment before the toss (from second differences and the first samples
-    where that is short)."""
+                  notes: list[str]) -> tuple[dict[str, float], dict[str, float], np.ndarray]:
+    """Each channel's noise and its mean over the rest segment before the toss (from second
+    differences and the first samples where that is short), and the rest samples' times."""
     rest = t < t0 - 0.05
     long_rest = np.sum(rest) >= MIN_REST_S * 100
     if not long_rest:
@@ -300,7 +300,7 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
     at_start: dict[str, float] = {}
     for c, x in observed.items():
         unit = "rad" if c.endswith("theta") or c == JOINT else "m"
-        at_start[c], s, drift = _rest_fit(x[rest], t[rest], float(t[0]), unit == "m")
+        at_start[c], s, drift = _rest_fit(x[rest], t[rest])
         if not long_rest or not math.isfinite(s):
             s = diff_noise(x)
         floor = encoder_rad / math.sqrt(12.0) if c == JOINT else NOISE_FLOOR[unit]
@@ -310,7 +310,7 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
                          f"{'mm' if unit == 'm' else 'deg'} during the rest segment: something moves the "
                          f"stack before the toss (the model has it still at the recording's first sample, "
                          f"then moved by the fitted field only)")
-    return sigma, at_start
+    return sigma, at_start, t[rest]
 
 
 def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, str]:
@@ -345,25 +345,19 @@ def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_re
     return max(at_rest, in_motion)
 
 
-def _rest_fit(x: np.ndarray, t: np.ndarray, start: float, moves: bool) -> tuple[float, float, float]:
-    """The rest segment: (the value where the rest begins, noise about a quadratic, drift of that
-    quadratic over the segment).
+def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
+    """The rest segment: (mean, noise about a quadratic, drift of that quadratic over the segment).
 
-    The stack is still at the recording's first sample `start`; a field (a tilted table) then
-    moves its positions as (t - start)^2 and turns it not at all. So a position's value is that of
-    the fit p + b (t - start)^2 at `start`, a heading's its mean. A still stack drifts within the
-    noise; one that a force moves shows its drift, which the diagnosis reports."""
+    The mean is the stack's pose where it is still; a field moves it during the rest, which the
+    fits take back out of the mean (`rest_drift`). A still stack drifts within the noise; one that
+    a force moves shows its drift, which the diagnosis reports."""
     ok = np.isfinite(x)
     if ok.sum() < 8:
         return math.nan, math.nan, 0.0
     tm = t[ok].mean()
     coef = np.polyfit(t[ok] - tm, x[ok], 2)
     fit = np.polyval(coef, t[ok] - tm)
-    value = float(np.mean(x[ok]))
-    if moves:
-        basis = np.column_stack([np.ones(ok.sum()), (t[ok] - start) ** 2])
-        value = float(np.linalg.lstsq(basis, x[ok], rcond=None)[0][0])
-    return value, float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
+    return float(np.mean(x[ok])), float(np.std(x[ok] - fit, ddof=3)), float(abs(fit[-1] - fit[0]))
 
 
 def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
