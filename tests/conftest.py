@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,20 @@ def one_line(result, code: int, *words: str) -> str:
     for word in words:
         assert word in lines[0], (word, lines[0])
     return lines[0]
+
+
+def diagnosed(recording: Path, problem: Path, tmp_path: Path) -> tuple[dict, str]:
+    """`hopplan diagnose` run as a user would, with --json: exit 0, its JSON and its printed report."""
+    result = run("diagnose", recording, "--problem", problem, "--out", tmp_path / "d", "--json", tmp_path / "d.json")
+    assert result.exit_code == 0, result.output
+    return json.loads((tmp_path / "d.json").read_text()), result.output
+
+
+def assert_nominal(diagnosis: dict) -> None:
+    """The diagnosis named nothing and said that the nominal model explains the recording within its noise."""
+    assert diagnosis["effects"] == [], diagnosis["verdict"]
+    assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
+    assert diagnosis["verdict_kind"] == "nominal"
 
 
 def refused(result, *words: str) -> str:

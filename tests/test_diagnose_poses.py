@@ -8,7 +8,6 @@ nominal when nominal, name what is concealed in it, and say that q4 was reconstr
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -19,7 +18,7 @@ from hopplan.io.recording import POSE_COLUMNS, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import NPS, refused, run
+from .conftest import NPS, diagnosed, refused, run
 
 RECONSTRUCTED = "q4 not measured: reconstructed from the bodies' relative pose up to the release"
 
@@ -32,14 +31,8 @@ def _poses_only(path: Path, *specs: str, seed: int, duration_s: float = 8.0, hea
     return path
 
 
-def _diagnose(tmp_path: Path, rec: Path) -> tuple[dict, str]:
-    result = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", tmp_path / "d.json")
-    assert result.exit_code == 0, result.output
-    return json.loads((tmp_path / "d.json").read_text()), result.output
-
-
 def test_a_nominal_pose_only_recording_names_nothing_and_says_q4_was_reconstructed(tmp_path: Path) -> None:
-    out, report = _diagnose(tmp_path, _poses_only(tmp_path / "rec.csv", seed=1))
+    out, report = diagnosed(_poses_only(tmp_path / "rec.csv", seed=1), NPS, tmp_path)
     assert out["effects"] == [], out["verdict"]
     assert out["verdict"].startswith("Nothing significant"), out["verdict"]
     assert out["estimated"]["joint_replayed_from"] == "q4_pose"
@@ -57,7 +50,7 @@ def test_a_nominal_pose_only_recording_names_nothing_and_says_q4_was_reconstruct
     ("mass_error=vehicle:AB2,mass_kg:16", "mass_error(AB2)", {"mass_kg": 16.0}),
 ])
 def test_a_concealed_effect_is_named_from_the_poses_alone(tmp_path: Path, spec: str, label: str, truth: dict) -> None:
-    out, report = _diagnose(tmp_path, _poses_only(tmp_path / "rec.csv", spec, seed=2))
+    out, report = diagnosed(_poses_only(tmp_path / "rec.csv", spec, seed=2), NPS, tmp_path)
     assert [e["label"] for e in out["effects"]] == [label], out["verdict"]
     named = out["effects"][0]
     for name, value in truth.items():
@@ -78,7 +71,7 @@ def test_a_pose_only_recording_without_its_release_time_is_refused(tmp_path: Pat
 def test_a_joint_unlike_the_servo_models_leaves_ab1_unfitted_after_the_release(tmp_path: Path) -> None:
     """A servo that slows down before the release (not a hopplan command flown by the model): its brake
     is not trusted either, so AB1's channels are not fitted after the release, and nothing is invented."""
-    out, _ = _diagnose(tmp_path, _poses_only(tmp_path / "rec.csv", "servo_slowdown=gain:5,max_rate:0.3", seed=5))
+    out, _ = diagnosed(_poses_only(tmp_path / "rec.csv", "servo_slowdown=gain:5,max_rate:0.3", seed=5), NPS, tmp_path)
     assert any("AB1's channels are not fitted after 2.615 s (its arm is not observed then)" in n
                for n in out["notes"]), out["notes"]
     assert out["effects"] == [], out["verdict"]

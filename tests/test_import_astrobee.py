@@ -13,7 +13,6 @@ finds nominal.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
@@ -27,7 +26,7 @@ from hopplan.io.recording import read_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import run
+from .conftest import assert_nominal, diagnosed, run
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/ames_irg_s3.toml"
@@ -214,12 +213,7 @@ def test_the_summary_says_what_was_read(imported) -> None:
 
 def test_the_import_diagnoses_as_nominal(imported, tmp_path) -> None:
     out, _ = imported
-    result = run("diagnose", out, "--problem", PROBLEM, "--out", tmp_path / "d", "--json", tmp_path / "d.json")
-    assert result.exit_code == 0, result.output
-    diagnosis = json.loads((tmp_path / "d.json").read_text())
-    assert diagnosis["effects"] == [], diagnosis["verdict"]
-    assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
-    assert diagnosis["verdict_kind"] == "nominal"
+    assert_nominal(diagnosed(out, PROBLEM, tmp_path)[0])
 
 
 def test_bags_given_in_the_wrong_order_are_swapped(bags, tmp_path) -> None:

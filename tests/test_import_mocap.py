@@ -10,7 +10,6 @@ so and with the joint columns a lab adds from its arm's own log.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,7 @@ from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
-from .conftest import run
+from .conftest import assert_nominal, diagnosed, run
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEM = ROOT / "problems/ames_irg_s3.toml"
@@ -104,25 +103,16 @@ def test_with_the_arms_log_the_import_diagnoses_as_nominal(imported, hop, tmp_pa
     merged = {c: v for c, v in rec.columns.items() if c != "q4_pose"}
     merged["q4"], merged["q4_cmd"] = cols["q4"], cols["q4_cmd"]
     write_recording(tmp_path / "merged.csv", merged, {k: v for k, v in rec.meta.items() if k != "hopplan-recording"})
-    result = run("diagnose", tmp_path / "merged.csv", "--problem", PROBLEM, "--out", tmp_path / "d",
-                 "--json", tmp_path / "d.json")
-    assert result.exit_code == 0, result.output
-    diagnosis = json.loads((tmp_path / "d.json").read_text())
-    assert diagnosis["effects"] == [], diagnosis["verdict"]
-    assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
-    assert diagnosis["verdict_kind"] == "nominal"
+    assert_nominal(diagnosed(tmp_path / "merged.csv", PROBLEM, tmp_path)[0])
 
 
 def test_without_a_logged_q4_the_import_diagnoses_as_nominal(imported, tmp_path) -> None:
     """What a mocap-only lab has: the import's own output, q4 reconstructed from the poses."""
     out, _ = imported
-    result = run("diagnose", out, "--problem", PROBLEM, "--out", tmp_path / "d", "--json", tmp_path / "d.json")
-    assert result.exit_code == 0, result.output
-    diagnosis = json.loads((tmp_path / "d.json").read_text())
-    assert diagnosis["effects"] == [], diagnosis["verdict"]
-    assert diagnosis["verdict"].startswith("Nothing significant"), diagnosis["verdict"]
+    diagnosis, report = diagnosed(out, PROBLEM, tmp_path)
+    assert_nominal(diagnosis)
     assert diagnosis["estimated"]["joint_replayed_from"] == "q4_pose"
-    assert "q4 not measured: reconstructed from the bodies' relative pose up to the release" in result.output
+    assert "q4 not measured: reconstructed from the bodies' relative pose up to the release" in report
     assert any("its q4_pose column" in n for n in diagnosis["notes"]), diagnosis["notes"]
 
 
