@@ -68,7 +68,7 @@ class JointCommand:
             return self.start_rad, 0.0, 0.0
         if t <= self.toss.duration:
             p, v, a = self.toss.at_time(t)
-        elif t <= self.end_time_s:
+        elif t <= self.toss.duration + self.brake.duration:
             p, v, a = self.brake.at_time(t - self.toss.duration)
         else:
             return self.rest_rad, 0.0, 0.0

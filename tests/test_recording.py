@@ -119,3 +119,24 @@ def test_check_problem_passes_a_matching_recording(tmp_path, lines):
     assert math.isclose(rec.start_angle_rad, math.radians(90.0))
     with pytest.raises(InputError, match="header says problem: nps_fss_s3"):
         check_problem(rec, load_problem(NPS).model_copy(update={"name": "other"}))
+
+
+def _spun(tmp_path: Path, scale: float) -> Path:
+    """A 60 s recording whose AB1 keeps turning at 0.3 rad/s after the toss (an unwrapped heading of
+    18 rad), with its headings multiplied by `scale`."""
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 3, duration_s=60.0)
+    cols["ab1_theta"] = scale * (cols["ab1_theta"] + 0.3 * cols["t"])
+    cols["ab2_theta"] = scale * cols["ab2_theta"]
+    path = tmp_path / "spun.csv"
+    write_recording(path, cols, meta)
+    return path
+
+
+def test_an_unwrapped_heading_of_a_long_coast_is_read_as_radians(tmp_path):
+    rec = read_recording(_spun(tmp_path, 1.0))
+    assert np.nanmax(rec.columns["ab1_theta"]) > 4.0 * math.pi
+
+
+def test_headings_in_degrees_are_refused_naming_the_column(tmp_path):
+    with pytest.raises(InputError, match=r"column ab\d_theta: \S+ looks like degrees"):
+        read_recording(_spun(tmp_path, math.degrees(1.0)))

@@ -209,7 +209,9 @@ RADIANS_MATCH = 0.05  # [rad]: a start angle this close to the joint's first val
 MAX_GAP_S = 0.5  # a longer run of empty cells in a required column is a fault, not a dropped sample
 MAX_EMPTY_FRACTION = 0.2
 DEGREE_LIMIT = {"q4": 2.0 * math.pi, "q4_cmd": 2.0 * math.pi, "ab1_theta": 4.0 * math.pi,
-                "ab2_theta": 4.0 * math.pi}  # [rad]: beyond this the column is in degrees
+                "ab2_theta": 4.0 * math.pi}  # [rad]: beyond this the column is in degrees ...
+HEADINGS = ("ab1_theta", "ab2_theta")  # ... unless it is an unwrapped heading of a long, slow coast:
+MAX_TURN_PER_S = math.tau  # [rad/s]: no body of a hop turns a revolution in a second, as degrees would
 
 
 def _check_cells(label: str, columns: dict[str, np.ndarray], header_line: int) -> None:
@@ -232,9 +234,22 @@ def _check_cells(label: str, columns: dict[str, np.ndarray], header_line: int) -
                                  f"dropped sample)")
     for name, limit in DEGREE_LIMIT.items():
         if name in columns and np.nanmax(np.abs(columns[name]), initial=0.0) > limit:
+            if name in HEADINGS and not _turns_like_degrees(t, columns[name]):
+                continue
             k = int(np.nanargmax(np.abs(columns[name])))
             raise InputError(f"{label}: row {header_line + 1 + k}, column {name}: {columns[name][k]:g} looks like "
                              f"degrees; angles in a recording are radians")
+
+
+def _turns_like_degrees(t: np.ndarray, heading: np.ndarray) -> bool:
+    """A heading beyond the limit is degrees if it starts beyond a revolution (an unwrapped heading
+    starts within one) or turns more than a revolution within a second somewhere."""
+    ok = np.isfinite(heading)
+    t, heading = t[ok], heading[ok]
+    if heading.size == 0:
+        return False
+    later = np.searchsorted(t, t + 1.0).clip(max=t.size - 1)  # the sample a second on (or the last)
+    return bool(abs(heading[0]) > math.tau or np.max(np.abs(heading[later] - heading)) > MAX_TURN_PER_S)
 
 
 def diff_noise(x: np.ndarray) -> float:
