@@ -2,14 +2,21 @@
 
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
 CVODES, per evaluation, started by a scan): its line shows what such a recording costs; the last
-line is a recording with two effects (the forward search's pairs).
+line is a recording with two effects (the forward search's pairs). Then the whole `hopplan
+diagnose` process (imports, figures, report) on the first recording.
 
-python bench/bench_diagnose.py  -> prints the wall and CPU time of prepare + all fits + pair search
-(CPU time too, because other work on a shared machine stretches the wall time).
+python bench/bench_diagnose.py [--workers N] -> per line the wall time of prepare + all fits + pair
+search and the CPU time of this process and its fit workers together (CPU too, because other work on
+a shared machine stretches the wall time), and whether each wall time meets the target.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -17,29 +24,68 @@ from pathlib import Path
 from hopplan.diagnose import diagnose
 from hopplan.diagnose.study import PROBLEM, draw
 from hopplan.diagnose.synth import synthesize
+from hopplan.diagnose.workers import available_cores
 from hopplan.io.recording import read_recording, write_recording
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
+
+TARGET_S = 10.0  # issue 10: a 20 s recording diagnosed in at most this long (wall) on 2 cores
+CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag")
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the fit workers)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _verdict(wall: float) -> str:
+    return "meets the target" if wall <= TARGET_S else f"MISSES the {TARGET_S:g} s target"
 
 
 def main() -> None:
     import numpy as np
 
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=None, help="fit processes (default: every core, here "
+                                                              f"{available_cores()})")
+    a = ap.parse_args()
+    load = os.getloadavg()[0]
+    print(f"{available_cores()} cores, load average {load:.1f} at the start; workers: "
+          f"{a.workers or available_cores()}")
     model = HopModel(load_problem(PROBLEM))
-    for name in ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag"):
-        rng = np.random.default_rng(7)
-        effects = [e for part in name.split("+") for e in draw(part, rng, model)]
-        cols, meta = synthesize(model, effects, 7, duration_s=20.0)
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "run.csv"
+    met = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, name in enumerate(CASES):
+            rng = np.random.default_rng(7)
+            effects = [e for part in name.split("+") for e in draw(part, rng, model)]
+            cols, meta = synthesize(model, effects, 7, duration_s=20.0)
+            path = Path(tmp) / f"run{i}.csv"
             write_recording(path, cols, meta)
             rec = read_recording(path)
-            t0, c0 = time.perf_counter(), time.process_time()
-            d = diagnose(rec, model)
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        n_fits = 1 + len(d.singles) + len(d.pairs)
-        print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
-              f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'})")
+            t0, c0 = time.perf_counter(), _cpu()
+            d = diagnose(rec, model, workers=a.workers)
+            wall, cpu = time.perf_counter() - t0, _cpu() - c0
+            met &= wall <= TARGET_S
+            n_fits = 1 + len(d.singles) + len(d.pairs)
+            print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
+                  f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'}): {_verdict(wall)}", flush=True)
+        wall, cpu = _process(Path(tmp) / "run0.csv", Path(tmp) / "out")
+        print(f"{'hopplan diagnose':<20} {'':5} (the whole process, on the {CASES[0]} recording): {wall:6.2f} s wall, "
+              f"{cpu:6.2f} s CPU: {_verdict(wall)}")
+    met &= wall <= TARGET_S
+    print(f"issue 10's target ({TARGET_S:g} s for a 20 s recording): {'met' if met else 'NOT met'} on every line "
+          f"(load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)")
+
+def _process(recording: Path, out: Path) -> tuple[float, float]:
+    """Wall and CPU seconds of one `hopplan diagnose` process (figures and report included)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "hopplan", "diagnose", str(recording), "--problem", str(PROBLEM),
+                    "--out", str(out)], check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
 
 
 if __name__ == "__main__":

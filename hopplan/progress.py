@@ -7,6 +7,7 @@ Sweeps and reachable sets (`hopplan/cli/_sweeping.py`) time a few rows first; th
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -71,3 +72,11 @@ def run_timed(fn: Callable[..., Any], jobs: Sequence[tuple], workers: int, what:
                     out.append(item)
                     advance(item)
     return out
+
+
+def leave_interrupts_to_parent() -> None:
+    """A process pool's initializer: ignore Ctrl-C in the worker (the terminal sends it to the whole
+    process group); the parent stops the pool and reports the interrupt once (a worker would print a
+    traceback each)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})

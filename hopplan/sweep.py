@@ -32,6 +32,7 @@ from hopplan.errors import HopplanError, InputError
 from hopplan.io.output import atomic_path
 from hopplan.model import HopModel, model_of
 from hopplan.problem import Problem
+from hopplan.progress import leave_interrupts_to_parent
 from hopplan.results import Release
 from hopplan.servo import make_servo
 from hopplan.simulate import launch
@@ -232,7 +233,7 @@ def run_sweep(
             rows.append(flyer(point))
             on_row(rows[-1])
         return rows
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=_leave_interrupts_to_parent)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=leave_interrupts_to_parent)
     try:
         held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers start in submit:
         try:  # they inherit Ctrl-C held off until they ignore it
@@ -264,13 +265,6 @@ def _collect(futures: list, on_row: Callable[[SweepRow], None]) -> None:
         signal.signal(signal.SIGINT, previous)
     if interrupted.is_set():
         raise KeyboardInterrupt
-
-
-def _leave_interrupts_to_parent() -> None:
-    """In a worker: ignore Ctrl-C, which the terminal sends to the whole process group; the parent
-    stops the pool and reports the interrupt once (a worker would print a traceback each)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _on_dask(flyer: PairFlyer, points: Sequence[SweepPoint], address: str,

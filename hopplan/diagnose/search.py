@@ -22,12 +22,14 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
 from hopplan.diagnose.locate import Mismatch, locate, rms
 from hopplan.diagnose.prepare import Prepared, prepare
 from hopplan.diagnose.verdict import Verdict, described, judge
+from hopplan.diagnose.workers import Fitter, Job, available_cores
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
 
@@ -109,31 +111,39 @@ class Diagnosis:
         }
 
 
-def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] = LIBRARY) -> Diagnosis:
+def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] = LIBRARY,
+             workers: int | None = None) -> Diagnosis:
     """Fit every effect of `library` that the recording can show, search for a pair, and name
-    what improves the fit clearly."""
+    what improves the fit clearly. The fits of each batch run on `workers` processes (default:
+    every core this process may use; a study that runs recordings side by side passes 1)."""
+    # One BLAS thread: the fits' matrices are tall and narrow, and a second thread only spins (on
+    # a shared 2-core machine it tripled a diagnosis's CPU time).
+    with threadpool_limits(1, user_api="blas"):
+        return _diagnose(recording, model, library, available_cores() if workers is None else workers)
+
+
+def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...], workers: int) -> Diagnosis:
     prep = prepare(recording, model)
     nominal = fit(prep, Hypothesis(()))
     pred0 = predict(prep, Hypothesis(()).scenario(np.array(nominal.x)))
     mismatch = locate(prep, pred0)
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
-    singles = tuple(fit(prep, Hypothesis((e,))) for e in effects)
     pairs: dict[str, Fit] = {}
-    chosen = _forward(prep, nominal, singles, effects, pairs)
-    # A slow effect is fitted only where the search so far leaves its channel out of its band.
-    left = locate(prep, _prediction(prep, chosen, effects))
-    asked = False
-    for e in every:
-        if e.on_demand is not None and left.outside(e.on_demand.channel):
-            effects.append(e)
-            singles = (*singles, fit(prep, Hypothesis((e,))))
-            asked = True
-        elif e.on_demand is not None:
-            not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign of "
-                                   f"{e.on_demand.sign}")
-    if asked:
-        chosen = _forward(prep, nominal, singles, effects, pairs)
+    with Fitter(prep, every, workers) as fitter:
+        singles = tuple(fitter.fits([(Hypothesis((e,)), None) for e in effects]))
+        chosen = _forward(prep, nominal, singles, effects, pairs, fitter)
+        # A slow effect is fitted only where the search so far leaves its channel out of its band.
+        left = locate(prep, _prediction(prep, chosen, effects))
+        asked = [e for e in every if e.on_demand is not None and left.outside(e.on_demand.channel)]
+        for e in every:
+            if e.on_demand is not None and e not in asked:
+                not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign "
+                                       f"of {e.on_demand.sign}")
+        if asked:
+            effects += asked
+            singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked]))
+            chosen = _forward(prep, nominal, singles, effects, pairs, fitter)
     pred1 = _prediction(prep, chosen, effects)
     alternatives = _alternatives((*singles, *pairs.values()), chosen)
     judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *pairs.values()),
@@ -189,7 +199,7 @@ def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
 
 
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
-             pairs: dict[str, Fit]) -> Fit:
+             pairs: dict[str, Fit], fitter: Fitter) -> Fit:
     """The forward search: the best single where it improves clearly and is told apart from its
     absence, then the best pair where that does the same again (nominal: nothing): the best single
     with each of the next few, and the next few singles (its own variants among them: the other
@@ -211,14 +221,15 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     runners = [f for f in others[:PAIR_SHORTLIST] if significant(f, nominal) and by_label[f.label].on_demand is None]
     candidates += [(a, by_label[b.label]) for a, b in itertools.combinations(runners, 2)
                    if by_label[a.label].name != by_label[b.label].name]
-    tried = []
+    jobs: dict[str, Job] = {}
     for one, e in candidates:
         lead = by_label[one.label]
         hyp = Hypothesis((lead, e))
         if hyp.label not in pairs:  # the second, from its own start, added to the first where that ended
             second = starts_of(prep, Hypothesis((e,)))[0]
-            pairs[hyp.label] = fit(prep, hyp, np.concatenate([one.x[:len(lead.params)], second]))
-        tried.append(pairs[hyp.label])
+            jobs.setdefault(hyp.label, (hyp, np.concatenate([one.x[:len(lead.params)], second])))
+    pairs.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
+    tried = [pairs[Hypothesis((by_label[one.label], e)).label] for one, e in candidates]
     best_pair = min(tried, key=lambda f: f.bic) if tried else None
     if best_pair is not None and significant(best_pair, best) and all(
             distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):

@@ -75,7 +75,7 @@ def run_one(name: str, seed: int, duration_s: float, folder: Path | None = None)
     with tempfile.TemporaryDirectory() as scratch:  # a private folder: parallel runs never share a file
         path = (folder or Path(scratch)) / f"study_{name}_{seed}.csv"
         write_recording(path, cols, meta)
-        d = diagnose(read_recording(path), model)
+        d = diagnose(read_recording(path), model, workers=1)  # the study runs recordings side by side
     return outcome(d, name, seed, effects)
 
 

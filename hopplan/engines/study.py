@@ -111,7 +111,7 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
-        d = diagnose(read_recording(path), model)
+        d = diagnose(read_recording(path), model, workers=1)  # the study runs recordings side by side
     row = outcome(d, name, seed, effects, nothing=(*NOTHING, *OUTSIDE))  # neither may name an effect
     if name in OUTSIDE:
         row["located"] = row["named"] == "unexplained" and located(name, effects, row["where"])

@@ -1,0 +1,79 @@
+"""The diagnosis's fits on forked worker processes: each batch (the singles, the forward search's
+pairs) is independent once the recording is prepared, so on two cores it takes about half the wait.
+
+`Fitter` forks its workers once the recording is prepared and the nominal fit has warmed the
+predictor's caches; a worker reads the prepared recording and the effects from what it inherited
+(only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here.
+Where fork is not available, this process already runs threads, or one worker is asked for, the
+fits run here, in order: the same fits.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from types import TracebackType
+
+import numpy as np
+
+from hopplan.diagnose.effects import Effect
+from hopplan.diagnose.fit import Fit, Hypothesis, fit
+from hopplan.diagnose.prepare import Prepared
+from hopplan.progress import leave_interrupts_to_parent
+
+Job = tuple[Hypothesis, np.ndarray | None]  # a hypothesis and its start (None: the effects' own starts)
+_inherited: dict[str, object] = {}  # set just before the workers fork: "prep", "effects" (label -> Effect)
+
+
+def available_cores() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+class Fitter:
+    """`fits(jobs)`: `fit.fit` of each job, on `workers` forked processes where that is possible."""
+
+    def __init__(self, prep: Prepared, effects: Sequence[Effect], workers: int) -> None:
+        self.prep, self.effects, self.workers = prep, {e.label: e for e in effects}, workers
+        self.pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> Fitter:
+        if self.workers > 1 and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+            _inherited.update(prep=self.prep, effects=self.effects)
+            self.pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("fork"),
+                                            initializer=leave_interrupts_to_parent)
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+            self.pool = None
+        _inherited.clear()
+
+    def fits(self, jobs: Sequence[Job]) -> list[Fit]:
+        """The jobs' fits, in order (a scan one of them made is kept on the prepared recording)."""
+        if self.pool is None or len(jobs) < 2:
+            return [fit(self.prep, hyp, start) for hyp, start in jobs]
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers fork at the first
+        try:  # submit: they inherit Ctrl-C held off until they ignore it
+            futures = [self.pool.submit(_fit, tuple(e.label for e in hyp.effects), start, dict(self.prep.scans))
+                       for hyp, start in jobs]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        out = []
+        for future in futures:
+            f, scans = future.result()
+            self.prep.scans.update(scans)
+            out.append(f)
+        return out
+
+
+def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict) -> tuple[Fit, dict]:
+    """In a worker: one fit, and the scans it knows of (the parent's and any it made)."""
+    prep, effects = _inherited["prep"], _inherited["effects"]
+    prep.scans.update(scans)
+    return fit(prep, Hypothesis(tuple(effects[label] for label in labels)), start), dict(prep.scans)
