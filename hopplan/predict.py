@@ -29,7 +29,7 @@ Pinocchio model (`symbolic.kinematics_function`), evaluated on arrays of samples
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -45,6 +45,8 @@ from hopplan.scenario import Physics, Stack, VectorProfile, translate
 COAST_STEP_S = 0.0025  # grid on which the toss turn and AB1's coast spin are integrated
 JOINT_STEP_S = 0.0005  # with a q6 spring, q4, q4', q4'' are read from the profile on this grid
 CACHE_SIZE = 64  # shapes kept per model: a fit evaluates the same joint path hundreds of times
+CLOCK_BLOCK = 200  # a quadrature grid's clock points are taken from a multiple of this many steps (0.5 s)
+GRIDS_CACHE_SIZE = 8  # quadrature grids' shapes kept per model, apart (a fit that moves an end makes many)
 TOLERANCES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}
 TOSS_CVODES = {**TOLERANCES, "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"}
 COAST_CVODES = TOLERANCES  # BDF: once a stiff spring's ringing has died out, long steps
@@ -120,6 +122,41 @@ def _grid(a: float, b: float) -> np.ndarray:
     moves no other point and a fit's finite differences stay smooth), then the end itself."""
     inner = np.arange(np.ceil(a / COAST_STEP_S + 1e-9), np.floor(b / COAST_STEP_S - 1e-9) + 1) * COAST_STEP_S
     return np.concatenate([[a], inner[(inner > a) & (inner < b)], [b]]) if b > a else np.array([a, a + 1e-9])
+
+
+def _on_grid(model: HopModel, profile: VectorProfile, links: tuple[str, ...], grid: np.ndarray,
+             *joints: float) -> tuple[np.ndarray, Shape]:
+    """q4' and the chain's shape (its other joints at `joints`) on a `_grid`, kept per grid (a fit
+    evaluates the same one hundreds of times). A replay's clock points come from one array kept from
+    a block's start, so that where a fit moves an end (a release delay, a clock offset) only the ends
+    are new."""
+    if getattr(profile, "cache", None) is None or grid.size < 3:
+        q, qd = _values(profile, grid)
+        return qd, shape(model, links, q, *joints)
+
+    def make() -> tuple[np.ndarray, Shape]:
+        first, last = round(float(grid[1]) / COAST_STEP_S), round(float(grid[-2]) / COAST_STEP_S)
+        origin = first - first % CLOCK_BLOCK  # the clock's points from a block's start: the same array
+        q_clock, qd_clock = _values(profile, np.arange(origin, last + 1) * COAST_STEP_S)  # while an end moves
+        inside = slice(first - origin, last + 1 - origin)
+        q_ends, qd_ends = profile.values(grid[[0, -1]])
+        ends = shape(model, links, q_ends, *joints, cached=False)
+        parts = [_mapped(lambda v, part=part: v[part], sh) for part, sh in
+                 ((slice(0, 1), ends), (inside, shape(model, links, q_clock, *joints)), (slice(1, 2), ends))]
+        return np.concatenate([qd_ends[:1], qd_clock[inside], qd_ends[1:]]), _mapped(
+            lambda *v: np.concatenate(v), *parts)
+
+    return model.cached(("predict.grid", profile, links, joints, float(grid[0]), float(grid[-1])), make,
+                        GRIDS_CACHE_SIZE)
+
+
+def _mapped(f: Callable[..., np.ndarray], *shapes: Shape) -> Shape:
+    """The Shape whose every array is f of the shapes' arrays (a slice of one, several joined)."""
+
+    def each(*trees: dict | np.ndarray) -> dict | np.ndarray:
+        return {k: each(*(t[k] for t in trees)) for k in trees[0]} if isinstance(trees[0], dict) else f(*trees)
+
+    return Shape(*(each(*(getattr(sh, fld.name) for sh in shapes)) for fld in dataclasses.fields(Shape)))
 
 
 @dataclass(frozen=True)
@@ -244,8 +281,7 @@ def _rigid_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: 
     with drag's couple)."""
     q5, q6 = stack.q5_rad, stack.q6_rad
     grid = _grid(0.0, t_sep)
-    qg, qdg = _values(profile, grid)
-    sg = shape(model, hm.LINKS, qg, q5, q6)
+    qdg, sg = _on_grid(model, profile, hm.LINKS, grid, q5, q6)
     th = stack.theta_rad + cumulative_simpson(-sg.coupling["q4"] / sg.inertia * qdg, grid)
     zero = np.zeros(grid.shape)
     th, lg = _drag_turn(model, sg, grid, th, qdg, zero, physics)
@@ -334,8 +370,7 @@ def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.
     L1's position (N, 2) and angle (N,) at times tc."""
     ab1 = hm.VEHICLES["AB1"]
     tg = _grid(sep.time_s, float(tc[-1]))
-    qg, qdg = _values(profile, tg)
-    sh1 = shape(model, ab1, qg)
+    qdg, sh1 = _on_grid(model, profile, ab1, tg)
     th1 = sep.theta1 + cumulative_simpson((sep.ab1.spin_momentum - sh1.coupling["q4"] * qdg) / sh1.inertia, tg)
     qc, _ = _values(profile, tc)
     shc = shape(model, ab1, qc)

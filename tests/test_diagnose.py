@@ -289,3 +289,27 @@ def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion
     assert _alternatives((delay, impulse), dataclasses.replace(delay, dispersion=1.0)) == {}
     assert _widened(delay, (impulse, both, far)).ci95["release_delay"]["p"] == (0.058, 0.069)
     assert _widened(delay, (impulse, far)).ci95 == delay.ci95
+
+
+def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
+    """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
+    to the last digit: a 25 ms release delay, whose search fits pairs."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hopplan.diagnose import workers
+
+    submitted: list[tuple[str, ...]] = []
+
+    class Counting(ProcessPoolExecutor):
+        def submit(self, fn, /, *args, **kwargs):
+            submitted.append(args[0])
+            return super().submit(fn, *args, **kwargs)
+
+    monkeypatch.setattr(workers, "ProcessPoolExecutor", Counting)
+    rec = read_recording(_recording(tmp_path / "delay.csv", ("release_delay=dt:0.025",), 31, 6.0))
+    model = HopModel(load_problem(PROBLEM))
+    alone = diagnose(rec, model, workers=1)
+    assert not submitted
+    forked = diagnose(rec, model, workers=2)
+    assert {f.label for f in forked.pairs} and len(submitted) == len(forked.singles) + len(forked.pairs)
+    assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())
