@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -273,7 +273,7 @@ def starts_of(prep: Prepared, hyp: Hypothesis) -> list[np.ndarray]:
         n = len(e.params)
         if e.scan:
             if e.label not in prep.scans:
-                prep.scans[e.label] = _scan(prep, e)
+                prep.scans[e.label] = scan_start(prep, e)
             starts[0][k:k + n] = prep.scans[e.label]
         for extra in e.more_starts:
             s = starts[0].copy()
@@ -283,11 +283,12 @@ def starts_of(prep: Prepared, hyp: Hypothesis) -> list[np.ndarray]:
     return starts
 
 
-def _scan(prep: Prepared, effect: Effect) -> tuple[float, ...]:
+def scan_start(prep: Prepared, effect: Effect, costs: Sequence[float] | None = None) -> tuple[float, ...]:
     """Where to start the fit of an effect whose misfit has many narrow minima (a q6 spring: over
     a long run the ringing's phase makes it a comb of valleys in k, one per period gained): the
-    best of its scan grid on the toss's first second, where the valleys are wide, then followed
-    while the window doubles, up to the release."""
+    best of its scan grid on the toss's first second, where the valleys are wide (`costs`: the
+    grid's `scan_costs`, where they are known), then followed while the window doubles, up to the
+    release."""
     hyp = Hypothesis((effect,))
     scale, lo, hi = _layout(prep, hyp)
     n = len(effect.params)
@@ -296,8 +297,8 @@ def _scan(prep: Prepared, effect: Effect) -> tuple[float, ...]:
     def cost(v: np.ndarray, until: float) -> np.ndarray:
         return residuals(prep, hyp, np.append(v, nuisances), until)
 
-    until = prep.toss_start_s + SCAN_WINDOWS_S[0]
-    z = np.array(min(effect.scan, key=lambda v: float(np.sum(cost(np.array(v), until) ** 2)))) / scale[:n]
+    costs = scan_costs(prep, effect, range(len(effect.scan))) if costs is None else costs
+    z = np.array(effect.scan[int(np.argmin(costs))]) / scale[:n]
     for window in SCAN_WINDOWS_S[1:]:  # up to the release: the coast needs the nuisances
         until = min(prep.toss_start_s + window, prep.release_time_s)
         z = least_squares(lambda zz, until=until: cost(zz * scale[:n], until), z, bounds=(lo[:n], hi[:n]),
@@ -305,6 +306,15 @@ def _scan(prep: Prepared, effect: Effect) -> tuple[float, ...]:
         if until >= prep.release_time_s:
             break
     return tuple(float(v) for v in z * scale[:n])
+
+
+def scan_costs(prep: Prepared, effect: Effect, points: Sequence[int]) -> list[float]:
+    """The misfit (chi-square) at these points of the effect's scan grid (indices) on the toss's
+    first SCAN_WINDOWS_S[0], its nuisances at zero."""
+    hyp = Hypothesis((effect,))
+    nuisances = np.zeros(len(hyp.nuisances))
+    until = prep.toss_start_s + SCAN_WINDOWS_S[0]
+    return [float(np.sum(residuals(prep, hyp, np.append(effect.scan[i], nuisances), until) ** 2)) for i in points]
 
 
 def _layout(prep: Prepared, hyp: Hypothesis) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -141,6 +141,8 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
                 not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign "
                                        f"of {e.on_demand.sign}")
         if asked:
+            for e in asked:
+                fitter.scanned(e)
             effects += asked
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked]))
             chosen = _forward(prep, nominal, singles, effects, pairs, fitter)

@@ -3,7 +3,8 @@ pairs) is independent once the recording is prepared, so on two cores it takes a
 
 `Fitter` forks its workers once the recording is prepared and the nominal fit has warmed the
 predictor's caches; a worker reads the prepared recording and the effects from what it inherited
-(only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here.
+(only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here;
+a slow effect's scan grid is split over them too (`scanned`).
 Where fork is not available, this process already runs threads, or one worker is asked for, the
 fits run here, in order: the same fits.
 """
@@ -14,14 +15,14 @@ import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from types import TracebackType
 
 import numpy as np
 
 from hopplan.diagnose.effects import Effect
-from hopplan.diagnose.fit import Fit, Hypothesis, fit
+from hopplan.diagnose.fit import Fit, Hypothesis, fit, scan_costs, scan_start
 from hopplan.diagnose.prepare import Prepared
 from hopplan.progress import leave_interrupts_to_parent
 
@@ -54,22 +55,42 @@ class Fitter:
             self.pool = None
         _inherited.clear()
 
+    def scanned(self, effect: Effect) -> None:
+        """Where `effect` has a scan grid and no start from it yet, its grid's misfits split over
+        the workers (the scan is a slow effect's first cost), its start kept on the prepared
+        recording for the fits."""
+        if self.pool is None or not effect.scan or effect.label in self.prep.scans:
+            return
+        parts = np.array_split(np.arange(len(effect.scan)), self.workers)
+        costs = [c for chunk in self._submitted([(_scan_costs, (effect.label, part.tolist())) for part in parts])
+                 for c in chunk]
+        self.prep.scans[effect.label] = scan_start(self.prep, effect, costs)
+
     def fits(self, jobs: Sequence[Job]) -> list[Fit]:
         """The jobs' fits, in order (a scan one of them made is kept on the prepared recording)."""
         if self.pool is None or len(jobs) < 2:
             return [fit(self.prep, hyp, start) for hyp, start in jobs]
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers fork at the first
-        try:  # submit: they inherit Ctrl-C held off until they ignore it
-            futures = [self.pool.submit(_fit, tuple(e.label for e in hyp.effects), start, dict(self.prep.scans))
-                       for hyp, start in jobs]
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
         out = []
-        for future in futures:
-            f, scans = future.result()
+        for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start, dict(self.prep.scans)))
+                                         for hyp, start in jobs]):
             self.prep.scans.update(scans)
             out.append(f)
         return out
+
+    def _submitted(self, calls: Sequence[tuple[Callable, tuple]]) -> list:
+        """Each call's result, computed on the workers."""
+        assert self.pool is not None
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers fork at the first
+        try:  # submit: they inherit Ctrl-C held off until they ignore it
+            futures = [self.pool.submit(fn, *args) for fn, args in calls]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        return [future.result() for future in futures]
+
+
+def _scan_costs(label: str, points: list[int]) -> list[float]:
+    """In a worker: the misfits at these points of an effect's scan grid."""
+    return scan_costs(_inherited["prep"], _inherited["effects"][label], points)
 
 
 def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict) -> tuple[Fit, dict]:
