@@ -3,7 +3,7 @@
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
 CVODES, per evaluation, started by a scan): its line shows what such a recording costs; the last
 line is a recording with two effects (the forward search's pairs). Then the whole `hopplan
-diagnose` process (imports, figures, report) on the first recording.
+diagnose` process (imports, figures, report) on the coupling_compliance recording.
 
 python bench/bench_diagnose.py [--workers N] -> per line the wall time of prepare + all fits + pair
 search and the CPU time of this process and its fit workers together (CPU too, because other work on
@@ -13,13 +13,12 @@ a shared machine stretches the wall time), and whether each wall time meets the 
 from __future__ import annotations
 
 import argparse
-import os
 import resource
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench_cli import conditions, hopplan, run_once
 
 from hopplan.diagnose import diagnose
 from hopplan.diagnose.study import PROBLEM, draw
@@ -31,6 +30,7 @@ from hopplan.problem import load_problem
 
 TARGET_S = 10.0  # issue 10: a 20 s recording diagnosed in at most this long (wall) on 2 cores
 CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag")
+WHOLE = "coupling_compliance"  # the recording the whole process is timed on (the slowest line)
 
 
 def _cpu() -> float:
@@ -50,9 +50,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=None, help="fit processes (default: every core, here "
                                                               f"{available_cores()})")
     a = ap.parse_args()
-    load = os.getloadavg()[0]
-    print(f"{available_cores()} cores, load average {load:.1f} at the start; workers: "
-          f"{a.workers or available_cores()}")
+    print(f"{conditions()}; fit workers {a.workers or available_cores()}")
     model = HopModel(load_problem(PROBLEM))
     met = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -70,22 +68,13 @@ def main() -> None:
             n_fits = 1 + len(d.singles) + len(d.pairs)
             print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
                   f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'}): {_verdict(wall)}", flush=True)
-        wall, cpu = _process(Path(tmp) / "run0.csv", Path(tmp) / "out")
-        print(f"{'hopplan diagnose':<20} {'':5} (the whole process, on the {CASES[0]} recording): {wall:6.2f} s wall, "
-              f"{cpu:6.2f} s CPU: {_verdict(wall)}")
+        wall, cpu = run_once([*hopplan(), "diagnose", str(Path(tmp) / f"run{CASES.index(WHOLE)}.csv"), "--problem",
+                              str(PROBLEM), "--out", str(Path(tmp) / "out")])
+        print(f"{'hopplan diagnose':<20} (the whole process on the {WHOLE} recording, figures included): "
+              f"{wall:6.2f} s wall, {cpu:6.2f} s CPU: {_verdict(wall)}")
     met &= wall <= TARGET_S
-    print(f"issue 10's target ({TARGET_S:g} s for a 20 s recording): {'met' if met else 'NOT met'} on every line "
-          f"(load average {load:.1f} at the start, {os.getloadavg()[0]:.1f} at the end)")
-
-def _process(recording: Path, out: Path) -> tuple[float, float]:
-    """Wall and CPU seconds of one `hopplan diagnose` process (figures and report included)."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "hopplan", "diagnose", str(recording), "--problem", str(PROBLEM),
-                    "--out", str(out)], check=True, capture_output=True)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    print(f"issue 10's target ({TARGET_S:g} s for a 20 s recording, wall): {'met' if met else 'NOT met'} on every "
+          f"line; at the end: {conditions()}")
 
 
 if __name__ == "__main__":

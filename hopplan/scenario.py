@@ -139,6 +139,8 @@ def translate(x0: np.ndarray, v0: np.ndarray, tau: np.ndarray, physics: Physics,
     tau = np.asarray(tau, dtype=float)[:, None]
     x0, v0 = np.asarray(x0, dtype=float), np.asarray(v0, dtype=float)
     a, k = np.asarray(physics.accel_m_s2, dtype=float), physics.drag(body)
+    if not np.any(k):  # no drag: the parabola (what the series below gives for c = 0, to the last digit)
+        return x0 + v0 * tau + a * (tau**2 / 2), v0 + a * tau
     small = k * max(float(np.max(tau, initial=0.0)), 1e-12) < 1e-6  # per axis
     kk = np.where(small, 1.0, k)
     e1 = np.where(small, tau - k * tau**2 / 2, -np.expm1(-kk * tau) / kk)  # (1 - exp(-k tau)) / k
