@@ -9,6 +9,11 @@ machine is shared, so the slower runs measure the neighbours) and the CPU time
                                                         (the same hop, 1 ms step, a Python PD servo loop)
     hopplan plan (the paper's NPS hop)                  at most 1.0 s
 
+`hopplan plan` is timed as a user's later plans of a problem run: with IPOPT's derivatives
+loaded compiled from the user's cache (hopplan.plan.compiled; the warm-up run starts the
+compile, which is awaited before the timed runs), and once more as the first plan of a problem
+runs, with the cache off (HOPPLAN_CACHE_DIR=, the solver built in the process).
+
 The header line gives the load and the scheduling priority the runs had: on a machine shared
 with other work, `echo -19 > /proc/self/autogroup` in the shell that runs the bench (Linux
 autogroup scheduling) gives its runs most of the CPU, close to a quiet machine (the peer's
@@ -40,6 +45,7 @@ PEER = ROOT / "bench" / "peer_mujoco.py"
 HELP_TARGET_S = 0.15
 PLAN_TARGET_S = 1.0
 SIMULATE_RATIO_TARGET = 2.0
+NO_CACHE = {"HOPPLAN_CACHE_DIR": ""}  # a plan process that builds its solver (hopplan.plan.compiled off)
 
 
 def conditions() -> str:
@@ -57,10 +63,12 @@ def hopplan() -> list[str]:
     return [sys.executable, str(script)] if script.exists() else [sys.executable, "-m", "hopplan"]
 
 
-def run_once(argv: list[str]) -> tuple[float, float]:
-    """Wall and CPU (user + system) seconds of one process; its output is discarded, a failure raised."""
+def run_once(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Wall and CPU (user + system) seconds of one process (`env`: variables set for it); its output
+    is discarded, a failure raised."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env=None if env is None else {**os.environ, **env})
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -70,10 +78,15 @@ def run_once(argv: list[str]) -> tuple[float, float]:
     return wall, usage.ru_utime + usage.ru_stime
 
 
-def best(argv: list[str], repeat: int) -> tuple[float, float]:
-    """(wall, cpu) of the fastest of `repeat` runs, after one run that warms the file caches."""
-    run_once(argv)
-    return min(run_once(argv) for _ in range(repeat))
+def best(argv: list[str], repeat: int, env: dict[str, str] | None = None) -> tuple[float, float]:
+    """(wall, cpu) of the fastest of `repeat` runs, after one run that warms the file caches (and for
+    `plan` starts the compile of its solver, awaited here: the timed runs then load it)."""
+    run_once(argv, env)
+    if "plan" in argv:
+        from hopplan.plan import compiled
+
+        compiled.wait()
+    return min(run_once(argv, env) for _ in range(repeat))
 
 
 def imports(argv: list[str], top: int = 8) -> str:
@@ -111,6 +124,9 @@ def main() -> None:
             "hopplan plan (NPS, -127.5 deg at 0.035 m/s)": [
                 *cli, "plan", NPS, "--direction", "-127.5", "--speed", "0.035", "--start-angle", "90",
                 "--out", str(out / "plan")],
+            "hopplan plan (the same, solver not compiled)": [
+                *cli, "plan", NPS, "--direction", "-127.5", "--speed", "0.035", "--start-angle", "90",
+                "--out", str(out / "plan_built")],
             "hopplan plan (NPS, 30 deg at 0.05 m/s, SA chosen)": [
                 *cli, "plan", NPS, "--direction", "30", "--speed", "0.05", "--out", str(out / "plan_free")],
         }
@@ -126,7 +142,8 @@ def main() -> None:
             print(f"(no {PEER.relative_to(ROOT)}: the simulate target has no peer to compare with)")
         print(f"{cli[-1] if cli[-1] != 'hopplan' else 'python -m hopplan'}; best of {args.repeat} runs; "
               f"{conditions()}")
-        times = {label: best(argv, args.repeat) for label, argv in cases.items()}
+        times = {label: best(argv, args.repeat, NO_CACHE if "not compiled" in label else None)
+                 for label, argv in cases.items()}
         if peer is not None:
             times["peer: MuJoCo, the same hop (bench/peer_mujoco.py)"] = best(peer, args.repeat)
         for label, (wall, cpu) in times.items():

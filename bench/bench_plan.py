@@ -4,7 +4,10 @@ Targets on this 2-core machine (issue 14): at most 0.15 s per cold plan after st
 CasADi functions and the collocation problem of the problem file built once), at most
 0.07 s per plan warm-started from a neighbour, and at most 1.5 s for the whole `hopplan plan`
 process (start-up, imports, the plan, its files and figures; timed as bench/bench_cli.py
-times it, best of `--repeat` runs). Wall and CPU times are printed (the machine is shared),
+times it, best of `--repeat` runs), 1.0 s in issue 13. The whole process is timed with the
+solver loaded compiled from the user's cache (hopplan.plan.compiled: a problem's later plans)
+and with the cache off (its first plan). The plans in this process use the cache as the
+environment has it (the header says which). Wall and CPU times are printed (the machine is shared),
 and each plan's servo-family spread (worst speed and direction miss).
 
 Run: python bench/bench_plan.py [--repeat N]
@@ -22,10 +25,10 @@ import time
 from functools import partial
 from pathlib import Path
 
-from bench_cli import best, conditions, hopplan
+from bench_cli import NO_CACHE, best, conditions, hopplan
 
 from hopplan.model import HopModel
-from hopplan.plan import Plan, Target, plan
+from hopplan.plan import Plan, Target, compiled, plan
 from hopplan.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +41,7 @@ COLD = {
 # a walk of neighbouring targets, each planned warm from the one before
 WALK = {"nps_fss_s3.toml": ((-23, 0.05, None), 1.0, 0.001), "ames_irg_s3.toml": ((-23, 0.02, -20), -0.3, 0.0005)}
 WALK_STEPS = 10
-PROCESS_TARGET_S = 1.5
+PROCESS_TARGETS_S = (1.5, 1.0)  # issue 14's, issue 13's
 PROCESS_CASE = ("--direction", "-127.5", "--speed", "0.035", "--start-angle", "90")  # bench_cli's plan case
 
 
@@ -61,24 +64,28 @@ def load() -> str:
 
 
 def whole_process(repeat: int) -> str:
-    """The whole `hopplan plan` process on the NPS problem, against its target."""
+    """The whole `hopplan plan` process on the NPS problem against the targets: as later plans of a
+    problem run (the solver loaded compiled, hopplan.plan.compiled) and as its first (solver built)."""
     out = Path(tempfile.mkdtemp(prefix="bench_plan_"))
+    argv = [*hopplan(), "plan", "problems/nps_fss_s3.toml", *PROCESS_CASE, "--out", str(out / "p")]
+    lines = []
     try:
-        wall, cpu = best([*hopplan(), "plan", "problems/nps_fss_s3.toml", *PROCESS_CASE, "--out", str(out / "p")],
-                         repeat)
+        for label, env in (("solver compiled", None), ("solver built, as a problem's first plan", NO_CACHE)):
+            wall, cpu = best(argv, repeat, env)
+            verdicts = ", ".join(f"{s} s: {'met' if wall <= s else 'NOT MET'}" for s in PROCESS_TARGETS_S)
+            lines.append(f"whole process ({label}): hopplan plan nps_fss_s3.toml {' '.join(PROCESS_CASE)}: "
+                         f"{wall:.3f} s wall, {cpu:.3f} s cpu (best of {repeat}; cpu includes the figure worker); "
+                         f"targets {verdicts}")
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    verdict = "met" if wall <= PROCESS_TARGET_S else "NOT MET"
-    return (f"whole process: hopplan plan nps_fss_s3.toml {' '.join(PROCESS_CASE)}: {wall:.3f} s wall, "
-            f"{cpu:.3f} s cpu (best of {repeat}; cpu includes the figure worker); target <= {PROCESS_TARGET_S} s: "
-            f"{verdict}")
+    return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="runs of the whole process; the best counts (default 5)")
     args = ap.parse_args()
-    print(f"{conditions()}; load average at start: {load()}")
+    print(f"{conditions()}; load average at start: {load()}; compiled solvers: {compiled.folder() or 'off'}")
     for name, cases in COLD.items():
         model = HopModel(load_problem(ROOT / "problems" / name))
         print(f"{name}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,10 @@ from typer.testing import CliRunner
 
 from hopplan.cli import build_app
 from hopplan.problem import Problem, load_problem
+
+# Solvers are built in every test, never loaded from (or compiled into) the user's cache of compiled
+# solvers (hopplan.plan.compiled); tests/test_plan_compiled.py turns it on in a folder of its own.
+os.environ["HOPPLAN_CACHE_DIR"] = ""
 
 ROOT = Path(__file__).resolve().parents[1]
 NPS = ROOT / "problems" / "nps_fss_s3.toml"

@@ -38,7 +38,7 @@ def command(
     # Forked once numpy, pydantic and Pinocchio are loaded (shared, not loaded twice): matplotlib loads
     # in the figure worker while CasADi and scipy load here and the plan is made.
     with worker.started():
-        from hopplan.plan import Target, plan
+        from hopplan.plan import Target, compiled, plan
         from hopplan.plan.files import PLAN_FILES, write_plan
         from hopplan.plan.place import Place, plan_to
 
@@ -51,6 +51,7 @@ def command(
             result = plan_to(model, place, speed_m_s=speed_m_s, start_rad=deg_opt(start_angle_deg))
         written = write_plan(result, out_dir(folder), animate=animate)
         _print(result.to_json(), written)
+    compiled.compile_missed()  # the next plan of this problem loads its solver compiled (plan.compiled)
 
 
 def _check_options(direction_deg: float | None, speed_m_s: float | None, to: str | None,

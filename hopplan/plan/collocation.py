@@ -31,6 +31,7 @@ import numpy as np
 from hopplan.errors import HopplanError
 from hopplan.limits import braking_room, distance_to_reach, rate_cap, run_up, torque_line
 from hopplan.model import HopModel
+from hopplan.plan import compiled
 from hopplan.plan.release_map import turn_table
 from hopplan.plan.robust import settle_time_s
 from hopplan.problem import Problem
@@ -244,10 +245,13 @@ class TossProblem:
         self._ipopt: ca.Function | None = None
 
     def _solver(self) -> ca.Function:
-        """IPOPT on this problem (made on the first solve: the build is most of a start-up)."""
+        """IPOPT on this problem, made on the first solve: loaded from the compiled cache
+        (plan.compiled) where this problem was compiled, else built (most of a start-up)."""
         if self._ipopt is None:
             nlp = {"x": self.opti.x, "p": self.opti.p, "f": self.opti.f, "g": self.opti.g}
-            self._ipopt = ca.nlpsol("toss", "ipopt", nlp, IPOPT_OPTIONS)
+            self._ipopt = compiled.load(nlp, IPOPT_OPTIONS)
+            if self._ipopt is None:
+                self._ipopt = ca.nlpsol("toss", "ipopt", nlp, IPOPT_OPTIONS)
         return self._ipopt
 
     def solve(self, aim: np.ndarray, sign: float, guess: Guess, start_rad: float | None = None,
