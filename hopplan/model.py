@@ -28,15 +28,13 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 import pinocchio as pin
 
+from hopplan.names import BODY_LINK as BODY_LINK  # re-exported: hopplan.names is their home
+from hopplan.names import JOINTS, LINKS, VEHICLES
 from hopplan.problem import Problem
 
 if TYPE_CHECKING:
     from hopplan.symbolic import TossMaps
 
-LINKS = ("L1", "L2", "L3", "L4")
-JOINTS = ("q4", "q5", "q6")  # JOINTS[i] joins LINKS[i] and LINKS[i + 1]
-VEHICLES = {"AB1": ("L1", "L2"), "AB2": ("L3", "L4")}
-BODY_LINK = {"AB1": "L1", "AB2": "L4"}  # the body link of each vehicle (its pose is the vehicle's)
 T = TypeVar("T")
 
 

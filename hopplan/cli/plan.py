@@ -30,17 +30,17 @@ def command(
 ) -> None:
     """Plan a hop toward a launch velocity or a table point, verify it, write plan.json and commands.csv."""
     from hopplan.figures import worker
-    from hopplan.io.hopfiles import HOP_ANIMATION
-    from hopplan.model import HopModel
-    from hopplan.problem import load_problem
 
     _check_options(direction_deg, speed_m_s, to, within_s)
-    # Forked once numpy, pydantic and Pinocchio are loaded (shared, not loaded twice): matplotlib loads
-    # in the figure worker while CasADi and scipy load here and the plan is made.
+    # Forked before the heavy imports (the worker needs neither Pinocchio nor the problem: io.hopfiles
+    # sends it arrays): matplotlib loads there while Pinocchio and CasADi load here and the plan is made.
     with worker.started():
+        from hopplan.io.hopfiles import HOP_ANIMATION
+        from hopplan.model import HopModel
         from hopplan.plan import Target, compiled, plan
         from hopplan.plan.files import PLAN_FILES, write_plan
         from hopplan.plan.place import Place, plan_to
+        from hopplan.problem import load_problem
 
         place = None if to is None else Place.parse(to, within_s)
         folder = out_folder(out, "plan", (*PLAN_FILES, HOP_ANIMATION) if animate else PLAN_FILES)

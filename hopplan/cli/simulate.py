@@ -32,19 +32,19 @@ def command(
     animate: AnimateOpt = False,
 ) -> None:
     """Simulate a hop (toss, release, coast) and write trajectory.csv, summary.json and figures."""
-    from hopplan.commands import default_command
     from hopplan.figures import worker
-    from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
-    from hopplan.model import HopModel
-    from hopplan.problem import load_problem
-    from hopplan.servo import make_servo
 
-    folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
-    # Forked once numpy, pydantic and Pinocchio are loaded (shared, not loaded twice): matplotlib loads
-    # in the figure worker while scipy loads here and the hop flies.
+    # Forked before the heavy imports (the worker needs neither Pinocchio nor the problem: io.hopfiles
+    # sends it arrays): matplotlib loads there while Pinocchio loads here and the hop flies.
     with worker.started():
+        from hopplan.commands import default_command
+        from hopplan.io.hopfiles import HOP_ANIMATION, HOP_FILES, write_hop
+        from hopplan.model import HopModel
+        from hopplan.problem import load_problem
+        from hopplan.servo import make_servo
         from hopplan.simulate import simulate
 
+        folder = out_folder(out, "simulate", (*HOP_FILES, HOP_ANIMATION) if animate else HOP_FILES)
         prob = load_problem(problem)
         cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg),
                               deg_opt(release_rate_deg_s))

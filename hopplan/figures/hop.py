@@ -16,20 +16,21 @@ import io
 import math
 import textwrap
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hopplan import model as M
 from hopplan.io.output import atomic_path
+from hopplan.names import BODY_LINK, LINKS, VEHICLES
 
 if TYPE_CHECKING:
     import pinocchio as pin
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from hopplan.model import HopModel
+    from hopplan.model import Chain, HopModel
 
 COLORS = {"L1": "tab:red", "L2": "tab:green", "L3": "tab:purple", "L4": "tab:blue"}
 LABELS = {"L1": "AB1 body", "L2": "AB1 arm", "L3": "AB2 arm", "L4": "AB2 body"}
@@ -88,15 +89,17 @@ def save(fig: Figure, path: Path) -> None:
 
 
 @functools.cache
-def _data(chain: M.Chain) -> pin.Data:
+def _data(chain: Chain) -> pin.Data:
     """One Pinocchio workspace per chain (chains are kept by their model, so this is per model)."""
     return chain.data()
 
 
 def link_poses_at(model: HopModel, cols: dict[str, np.ndarray], k: int) -> Poses:
     """All four link poses at sample k, from the body poses and joint angles (the model's geometry)."""
-    ab1 = model.chain(M.VEHICLES["AB1"], ("q4",))
-    ab2 = model.chain(M.VEHICLES["AB2"], ("q6",))
+    from hopplan import model as M
+
+    ab1 = model.chain(VEHICLES["AB1"], ("q4",))
+    ab2 = model.chain(VEHICLES["AB2"], ("q6",))
     q4 = cols["q4"][k] if "q4" in cols and np.isfinite(cols["q4"][k]) else cols["q4_cmd"][k]
     poses = M.link_poses(ab1, _data(ab1),
                          M.configuration(cols["ab1_x"][k], cols["ab1_y"][k], cols["ab1_theta"][k], [q4]))
@@ -118,6 +121,22 @@ def _in_table(pose: tuple[float, float, float], local_xy: np.ndarray) -> np.ndar
     return local_xy @ np.array([[c, s], [-s, c]]) + (x, y)
 
 
+@dataclass(frozen=True)
+class Shapes:
+    """What the figures draw of a model's links, by link: length and width [m], and the joint anchors
+    (`HopModel`'s fields of those names, which `Links` reads of either). Sent to the figure worker in
+    place of the model, so that it draws without Pinocchio."""
+
+    length: dict[str, float]
+    width: dict[str, float]
+    anchors: dict[str, tuple[np.ndarray | None, np.ndarray | None]]
+
+    @classmethod
+    def of(cls, model: HopModel) -> Shapes:
+        """The shapes of `model`'s links."""
+        return cls(dict(model.length), dict(model.width), dict(model.anchors))
+
+
 class Links:
     """Link outlines (each link's rectangle about its CoM) and the bodies' brackets to their joint.
 
@@ -125,7 +144,7 @@ class Links:
     ghost plot shows every ghost at once, an animation moves them with `show` each frame.
     """
 
-    def __init__(self, ax: Axes, model: HopModel, *, animated: bool = False) -> None:
+    def __init__(self, ax: Axes, model: HopModel | Shapes, *, animated: bool = False) -> None:
         from matplotlib.collections import LineCollection, PolyCollection
 
         self.outlines = PolyCollection([], closed=True, facecolors="none", linewidths=1.2, animated=animated)
@@ -133,9 +152,9 @@ class Links:
         ax.add_collection(self.outlines, autolim=False)
         ax.add_collection(self.brackets, autolim=False)
         self._corners = {n: np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * (model.length[n] / 2, model.width[n] / 2)
-                         for n in M.LINKS}
+                         for n in LINKS}
         # Each body's joint, in its own frame: the end of the bracket drawn from its CoM.
-        self._joint = {body: next(a for a in model.anchors[body] if a is not None) for body in M.BODY_LINK.values()}
+        self._joint = {body: next(a for a in model.anchors[body] if a is not None) for body in BODY_LINK.values()}
 
     def show(self, frames: Sequence[tuple[Poses, float]]) -> None:
         """Draw the links at each (poses, opacity) of `frames` (and nothing else)."""
@@ -168,15 +187,20 @@ class Links:
         return [Patch(fill=False, edgecolor=COLORS[n], label=LABELS[n]) for n in names]
 
 
-def ghost_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, title: str,
-               release_time_s: float | None = None, ghosts: int = 6) -> None:
-    """Both vehicles drawn at intervals, body CoM paths dashed, the system CoM marked (Fig. 8)."""
+def ghosts(model: HopModel, cols: dict[str, np.ndarray], count: int = 6) -> list[tuple[Poses, float]]:
+    """The ghost plot's frames: the link poses at `count` evenly spaced samples and their opacity
+    (the first and last solid)."""
+    instants = np.linspace(0, len(cols["t"]) - 1, count).round().astype(int)
+    return [(link_poses_at(model, cols, k), 0.25 + 0.75 * (i in (0, count - 1))) for i, k in enumerate(instants)]
+
+
+def ghost_plot(shapes: Shapes, frames: list[tuple[Poses, float]], cols: dict[str, np.ndarray], path: Path, *,
+               title: str, release_time_s: float | None = None) -> None:
+    """Both vehicles drawn at intervals (`ghosts`), body CoM paths dashed, the system CoM marked (Fig. 8)."""
     t = cols["t"]
-    fig = new_figure(7, 6, f"{title}\nghosts every {t[-1] / max(ghosts - 1, 1):.2f} s")
+    fig = new_figure(7, 6, f"{title}\nghosts every {t[-1] / max(len(frames) - 1, 1):.2f} s")
     ax = fig.add_subplot()
-    instants = np.linspace(0, len(t) - 1, ghosts).round().astype(int)
-    frames = [(link_poses_at(model, cols, k), 0.25 + 0.75 * (i in (0, ghosts - 1))) for i, k in enumerate(instants)]
-    links = Links(ax, model)
+    links = Links(ax, shapes)
     links.show(frames)
     ax.update_datalim(links.extent())
     ax.plot(cols["ab1_x"], cols["ab1_y"], "--", color=COLORS["L1"], lw=1, label="AB1 body CoM path")
@@ -197,17 +221,16 @@ def ghost_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, titl
     save(fig, path)
 
 
-def momentum_plot(model: HopModel, cols: dict[str, np.ndarray], path: Path, *, title: str) -> None:
-    """Linear and angular momentum of each vehicle and of the system over time (Fig. 9)."""
-    from hopplan.results import link_momenta
-
+def momentum_plot(t: np.ndarray, momenta: tuple[np.ndarray, np.ndarray, np.ndarray], path: Path, *,
+                  title: str) -> None:
+    """Linear and angular momentum of each vehicle and of the system over time [s] (Fig. 9), from each
+    link's momenta (results.link_momenta: px, py [N s] and lz [N m s], each (4, N) in L1..L4 order)."""
     fig = new_figure(7, 6, title, left_in=1.0, hspace=0.25)
     a1, a2 = fig.subplots(2, 1, sharex=True)
-    t = cols["t"]
-    px, py, lz = link_momenta(model, cols)
-    for vehicle, links in M.VEHICLES.items():
-        idx = [M.LINKS.index(n) for n in links]
-        c = COLORS[M.BODY_LINK[vehicle]]
+    px, py, lz = momenta
+    for vehicle, links in VEHICLES.items():
+        idx = [LINKS.index(n) for n in links]
+        c = COLORS[BODY_LINK[vehicle]]
         a1.plot(t, px[idx].sum(axis=0), "-", color=c, label=f"{vehicle} p_x")
         a1.plot(t, py[idx].sum(axis=0), ":", color=c, label=f"{vehicle} p_y")
         a2.plot(t, lz[idx].sum(axis=0), "-", color=c, label=f"{vehicle}")

@@ -3,7 +3,8 @@
 Importing matplotlib and drawing a hop's three figures cost about as much CPU as all
 the rest of `hopplan simulate`. With two cores or more that need not add to the wait:
 `started()`, entered by a command that will draw (before its own heavy imports), forks
-a worker that imports matplotlib and the figure modules at once and then waits. `drawing`
+a worker that imports matplotlib and the figure modules at once and then waits (the calls
+it is sent carry arrays and link shapes, not the model: it never imports Pinocchio). `drawing`
 (or `draw`) sends it the figure calls (module-level functions and their arguments, pickled); the
 worker renders each PNG into memory (figures.hop.rendering), the calls split over two
 processes (the worker and one forked from it once matplotlib is loaded), and sends the bytes back;

@@ -6,13 +6,13 @@ import math
 from pathlib import Path
 
 from hopplan.commands import JointCommand
-from hopplan.figures.hop import ghost_plot, joint_plot, momentum_plot
+from hopplan.figures.hop import Shapes, ghost_plot, ghosts, joint_plot, momentum_plot
 from hopplan.figures.worker import drawing
 from hopplan.io.output import write_json
 from hopplan.io.recording import write_recording
 from hopplan.model import HopModel
 from hopplan.problem import Problem
-from hopplan.results import Hop
+from hopplan.results import Hop, link_momenta
 
 HOP_FILES = ("trajectory.csv", "summary.json", "ghost.png", "momentum.png", "joint.png")
 HOP_ANIMATION = "hop.gif"  # with animate=True
@@ -41,9 +41,10 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     paths = [out / name for name in HOP_FILES]
     model = HopModel(problem)
     c = hop.columns
-    calls = [
-        (ghost_plot, (model, c, paths[2]), {"title": f"Hop: {title}", "release_time_s": hop.release.time_s}),
-        (momentum_plot, (model, c, paths[3]), {"title": f"Momentum: {title}"}),
+    calls = [  # what the figures need of the model made here: the worker has no Pinocchio
+        (ghost_plot, (Shapes.of(model), ghosts(model, c), c, paths[2]),
+         {"title": f"Hop: {title}", "release_time_s": hop.release.time_s}),
+        (momentum_plot, (c["t"], link_momenta(model, c), paths[3]), {"title": f"Momentum: {title}"}),
         (joint_plot, ({**(joint_series or {}),
                        "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
                        "simulated": {"t": c["t"], "q4": c["q4"], "q4dot": c["q4dot"], "tau4": c["tau4"]}},
