@@ -9,13 +9,16 @@ and `--version` stay fast (bench/bench_cli.py times them).
 from __future__ import annotations
 
 import importlib
+import os
 import pkgutil
+import sys
 from typing import Annotated
 
 import typer
 from typer.core import TyperCommand
 
 from hopplan import __version__
+from hopplan.cli import common
 
 PROG = "hopplan"
 
@@ -72,5 +75,17 @@ def build_app() -> typer.Typer:
 
 
 def main() -> None:
-    """The `hopplan` console script (and `python -m hopplan`)."""
-    build_app()(prog_name=PROG)
+    """The `hopplan` console script (and `python -m hopplan`).
+
+    A subcommand that marked its run finished (`common.finished`: its files written and closed, its
+    helper processes reaped) ends the process at once, without Python's teardown of the libraries it
+    loaded (CasADi, Pinocchio, pydantic, numpy: about 0.05 s of a `plan` or `simulate` process)."""
+    try:
+        build_app()(prog_name=PROG)
+    except SystemExit as done:
+        code = 0 if done.code is None else done.code
+        if common.finished() and isinstance(code, int):
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        raise

@@ -19,6 +19,21 @@ OutOpt = Annotated[Path | None, typer.Option("--out", help="Output folder (defau
 AnimateOpt = Annotated[bool, typer.Option("--animate", help="Also write an animation of the hop (GIF).")]
 
 
+_finished = False  # set by `finish`: the console script may end this process without Python's teardown
+
+
+def finish() -> None:
+    """Mark this command's run finished: every file written and closed, every helper process reaped or
+    detached, stdout the last thing left (flushed by cli.main); the console script then exits at once."""
+    global _finished
+    _finished = True
+
+
+def finished() -> bool:
+    """Whether the command run in this process marked itself finished (`finish`)."""
+    return _finished
+
+
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print one error line to stderr; return the Exit to raise."""
     print(f"hopplan: error: {message}", file=sys.stderr)

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
+from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, finish, out_dir, out_folder, user_errors
 from hopplan.errors import InputError
 
 
@@ -52,6 +52,7 @@ def command(
         written = write_plan(result, out_dir(folder), animate=animate)
         _print(result.to_json(), written)
     compiled.compile_missed()  # the next plan of this problem loads its solver compiled (plan.compiled)
+    finish()
 
 
 def _check_options(direction_deg: float | None, speed_m_s: float | None, to: str | None,

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, out_dir, out_folder, user_errors
+from hopplan.cli.common import AnimateOpt, OutOpt, ProblemArg, deg_opt, finish, out_dir, out_folder, user_errors
 from hopplan.servo import servo_names
 
 if TYPE_CHECKING:
@@ -52,6 +52,7 @@ def command(
                        release_time_s=release_time_s)
         written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
         _print(hop.summary(), written, prob)
+    finish()
 
 def _print(s: dict, written: list[Path], problem: Problem) -> None:
     a1, a2 = s["ab1"], s["ab2"]
