@@ -28,6 +28,7 @@ from typing import IO, Any
 
 Call = tuple[Callable[..., None], tuple, dict]  # a figure function, its positional and keyword arguments
 PRELOAD = ("matplotlib.backends.backend_agg", "matplotlib.figure", "hopplan.figures.hop")
+SHARED = ("numpy",)  # what both sides import: imported before the fork, so once (it shares the pages)
 
 
 @dataclass
@@ -73,6 +74,10 @@ def started(preload: Sequence[str] = PRELOAD) -> Iterator[None]:
     if _worker is not None or not hasattr(os, "fork") or threading.active_count() > 1 or (os.cpu_count() or 1) < 2:
         yield
         return
+    import importlib
+
+    for name in SHARED:
+        importlib.import_module(name)
     down_r, down_w = os.pipe()
     up_r, up_w = os.pipe()
     pid = os.fork()
