@@ -5,6 +5,7 @@ names), and a broken library or no cache costs nothing but time."""
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import pytest
@@ -85,3 +86,12 @@ def test_cache_off(small: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert compiled.folder() is None
     plan(HopModel(load_problem(small)), AIM, start_rad=START)
     assert compiled.compile_missed() == [] and not compiled._missed
+
+
+def test_prune_keeps_the_most_recently_used(tmp_path: Path) -> None:
+    for k in range(5):
+        lib = tmp_path / f"toss-{k}.so"
+        lib.write_text("x")
+        os.utime(lib, (1000.0 + k, 1000.0 + k))
+    compiled._prune(tmp_path, keep=2)
+    assert sorted(p.name for p in tmp_path.glob("toss-*.so")) == ["toss-3.so", "toss-4.so"]

@@ -8,6 +8,7 @@ and `--version` stay fast (bench/bench_cli.py times them).
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import pkgutil
@@ -85,7 +86,8 @@ def main() -> None:
     except SystemExit as done:
         code = 0 if done.code is None else done.code
         if common.finished() and isinstance(code, int):
-            sys.stdout.flush()
-            sys.stderr.flush()
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(OSError, ValueError):  # a closed pipe: its reader left
+                    stream.flush()
             os._exit(code)
         raise

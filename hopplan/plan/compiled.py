@@ -4,15 +4,16 @@ Making IPOPT's solver for a collocation problem (`TossProblem._solver`) builds t
 gradient, the constraint Jacobian and the Hessian of the Lagrangian symbolically; that
 is most of a `hopplan plan` process's own work (about 0.15 s of a 0.25 s plan on two
 cores). Loading those functions compiled is a few milliseconds. So a solver made the
-slow way is remembered (`missed`), and `compile_missed` (called by `hopplan plan` once
+slow way is remembered, and `compile_missed` (called by `hopplan plan` once
 its files are written) starts one background process per such problem that writes the
 C code (CasADi's `generate_dependencies`), compiles it with the system's C compiler and
-moves the library into the cache; later solvers of the same problem load it (`load`).
+moves the library into the cache (the KEEP most recently used are kept); later solvers of the
+same problem load it (`load`).
 
 The cache key is a hash of the problem's expanded NLP as CasADi serialises it (every
 constant of the problem file, the mesh, the limits and the code that built them are in
-it, the symbols' names are not) and the CasADi version: a change to any of them is a new
-key, never a stale library. The cache folder is `$HOPPLAN_CACHE_DIR`, else
+it, the symbols' names are not), the CasADi version and the platform: a change to any of
+them is a new key, never a stale library. The cache folder is `$HOPPLAN_CACHE_DIR`, else
 `$XDG_CACHE_HOME/hopplan`, else `~/.cache/hopplan`; `HOPPLAN_CACHE_DIR=` (empty) turns
 the cache off. With no C compiler, an unwritable folder or a library that fails to
 load, solvers are made as before: the cache only ever saves time.
@@ -23,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -36,6 +38,7 @@ CACHE_ENV = "HOPPLAN_CACHE_DIR"
 SUBDIR = "solvers"
 CFLAGS = ("-O0", "-fPIC", "-shared")  # -O1 takes three times as long to compile and solves no faster
 STALE_LOCK_S = 900.0  # a lock older than this is from a compile that died
+KEEP = 16  # libraries kept (the least recently used go first): about 4.5 MB each
 
 _missed: dict[str, str] = {}  # key -> the serialised NLP of a solver made without the cache
 
@@ -55,8 +58,9 @@ def nlp_function(nlp: dict) -> ca.Function:
 
 
 def key(fn: ca.Function) -> str:
-    """The cache key of an expanded NLP function: its serialisation and the CasADi version, hashed."""
-    digest = hashlib.sha256(f"casadi {ca.__version__}\n".encode())
+    """The cache key of an expanded NLP function: its serialisation, the CasADi version and the
+    platform (a home folder shared by machines of two kinds), hashed."""
+    digest = hashlib.sha256(f"casadi {ca.__version__} {sys.platform} {platform.machine()}\n".encode())
     digest.update(fn.serialize().encode())
     return digest.hexdigest()[:32]
 
@@ -73,7 +77,10 @@ def load(nlp: dict, options: dict) -> ca.Function | None:
     lib = base / f"toss-{k}.so"
     if lib.is_file():
         try:
-            return ca.nlpsol("toss", "ipopt", str(lib), {**options, "expand": False})
+            solver = ca.nlpsol("toss", "ipopt", str(lib), {**options, "expand": False})
+            with contextlib.suppress(OSError):
+                os.utime(lib)  # used now: the last to be pruned
+            return solver
         except RuntimeError:
             with contextlib.suppress(OSError):
                 lib.unlink()  # a broken library: compiled again after this miss
@@ -124,6 +131,7 @@ def compile_nlp(source: Path) -> Path:
             subprocess.run([_compiler() or "cc", *CFLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             os.replace(so_file, lib)
+        _prune(base)
     finally:
         for path in (source, base / f"toss-{k}.lock"):
             with contextlib.suppress(OSError):
@@ -145,6 +153,14 @@ def wait(timeout_s: float = 300.0) -> bool:
             return False
         time.sleep(0.2)
     return True
+
+
+def _prune(base: Path, keep: int = KEEP) -> None:
+    """Remove all but the `keep` most recently used libraries (an edited problem leaves its old one)."""
+    libs = sorted(base.glob("toss-*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+    for old in libs[keep:]:
+        with contextlib.suppress(OSError):
+            old.unlink()
 
 
 def _compiler() -> str | None:
