@@ -195,8 +195,10 @@ def ghosts(model: HopModel, cols: dict[str, np.ndarray], count: int = 6) -> list
 
 
 def ghost_plot(shapes: Shapes, frames: list[tuple[Poses, float]], cols: dict[str, np.ndarray], path: Path, *,
-               title: str, release_time_s: float | None = None) -> None:
-    """Both vehicles drawn at intervals (`ghosts`), body CoM paths dashed, the system CoM marked (Fig. 8)."""
+               title: str, release_time_s: float | None = None,
+               place_xy: tuple[float, float] | None = None) -> None:
+    """Both vehicles drawn at intervals (`ghosts`), body CoM paths dashed, the system CoM marked (Fig. 8);
+    `place_xy` [m]: the table point a plan to a place aims AB1's CoM at, marked too."""
     t = cols["t"]
     fig = new_figure(7, 6, f"{title}\nghosts every {t[-1] / max(len(frames) - 1, 1):.2f} s")
     ax = fig.add_subplot()
@@ -212,6 +214,9 @@ def ghost_plot(shapes: Shapes, frames: list[tuple[Poses, float]], cols: dict[str
         k = min(int(np.searchsorted(t, release_time_s)), len(t) - 1)
         ax.plot([cols["ab1_x"][k], cols["ab2_x"][k]], [cols["ab1_y"][k], cols["ab2_y"][k]], "o",
                 color="k", mfc="none", label=f"release, t = {release_time_s:.3f} s")
+    if place_xy is not None:
+        ax.plot(*place_xy, "*", color=COLORS["L1"], ms=14, mec="k",
+                label=f"AB1's target point ({place_xy[0]:g}, {place_xy[1]:g}) m")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m] (table frame)")
     ax.set_ylabel("y [m] (table frame)")

@@ -31,10 +31,12 @@ def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> 
 
 def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
               animate: bool = False, name: str = "simulate", title: str | None = None,
-              joint_series: dict[str, dict] | None = None) -> list[Path]:
+              joint_series: dict[str, dict] | None = None,
+              place_xy: tuple[float, float] | None = None) -> list[Path]:
     """Write the trajectory (recording format), the summary and the figures; return the paths.
 
-    `joint_series` adds labelled q4 series (e.g. the planned toss) to the joint figure.
+    `joint_series` adds labelled q4 series (e.g. the planned toss) to the joint figure; `place_xy`
+    [m] marks a plan's target point on the ghost figure.
     """
     title = title or (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
                       f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
@@ -43,7 +45,7 @@ def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
     c = hop.columns
     calls = [  # what the figures need of the model made here: the worker has no Pinocchio
         (ghost_plot, (Shapes.of(model), ghosts(model, c), c, paths[2]),
-         {"title": f"Hop: {title}", "release_time_s": hop.release.time_s}),
+         {"title": f"Hop: {title}", "release_time_s": hop.release.time_s, "place_xy": place_xy}),
         (momentum_plot, (c["t"], link_momenta(model, c), paths[3]), {"title": f"Momentum: {title}"}),
         (joint_plot, ({**(joint_series or {}),
                        "commanded": {"t": c["t"], "q4": c["q4_cmd"], "q4dot": c["q4dot_cmd"]},
