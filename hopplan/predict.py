@@ -220,9 +220,10 @@ def predict(
     simulator. `rate_offset_rad_s` is added to q4's rate where the
     vehicles' momenta are taken at separation (the encoder's rate is the least certain number of
     a replay; the diagnosis fits it as a nuisance). With a q6 spring, `ringing_offset` (q6 [rad],
-    q6' [rad/s]) is added to AB2's q6 state after separation, its momentum unchanged: the
-    ringing's phase hangs on the last milliseconds of the joint's release transient, which a
-    replayed (smoothed) joint does not give exactly.
+    q6' [rad/s]) is added to q6's state at separation: its rate to the stack's where the momenta
+    are taken (they follow from it), its angle to AB2's after the split (a jump in the stack's
+    shape would move the poses): the ringing's phase hangs on the last milliseconds of the
+    joint's release transient, which a replayed (smoothed) joint does not give exactly.
     """
     physics = Physics.of(model.problem).plus(physics or Physics())  # a run adds to the problem's [physics]
     _refuse(physics)
@@ -260,10 +261,10 @@ def predict(
     if not np.any(coast):
         return out
 
-    sep = _separate(model, path, t_sep, q5, rate_offset_rad_s, physics)
+    sep = _separate(model, path, t_sep, q5, rate_offset_rad_s, ringing_offset[1], physics)
     tc = t[coast]
     x1, th1 = _coast_ab1(model, profile, sep, tc, physics)
-    x4, th4 = _coast_ab2(model, sep, tc, q5, stack.q6_rad, physics, ringing_offset)
+    x4, th4 = _coast_ab2(model, sep, tc, q5, stack.q6_rad, physics, ringing_offset[0])
     _poses(out, coast, x1, th1, x4, th4)
     return out
 
@@ -327,11 +328,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
-def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset: float,
+def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset: float, q6_rate_offset: float,
               physics: Physics) -> Separation:
-    """Each link's state at separation from the toss's last sample (q4's rate + `rate_offset`), then
-    the hand-off (`model.handoff`)."""
-    q4, q4d, q6, q6d = float(path.q4[-1]), float(path.q4d[-1]) + rate_offset, float(path.q6[-1]), float(path.q6d[-1])
+    """Each link's state at separation from the toss's last sample (q4's rate + `rate_offset`, q6's
+    + `q6_rate_offset`), then the hand-off (`model.handoff`)."""
+    q4, q4d = float(path.q4[-1]), float(path.q4d[-1]) + rate_offset
+    q6, q6d = float(path.q6[-1]), float(path.q6d[-1]) + q6_rate_offset
     th, c, cd = float(path.theta[-1]), path.com[-1], path.com_velocity[-1]
     sh = shape(model, hm.LINKS, q4, q5, q6, cached=False)
     thd = (float(path.momentum[-1]) - float(sh.coupling["q4"][0]) * q4d - float(sh.coupling["q6"][0]) * q6d) \
@@ -349,12 +351,12 @@ def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset
 
 
 def _coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float, physics: Physics,
-               ringing_offset: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+               q6_offset: float) -> tuple[np.ndarray, np.ndarray]:
     """AB2 (L3 + L4) after separation: one rigid body, or with q6 a spring-damper (CVODES):
     L4's position (N, 2) and angle (N,) at times tc."""
     ab2 = hm.VEHICLES["AB2"]
     if physics.q6_spring:
-        q6, th3 = _compliant_coast_ab2(model, sep, tc, q5, q6_rest, physics, ringing_offset)
+        q6, th3 = _compliant_coast_ab2(model, sep, tc, q5, q6_rest, physics, q6_offset)
         sh = shape(model, ab2, q6, cached=False)
     else:
         sh = shape(model, ab2, sep.q6)
@@ -464,7 +466,7 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
 
 
 def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float,
-                         physics: Physics, ringing_offset: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+                         physics: Physics, q6_offset: float) -> tuple[np.ndarray, np.ndarray]:
     """AB2 (L3 + L4) after separation with q6 a spring-damper: q6 and L3's angle at times tc (CVODES)."""
     coast_dyn = _dynamics(model, q5)[1]
 
@@ -476,6 +478,6 @@ def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: f
 
     run = model.cached(("predict.coast", q5, sep.time_s, tc.tobytes()), solver, CACHE_SIZE)
     k, c = physics.q6_spring
-    y0 = [sep.q6 + ringing_offset[0], sep.q6_rate + ringing_offset[1], sep.theta1 + sep.q4 + q5]
+    y0 = [sep.q6 + q6_offset, sep.q6_rate, sep.theta1 + sep.q4 + q5]
     q6c, _, th3 = _run(run, y0, [k, c, q6_rest, sep.ab2.spin_momentum])
     return q6c, th3

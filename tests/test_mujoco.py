@@ -19,6 +19,7 @@ from hopplan.engines import mujoco as engine  # noqa: E402
 from hopplan.io.recording import read_recording  # noqa: E402
 from hopplan.model import LINKS, HopModel, configuration, link_poses  # noqa: E402
 from hopplan.problem import load_problem  # noqa: E402
+from hopplan.scenario import Physics  # noqa: E402
 from hopplan.simulate import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -183,6 +184,21 @@ def test_mass_and_compliance_change_the_engine(nps) -> None:
     assert np.ptp(soft.qpos[:, 7]) > 1e-3 and np.ptp(rigid.qpos[:, 7]) < 1e-4  # rings; held (softly: 7e-6)
 
 
+def test_a_q6_spring_leaves_the_momenta_the_reference_simulator_gives(nps) -> None:
+    """The weld is as stiff as MuJoCo allows at the engine's step: a softer one is a compliance in
+    series with the q6 spring, which gives its state back to the vehicles at separation (with the
+    exported file's 2 ms weld AB2 left 1.5e-3 faster than the reference simulator; now 6e-4)."""
+    model, command = nps
+    spring = (36.0, 0.23)
+    ref = simulate(model, command, physics=Physics(q6_spring=spring), duration_s=4.0, output_rate_hz=200.0)
+    flight = engine.fly(model, command, _effect(model, f"coupling_compliance=k:{spring[0]},c:{spring[1]}"),
+                        rest_s=0.0, duration_s=4.0)
+    t = ref.columns["t"]
+    late = t > ref.release.separation_time_s + 1.0  # the ringing has died out
+    spin = [np.polyfit(t[late], x[late], 1)[0] for x in (flight.column("ab2_theta", t), ref.columns["ab2_theta"])]
+    assert spin[0] == pytest.approx(spin[1], rel=1e-3)
+
+
 def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:
     out = tmp_path / "mj.csv"
     r = runner.invoke(build_app(), ["synth", str(NPS), "--engine", "mujoco", "--effect", "time_offset=dt:0.05",
@@ -226,10 +242,11 @@ def test_synth_engine_bad_options_exit_2(tmp_path: Path, args: list[str], words:
     assert not out.exists()
 
 
-def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None) -> dict:
+def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None, duration_s: float = 8.0) -> dict:
     """`hopplan synth --engine mujoco` (8 s after the rest) then `hopplan diagnose --json`, as a user would."""
     rec, js = folder / "rec.csv", folder / "d.json"
-    args = ["synth", str(NPS), "--engine", "mujoco", "--seed", str(seed), "--out", str(rec), "--duration", "8"]
+    args = ["synth", str(NPS), "--engine", "mujoco", "--seed", str(seed), "--out", str(rec), "--duration",
+            f"{duration_s:g}"]
     args += [x for e in effects for x in ("--effect", e)] + (["--measure", measure] if measure else [])
     r = runner.invoke(build_app(), args)
     assert r.exit_code == 0, r.output
@@ -242,6 +259,16 @@ def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None
 def test_a_nominal_mujoco_recording_names_nothing(tmp_path: Path, measure: str | None) -> None:
     d = _diagnose(tmp_path, seed=21, measure=measure)
     assert d["effects"] == [], d["verdict"]
+
+
+def test_a_well_damped_q6_spring_is_named_not_its_look_alike(tmp_path: Path) -> None:
+    """Its ringing dies within a fraction of a second, below AB2's heading noise; what lasts is the
+    momentum split it changed, as a release impulse's would: the spring is fitted where the search
+    chose such a look-alike, and named where it explains the recording better (it once was not
+    fitted at all: 2 of 4 fresh engine recordings were named a release impulse)."""
+    d = _diagnose(tmp_path, "coupling_compliance=k:29.4,c:0.376", seed=9701, duration_s=10.0,
+                  measure="rate_hz:92.3,jitter_ms:0.07,drop:0.019,position_mm:1.41,angle_rad:0.0078")
+    assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
 
 
 TILT = (0.001, -0.0007)  # [m/s^2]

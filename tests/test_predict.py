@@ -136,3 +136,23 @@ def test_shapes_equal_pinocchio(links, joints) -> None:
             rate[ch.joint_index(j)] = 1.0
             h = pin.computeCentroidalMomentum(ch.model, data, q, rate)
             assert sh.coupling[j][k] == pytest.approx(h.angular[2], abs=1e-12)
+
+
+def test_a_q6_rate_offset_at_separation_moves_momentum_between_the_vehicles() -> None:
+    """The ringing nuisance's q6' is the stack's at separation, so the momenta follow from it: after
+    the ringing has died out AB2 spins otherwise and AB1 the other way (it once was added to AB2
+    after the split, its momentum kept: a release state whose momenta did not follow from it)."""
+    p = load_problem(PROBLEM)
+    cmd = default_command(p)
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    phys = Physics(q6_spring=(20.0, 0.3))
+    t = np.arange(0.0, 6.0, 0.01)
+    late = t > 4.0
+    profile = CommandProfile(cmd)
+    profile.at = cmd.at
+    spins = {}
+    for rate in (0.0, 0.05):
+        out = predict.predict(HopModel(p), stack, profile, t, cmd.release_time_s, phys, ringing_offset=(0.0, rate))
+        spins[rate] = [np.polyfit(t[late], out[c][late], 1)[0] for c in ("ab1_theta", "ab2_theta")]
+    d1, d2 = np.subtract(spins[0.05], spins[0.0])
+    assert abs(d2) > 1e-3 * abs(spins[0.0][1]) and d1 * d2 < 0

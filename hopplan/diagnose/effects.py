@@ -50,7 +50,7 @@ class Scenario:
     joint_delay_s: float = 0.0  # the joint columns are this late against the mocap clock
     slowdown: Slowdown | None = None
     rate_offset_rad_s: float = 0.0  # nuisance: added to the replayed joint rate where the momenta are taken
-    ringing_offset: tuple[float, float] = (0.0, 0.0)  # nuisance: (q6 [rad], q6' [rad/s]) added after separation
+    ringing_offset: tuple[float, float] = (0.0, 0.0)  # nuisance: (q6 [rad], q6' [rad/s]) added at separation
 
     def model(self, model: HopModel) -> HopModel:
         """The model with this scenario's masses."""
@@ -103,7 +103,7 @@ RINGING_PRIOR = 10.0  # the ringing offsets' priors: this many times the joint's
 # Every fit estimates the joint rate at separation (the encoder's rate is the replay's least certain number).
 RATE_OFFSET = Nuisance("rate_offset", "rad/s", lambda u: u.rate_rad_s,
                        lambda s, v: dataclasses.replace(s, rate_offset_rad_s=v))
-# With a compliant q6, the ringing's state just after separation: its phase hangs on the last
+# With a compliant q6, the ringing's state at separation: its phase hangs on the last
 # milliseconds of the joint's release transient, which a smoothed replay rounds off.
 RINGING = (
     Nuisance("ringing_q6", "rad", lambda u: RINGING_PRIOR * u.joint_rad,
@@ -121,6 +121,9 @@ class OnDemand:
     channel: str  # a pose channel, e.g. "ab2_theta"
     shows: str  # what the channel is, for the report: "AB2's heading"
     sign: str  # what the effect would show there: "a compliant q6"
+    # Effects that leave what this one leaves once its own signature has faded: where the search
+    # chooses one of them, this one is fitted too (named if better, else an alternative).
+    look_alikes: tuple[str, ...] = ()
 
 
 Draw = Callable[[np.random.Generator, "Effect"], dict[str, float]]
@@ -225,7 +228,10 @@ COUPLING_COMPLIANCE = Effect(
     # (k, c) with c from a damping-ratio-like factor.
     scan=tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 40)
                for z in (0.3, 1.0, 3.0)),
-    on_demand=OnDemand("ab2_theta", "AB2's heading", "a compliant q6"), nuisances=RINGING)
+    # A well damped spring rings for a fraction of a second after separation, below the heading's
+    # noise; what lasts is the momentum split it changed: a kick at the release, or a late one.
+    on_demand=OnDemand("ab2_theta", "AB2's heading", "a compliant q6", ("release_impulse", "release_delay")),
+    nuisances=RINGING)
 SERVO_SLOWDOWN = Effect(
     "servo_slowdown", "the joint slows toward the release angle instead of tracking its command",
     (Param("gain", "1/s", 0.2, 50.0, 1.0, null=None,

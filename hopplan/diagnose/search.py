@@ -37,6 +37,9 @@ SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and b
 SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
 SIGNIFICANT_FRACTION = 0.15  # ... and remove this fraction of the nominal model's excess misfit
 PAIR_SHORTLIST = 3  # the forward search tries the best single with the next best few
+# ... or, where the best single is slow (a spring), with the next two: one is often the look-alike
+# it replaces (a release impulse), the other what was there beside it (a tilt).
+SLOW_SHORTLIST = 2
 AMBIGUOUS_DBIC = 10.0  # another single this close in BIC (per unit of the misfit's dispersion) explains the
 #                       recording about as well
 
@@ -133,9 +136,12 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
     with Fitter(prep, every, workers) as fitter:
         singles = tuple(fitter.fits([(Hypothesis((e,)), None) for e in effects]))
         chosen = _forward(prep, nominal, singles, effects, pairs, fitter)
-        # A slow effect is fitted only where the search so far leaves its channel out of its band.
+        # A slow effect is fitted only where the search so far leaves its channel out of its band, or
+        # chooses one of its look-alikes.
         left = locate(prep, _prediction(prep, chosen, effects))
-        asked = [e for e in every if e.on_demand is not None and left.outside(e.on_demand.channel)]
+        named = {e.name for e in _effects_of(chosen, effects)}
+        asked = [e for e in every if e.on_demand is not None
+                 and (left.outside(e.on_demand.channel) or set(e.on_demand.look_alikes) & named)]
         for e in every:
             if e.on_demand is not None and e not in asked:
                 not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign "
@@ -215,7 +221,7 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
         return nominal
     names = {e.label: e.name for e in effects}  # the first's other variants (the other vehicle's mass) take no place
     ranked = sorted((f for f in singles if names.get(f.label, f.label) != first.name), key=lambda f: f.bic)
-    shortlist = {f.label for f in ranked[:1 if first.on_demand is not None else PAIR_SHORTLIST]}
+    shortlist = {f.label for f in ranked[:SLOW_SHORTLIST if first.on_demand is not None else PAIR_SHORTLIST]}
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
     by_label = {e.label: e for e in effects}
     candidates = [(best, e) for e in effects if e.label in shortlist and e.name != first.name]

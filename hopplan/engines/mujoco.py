@@ -266,9 +266,17 @@ class Flight:
         return out
 
 
-def build(model: HopModel, world: World, start_rad: float) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    """The MuJoCo model of the set-up with the world's physics, and its data at the stack's rest."""
+def build(model: HopModel, world: World, start_rad: float,
+          timestep_s: float = TIMESTEP_S) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The MuJoCo model of the set-up with the world's physics, and its data at the stack's rest.
+
+    The grasp and q6_hold are as stiff as MuJoCo allows at this step (a time constant of two
+    steps; the exported file's 2 ms is that for its 1 ms step): a softer weld is a compliance in
+    series with a q6 spring that its ringing works through and that gives its state back to the
+    vehicles at separation (with the file's 2 ms at 0.25 ms steps a k = 36 N m/rad, c = 0.23 N m s/rad
+    spring left AB2 spinning 1.5e-3 faster than the reference simulator; now 6e-4)."""
     m = mujoco.MjModel.from_xml_string(mjcf_xml(model, start_rad))
+    m.eq_solref[:, 0] = 2.0 * timestep_s
     ax, ay = world.tilt_m_s2
     m.opt.gravity[:] = (ax, ay, -math.sqrt(max(GRAVITY_M_S2**2 - ax * ax - ay * ay, 0.0)))
     for link, kg in world.masses_kg:
@@ -300,9 +308,9 @@ class _Run:
     """One flight in progress: the MuJoCo model and data, the servo, the world's forces, the release."""
 
     def __init__(self, model: HopModel, command: Command, world: World, rest_s: float,
-                 open_time_s: float | None) -> None:
+                 open_time_s: float | None, timestep_s: float) -> None:
         world = with_problem(world, model.problem)
-        m, d = build(model, world, command.start_rad)
+        m, d = build(model, world, command.start_rad, timestep_s)
         self.m, self.d = m, d
         self.command, self.world, self.rest_s = command, world, rest_s
         self.open_s = None if open_time_s is None else rest_s + open_time_s  # recording clock
@@ -406,7 +414,7 @@ def fly(model: HopModel, command: Command, world: World = World(), *, rest_s: fl
     `rest_s + duration_s` (default the problem's [defaults.simulate] duration)."""
     if duration_s is None:
         duration_s = model.problem.defaults.simulate.duration_s
-    run = _Run(model, command, world, rest_s, open_time_s)
+    run = _Run(model, command, world, rest_s, open_time_s, timestep_s)
     m, d = run.m, run.d
     t_end = rest_s + duration_s
     times, qpos, qvel = [d.time], [d.qpos.copy()], [d.qvel.copy()]
