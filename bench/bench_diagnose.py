@@ -65,7 +65,7 @@ def main() -> None:
             d = diagnose(rec, model, workers=a.workers)
             wall, cpu = time.perf_counter() - t0, _cpu() - c0
             met &= wall <= TARGET_S
-            n_fits = 1 + len(d.singles) + len(d.pairs)
+            n_fits = 1 + len(d.singles) + len(d.combos)
             print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
                   f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'}): {_verdict(wall)}", flush=True)
         wall, cpu = run_once([*hopplan(), "diagnose", str(Path(tmp) / f"run{CASES.index(WHOLE)}.csv"), "--problem",

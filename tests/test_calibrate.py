@@ -75,17 +75,21 @@ def test_calibrated_output_may_not_be_the_input_problem(tmp_path):
     assert problem.read_text() == NPS.read_text()
 
 
-# The testbed a rehearsal meets: the servo stiffer than the file's, and the grippers part 60 ms after
-# the open command (the diagnosis names one effect; the servo is fitted from q4 against q4_cmd).
+# Issue 11's testbed: the grippers part 60 ms after the open command, AB2's body is 11.5 kg instead of
+# 10 (a ballast: its inertia as the file's), and the servo is stiffer than the file's. The diagnosis
+# names the delay and the mass together; the servo is fitted from q4 against q4_cmd.
 TRUE_GAINS = {"kp_n_m_rad": 400.0, "kd_n_m_s_rad": 12.0}
 TRUE_DELAY_S = 0.06
+TRUE_AB2_KG = 11.5
+TRUTH = {"gripper.latency_s": TRUE_DELAY_S, "links.L4.mass_kg": TRUE_AB2_KG,
+         **{f"servo.position_loop.{k}": v for k, v in TRUE_GAINS.items()}}
 TARGET = (-127.5, 0.045)  # AB1's launch direction [deg] and speed [m/s], start angle 90 deg
 
 
 def _fly_plan(folder, truth, physics):
-    """The plan's commands.csv flown by the testbed (the reference simulator with the testbed's servo
-    and physics; the setpoint read between rows as a servo does, the gripper opened at the first open
-    row): AB1's speed error [fraction] and direction error [deg]."""
+    """The plan's commands.csv flown by the testbed (the reference simulator with the testbed's servo,
+    masses and physics; the setpoint read between rows as a servo does, the gripper opened at the
+    first open row): AB1's speed error [fraction] and direction error [deg]."""
     cmd = read_commands_csv(folder / "commands.csv")
     rel = launch(HopModel(truth), cmd, physics=physics, release_time_s=cmd.gripper_open_s)
     v = np.array(rel.ab1.velocity_m_s)
@@ -93,41 +97,45 @@ def _fly_plan(folder, truth, physics):
 
 
 def test_rehearse_diagnose_calibrate_replan_hits(tmp_path):
-    """Issue 11's round trip on synthetic data: a rehearsal with concealed physics, diagnose --calibrated,
-    the calibrated values' intervals around the truth, a self-diagnosis that names nothing, and a plan
-    from the calibrated file that hits when flown by the testbed, where the nominal plan misses."""
+    """Issue 11's round trip on synthetic data: a rehearsal with concealed physics (its own example),
+    diagnose --calibrated, the calibrated values' intervals around the truth, a self-diagnosis that
+    names nothing, and a plan from the calibrated file that hits when flown by the testbed, where the
+    nominal plan misses."""
     text = NPS.read_text()
     for key, value in TRUE_GAINS.items():
         text, n = re.subn(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
         assert n == 1
-    (truth_file := tmp_path / "testbed.toml").write_text(text)
+    (servo_file := tmp_path / "servo.toml").write_text(text)  # the testbed's servo; the rest concealed
     rec, cal, doc = tmp_path / "rehearsal.csv", tmp_path / "calibrated.toml", tmp_path / "d.json"
-    assert run("synth", truth_file, "--effect", f"release_delay=dt:{TRUE_DELAY_S}", "--seed", 4, "--duration", 8,
+    assert run("synth", servo_file, "--effect", f"release_delay=dt:{TRUE_DELAY_S}", "--effect",
+               f"mass_error=vehicle:AB2,mass_kg:{TRUE_AB2_KG}", "--seed", 4, "--duration", 8,
                "--out", rec).exit_code == 0
     result = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "d", "--json", doc, "--calibrated", cal)
     assert result.exit_code == 0, result.output
     values = json.loads(doc.read_text())["calibrated"]["values"]
-    assert set(values) == {"gripper.latency_s", *(f"servo.position_loop.{k}" for k in TRUE_GAINS)}
-    for name, truth in {"gripper.latency_s": TRUE_DELAY_S,
-                        **{f"servo.position_loop.{k}": v for k, v in TRUE_GAINS.items()}}.items():
+    assert set(values) == set(TRUTH), values
+    for name, truth in TRUTH.items():
         (lo, hi), = values[name]["ci95"]
         assert lo < truth < hi, (name, values[name])
     calibrated = load_problem(cal)
     assert calibrated.gripper.latency_s == pytest.approx(values["gripper.latency_s"]["value"], rel=1e-5)
+    assert calibrated.links.L4.inertia_kg_m2 == load_problem(NPS).links.L4.inertia_kg_m2  # as fitted: kept
     assert "95 %" in cal.read_text() and "rehearsal.csv" in calibrated.sources
 
     again = run("diagnose", rec, "--problem", cal, "--out", tmp_path / "d2", "--json", tmp_path / "d2.json")
     assert again.exit_code == 0, again.output
     assert json.loads((tmp_path / "d2.json").read_text())["effects"] == []
 
-    testbed = (load_problem(truth_file), Physics(release_delay_s=TRUE_DELAY_S))
+    testbed = load_problem(servo_file)
+    ab2 = testbed.links.L4.model_copy(update={"mass_kg": TRUE_AB2_KG})
+    testbed = testbed.model_copy(update={"links": testbed.links.model_copy(update={"L4": ab2})})
     misses = {}
     for name, problem in (("nominal", NPS), ("calibrated", cal)):
         out = tmp_path / f"plan-{name}"
         planned = run("plan", problem, "--direction", TARGET[0], "--speed", TARGET[1], "--start-angle", 90,
                       "--out", out)
         assert planned.exit_code == 0, planned.output
-        misses[name] = _fly_plan(out, *testbed)
+        misses[name] = _fly_plan(out, testbed, Physics(release_delay_s=TRUE_DELAY_S))
     # An edited calibrated file with a bad value: one line, exit 2, for the commands that read it.
     edits = {"gripper.latency_s": (r"latency_s = [0-9.e-]+", "latency_s = -0.01"),
              "physics.tilt_m_s2": (r"\[gripper\]", "[physics]\ntilt_m_s2 = [1.0, 0]\n[gripper]")}

@@ -57,3 +57,29 @@ def test_a_place_is_passed_in_mujoco(model, tmp_path):
     assert miss < TOLERANCE_M
     assert when == pytest.approx(pp.passed.time_s, abs=0.2)
     np.testing.assert_allclose(f.com("L1", np.array([f.separation_time_s]))[0], pp.release.ab1_com_m, atol=1e-4)
+
+
+def test_a_refusal_is_a_short_reason_and_out_of_reach_targets_are_counted_apart(model):
+    """An exit cell says the exit code and the closest reachable launch, without the problem's path
+    and uncut; a target the true testbed cannot reach either is no miss of the calibration: the
+    headline counts it apart."""
+    from hopplan.errors import UnreachableError
+
+    with pytest.raises(UnreachableError) as caught:
+        plan(model, Target.from_degrees(-127.5, 0.5), start_rad=math.radians(90))
+    reason = study.refusal(caught.value)
+    assert reason.startswith("closest reachable ") and "m/s toward" in reason and str(NPS) not in reason
+
+    def row(variant, target, **kw):
+        return {"scenario": "s", "variant": variant, "target": target, **kw}
+
+    far = {"exit": 3, "error": reason}
+    rows = [row("nominal", "a", speed_err=0.1, dir_err_deg=0.0), row("truth", "a", speed_err=0.0, dir_err_deg=0.0),
+            row("calibrated", "a", speed_err=0.001, dir_err_deg=0.1),
+            row("nominal", "b", speed_err=0.3, dir_err_deg=2), row("calibrated", "b", **far), row("truth", "b", **far)]
+    lines = study.summary([{"scenario": "s", "specs": ("release_delay=dt:0.06",), "rows": rows, "places": [],
+                            "values": {}}], "regenerate")
+    head = next(x for x in lines if x.startswith("- launch velocity plans"))
+    assert "of the 1 that the true testbed can reach: calibrated 1, nominal 0, truth 1. 1 more" in head, head
+    assert "refused there too for 1" in head, head
+    assert any(f"| exit 3: {reason} |" in x for x in lines)

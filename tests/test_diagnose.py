@@ -228,6 +228,25 @@ def test_a_tilt_and_a_compliant_grasp_are_both_named(tmp_path: Path) -> None:
         assert lo <= true <= hi
 
 
+def test_three_effects_are_named_together_on_the_right_vehicle(tmp_path: Path) -> None:
+    """The stepwise search goes past a pair: a tilt, AB2 at 11.5 kg and a 60 ms release delay are named
+    together, the mass on AB2 (the best pair puts it on AB1 on the engine's four-effect testbed), each
+    value inside its interval. A delay beside a tilt looks like a release impulse: where the impulse is
+    named, the delay is reported as an alternative."""
+    truth = {("table_tilt", "ax"): -0.00015, ("table_tilt", "ay"): 0.0002, ("mass_error(AB2)", "mass_kg"): 11.5,
+             ("release_delay", "dt"): 0.06}
+    d = _diagnosed(tmp_path, "table_tilt=ax:-0.00015,ay:0.0002", "mass_error=vehicle:AB2,mass_kg:11.5",
+                   "release_delay=dt:0.06", seed=2, duration_s=6.0)
+    assert d.judged.kind == "named" and len(d.named) == 3, d.verdict
+    assert {"table_tilt", "mass_error(AB2)"} < set(d.named), d.named
+    if "release_delay" not in d.named:
+        assert "release_impulse" in d.named and any("release_delay" in a for a in d.alternatives), d.alternatives
+    for (label, name), true in truth.items():
+        if label in d.named:
+            lo, hi = d.chosen.ci95[label][name]
+            assert lo <= true <= hi, (label, name, lo, hi)
+
+
 def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> None:
     """A 40 ms release delay looks much like a release impulse: whichever is named, the other is
     reported as an alternative, in the JSON and the verdict."""
@@ -240,7 +259,7 @@ def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> N
     alternatives = [a["name"] for a in d["alternatives"]]
     assert named[:1] in (["release_delay"], ["release_impulse"])
     if named[0] != "release_delay":
-        assert "release_delay" in alternatives and "release_delay alone explains it almost as well" in d["verdict"]
+        assert "release_delay" in alternatives and "release_delay instead explains it almost as well" in d["verdict"]
         assert "also consistent: release_delay" in r.output
 
 

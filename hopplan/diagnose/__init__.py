@@ -3,7 +3,7 @@
 `diagnose(recording, model) -> Diagnosis` runs the whole pipeline: `prepare` (the recording
 into what the fits need), `fit` (least squares of a `Hypothesis`, a set of effects),
 `locate` (where a prediction leaves the noise band) and the search (`search.py`: every effect
-alone, a forward search for a pair, the verdict). The effects are `effects.LIBRARY`; a library
+alone, a stepwise forward search for more together, the verdict). The effects are `effects.LIBRARY`; a library
 of one's own can be passed to `diagnose`.
 """
 

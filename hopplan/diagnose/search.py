@@ -1,17 +1,18 @@
 """Search the effect library for what explains a recording, and say so: `diagnose`.
 
 Every applicable effect is fitted alone and scored by BIC = chi2 + k ln N with the measured
-noise. A forward search adds a second effect to the best one (the next few by BIC, and always
-an effect fitted on demand). An effect is named only when it lowers BIC by a margin, removes a
-share of the nominal model's excess misfit, and a parameter's 95 % interval excludes its "no
-effect" value, so that a real engine's small imperfections are not named. A slow effect
-(`Effect.on_demand`: a ringing ODE) is fitted only where its channel is still out of its band
-after the search of the others. Another single effect within AMBIGUOUS_DBIC of the named one
-(counted in units of the misfit's dispersion) explains the recording about as well: it is
-reported as an alternative. The verdict (`verdict.judge`) names the chosen effects only where
-their model explains the recording within its noise; otherwise, or where nothing is chosen and
-the nominal model misses, it is an "unexplained mismatch" with where, which channels, what
-shape and the best candidates.
+noise. A stepwise forward search adds a second effect to the best one (the next few by BIC, and
+always an effect fitted on demand), and further ones while the chosen model still misses the
+recording beyond its noise and one more effect is again significant. An effect is named only
+when it lowers BIC by a margin, removes a share of the nominal model's excess misfit, and a
+parameter's 95 % interval excludes its "no effect" value, so that a real engine's small
+imperfections are not named. A slow effect (`Effect.on_demand`: a ringing ODE) is fitted only
+where its channel is still out of its band after the search of the others. Another fit without
+the named effects within AMBIGUOUS_DBIC of the named one (counted in units of the misfit's
+dispersion) explains the recording about as well: it is reported as an alternative. The verdict
+(`verdict.judge`) names the chosen effects only where their model explains the recording within
+its noise; otherwise, or where nothing is chosen and the nominal model misses, it is an
+"unexplained mismatch" with where, which channels, what shape and the best candidates.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
 from hopplan.diagnose.locate import Mismatch, locate, rms
 from hopplan.diagnose.prepare import Prepared, prepare
-from hopplan.diagnose.verdict import Verdict, described, judge
+from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
 from hopplan.diagnose.workers import Fitter, Job, available_cores
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
@@ -40,6 +41,7 @@ PAIR_SHORTLIST = 3  # the forward search tries the best single with the next bes
 # ... or, where the best single is slow (a spring), with the next two: one is often the look-alike
 # it replaces (a release impulse), the other what was there beside it (a tilt).
 SLOW_SHORTLIST = 2
+GROW_PARENTS = 2  # beyond a pair, it adds one more effect to each of the best few fits of the last size
 AMBIGUOUS_DBIC = 10.0  # another single this close in BIC (per unit of the misfit's dispersion) explains the
 #                       recording about as well
 
@@ -52,7 +54,7 @@ class Diagnosis:
     mismatch: Mismatch
     nominal: Fit
     singles: tuple[Fit, ...]
-    pairs: tuple[Fit, ...]
+    combos: tuple[Fit, ...]  # the fits of two or more effects the forward search tried
     chosen: Fit
     named: tuple[str, ...]  # the named effects' labels
     rms_before: dict[str, float]
@@ -101,8 +103,8 @@ class Diagnosis:
                                             f"and removes "
                                             f"{SIGNIFICANT_FRACTION:.0%} of the nominal excess chi2",
                           "candidates": {f.label: {"delta_bic": self.delta_bic(f), "chi2": f.chi2, "k": f.k}
-                                         for f in (self.nominal, *self.singles, *self.pairs)}},
-            "fits": {f.label: f.to_json() for f in (self.nominal, *self.singles, *self.pairs)},
+                                         for f in (self.nominal, *self.singles, *self.combos)}},
+            "fits": {f.label: f.to_json() for f in (self.nominal, *self.singles, *self.combos)},
             "warnings": list(self.chosen.warnings),
             "estimated": {"toss_start_s": p.toss_start_s, "release_time_s": p.release_time_s,
                           "release_time_from": p.release_source, "joint_replayed_from": p.joint_source,
@@ -116,8 +118,8 @@ class Diagnosis:
 
 def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] = LIBRARY,
              workers: int | None = None) -> Diagnosis:
-    """Fit every effect of `library` that the recording can show, search for a pair, and name
-    what improves the fit clearly. The fits of each batch run on `workers` processes (default:
+    """Fit every effect of `library` that the recording can show, search stepwise for more
+    together, and name what improves the fit clearly. The fits of each batch run on `workers` processes (default:
     every core this process may use; a study that runs recordings side by side passes 1)."""
     # One BLAS thread: the fits' matrices are tall and narrow, and a second thread only spins (on
     # a shared 2-core machine it tripled a diagnosis's CPU time).
@@ -132,10 +134,10 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
     mismatch = locate(prep, pred0)
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
-    pairs: dict[str, Fit] = {}
+    combos: dict[frozenset[str], Fit] = {}
     with Fitter(prep, every, workers) as fitter:
         singles = tuple(fitter.fits([(Hypothesis((e,)), None) for e in effects]))
-        chosen = _forward(prep, nominal, singles, effects, pairs, fitter)
+        chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         # A slow effect is fitted only where the search so far leaves its channel out of its band, or
         # chooses one of its look-alikes.
         left = locate(prep, _prediction(prep, chosen, effects))
@@ -151,18 +153,18 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
                 fitter.scanned(e)
             effects += asked
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked]))
-            chosen = _forward(prep, nominal, singles, effects, pairs, fitter)
+            chosen = _forward(prep, nominal, singles, effects, combos, fitter)
     pred1 = _prediction(prep, chosen, effects)
-    alternatives = _alternatives((*singles, *pairs.values()), chosen)
-    judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *pairs.values()),
+    alternatives = _alternatives((*singles, *combos.values()), chosen)
+    judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
                    lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
     if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
         chosen, pred1, alternatives = nominal, pred0, {}
     final = Hypothesis(_effects_of(chosen, effects))
     if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
         chosen = profiled(prep, final, chosen)
-    chosen = _widened(chosen, (*singles, *pairs.values()))
-    return Diagnosis(prep, mismatch, nominal, singles, tuple(pairs.values()), chosen, chosen.effects,
+    chosen = _widened(chosen, (*singles, *combos.values()))
+    return Diagnosis(prep, mismatch, nominal, singles, tuple(combos.values()), chosen, chosen.effects,
                      rms(prep, pred0), rms(prep, pred1), judged, pred0, pred1,
                      not_fitted, alternatives, final.effects)
 
@@ -207,46 +209,88 @@ def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
 
 
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
-             pairs: dict[str, Fit], fitter: Fitter) -> Fit:
-    """The forward search: the best single where it improves clearly and is told apart from its
-    absence, then the best pair where that does the same again (nominal: nothing): the best single
-    with each of the next few, and the next few singles (its own variants among them: the other
-    vehicle's mass) in pairs among themselves, since where two effects are both present one wrong
-    single can beat each of them alone. `pairs` collects the pair fits (label -> fit), so that a
-    second search refits none."""
+             combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
+    """The stepwise forward search: the best single where it improves clearly and is told apart
+    from its absence (nominal: nothing), then, while the best fit with one more effect does the
+    same again against the one chosen so far, that fit. Pairs (`_paired`): the best single and its
+    variants (the other vehicle's mass) with each of the next few, and the next few singles in
+    pairs among themselves, since where two effects are both present one wrong single can beat
+    each of them alone. Beyond a pair (`_grown`), and only while the chosen model still misses
+    the recording beyond its noise (within it, nothing is left for another effect to explain):
+    the best few fits of the last size, each with every other effect that lowers BIC alone.
+    `combos` collects the fits of two or more effects (their labels -> fit), so that a second
+    search refits none; each size's fits run as one batch on `fitter`."""
     sample_s = float(np.median(np.diff(prep.t)))
     best = min(singles, key=lambda f: f.bic)
     first = next(e for e in effects if e.label == best.label)
     if not (significant(best, nominal) and distinct(best, first, sample_s)):
         return nominal
-    names = {e.label: e.name for e in effects}  # the first's other variants (the other vehicle's mass) take no place
-    ranked = sorted((f for f in singles if names.get(f.label, f.label) != first.name), key=lambda f: f.bic)
+    by_label = {e.label: e for e in effects}
+    chosen = best
+    level = _combined(prep, combos, _paired(nominal, singles, effects, best), effects, fitter)
+    while level:
+        top = min(level, key=lambda f: f.bic)
+        if not (significant(top, chosen) and all(distinct(top, by_label[lbl], sample_s) for lbl in top.effects)):
+            break
+        chosen = top
+        if noise_test(prep, _prediction(prep, chosen, effects)).consistent:
+            break
+        level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
+    return chosen
+
+
+def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: list[tuple[Fit, Effect]],
+              effects: list[Effect], fitter: Fitter) -> list[Fit]:
+    """The fits of each candidate (a fit, an effect more), from `combos` where fitted before, the
+    others in one batch: each started where its fit ended and at the added effect's own start."""
+    jobs: dict[frozenset[str], Job] = {}
+    for one, e in candidates:
+        key = frozenset((*one.effects, e.label))
+        if key not in combos and key not in jobs:
+            lead = _effects_of(one, effects)
+            n = sum(len(x.params) for x in lead)
+            jobs[key] = (Hypothesis((*lead, e)), np.concatenate([one.x[:n], starts_of(prep, Hypothesis((e,)))[0]]))
+    combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
+    return [combos[frozenset((*one.effects, e.label))] for one, e in candidates]
+
+
+def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best: Fit) -> list[tuple[Fit, Effect]]:
+    """The pairs the search tries (a single, the effect to add): the best single with each of the
+    next few by BIC (its own variants take no place) and every effect fitted on demand, its
+    variants with the same (a late release splits the momentum as a heavier AB1 would: AB2's mass
+    with the delay can be the truth where AB1's mass is the best single), and the next few singles
+    (the first's variants among them) that are significant alone in pairs among themselves."""
+    by_label = {e.label: e for e in effects}
+    first = by_label[best.label]
+    ranked = sorted((f for f in singles if by_label[f.label].name != first.name), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:SLOW_SHORTLIST if first.on_demand is not None else PAIR_SHORTLIST]}
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
-    by_label = {e.label: e for e in effects}
-    candidates = [(best, e) for e in effects if e.label in shortlist and e.name != first.name]
+    variants = [f for f in singles if by_label[f.label].name == first.name and f.label != best.label]
+    candidates = [(one, e) for one in (best, *variants) for e in effects
+                  if e.label in shortlist and e.name != first.name]
     others = sorted((f for f in singles if f.label != best.label), key=lambda f: f.bic)  # the first's variants too
     runners = [f for f in others[:PAIR_SHORTLIST] if significant(f, nominal) and by_label[f.label].on_demand is None]
     candidates += [(a, by_label[b.label]) for a, b in itertools.combinations(runners, 2)
                    if by_label[a.label].name != by_label[b.label].name]
-    jobs: dict[str, Job] = {}
-    for one, e in candidates:
-        lead = by_label[one.label]
-        hyp = Hypothesis((lead, e))
-        if hyp.label not in pairs:  # the second, from its own start, added to the first where that ended
-            second = starts_of(prep, Hypothesis((e,)))[0]
-            jobs.setdefault(hyp.label, (hyp, np.concatenate([one.x[:len(lead.params)], second])))
-    pairs.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
-    tried = [pairs[Hypothesis((by_label[one.label], e)).label] for one, e in candidates]
-    best_pair = min(tried, key=lambda f: f.bic) if tried else None
-    if best_pair is not None and significant(best_pair, best) and all(
-            distinct(best_pair, e, sample_s) for e in effects if e.label in best_pair.effects):
-        return best_pair
-    return best
+    return candidates
+
+
+def _grown(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], level: list[Fit]) -> list[tuple[Fit, Effect]]:
+    """The fits with one effect more than `level`'s (a fit, the effect to add): each of its
+    GROW_PARENTS best (by BIC) with every effect not in it, of no name in it (one mass error), that
+    lowers BIC alone (a small effect beside large ones explains little of the nominal's misfit
+    alone); an effect fitted on demand (slow) with the best one only."""
+    alone = {f.label for f in singles if f.bic < nominal.bic}
+    out = []
+    for rank, parent in enumerate(sorted(level, key=lambda f: f.bic)[:GROW_PARENTS]):
+        names = {e.name for e in _effects_of(parent, effects)}
+        out += [(parent, e) for e in effects
+                if e.label in alone and e.name not in names and (e.on_demand is None or rank == 0)]
+    return out
 
 
 def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
-    """Other fits (singles, pairs) without all of the named effects whose BIC is within
+    """Other fits (singles, pairs, more) without all of the named effects whose BIC is within
     AMBIGUOUS_DBIC of the chosen fit's, counted in units of its dispersion (a misfit correlated in
     time, as any real engine leaves, makes BIC differences larger than the evidence): they explain
     the recording about as well (e.g. a short release delay and a release impulse)."""
@@ -287,7 +331,7 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
     """The verdict's sentence for named effects: what, by how much, and what explains it about as well."""
-    also = "".join(f", though {label} alone explains it almost as well (BIC {d:+.1f})"
+    also = "".join(f", though {label} instead explains it almost as well (BIC {d:+.1f})"
                    for label, d in alternatives.items())
     return (f"The recording shows {described(chosen)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
             f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import csv
 import math
+import re
 import subprocess
 import sys
 import tempfile
@@ -60,6 +61,8 @@ VARIANTS = ("nominal", "calibrated", "truth")
 REHEARSAL_S = 10.0  # the rehearsal's run after its 1 s rest
 AFTER_PASS_S = 2.0  # a place's flight goes on this long past the planned pass
 SEED = 1100
+SPEED_TOL, DIRECTION_TOL_DEG = 0.02, 1.5  # issue 11's targets: a calibrated plan within 2 % and 1.5 deg,
+PLACE_TOL_M = 0.02  # a --to plan within 2 cm
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,7 @@ def truth_problem(problem: Problem, truth: Truth) -> Problem:
         loop = problem.servo.position_loop.model_copy(update={"kp_n_m_rad": truth.gains[0],
                                                               "kd_n_m_s_rad": truth.gains[1]})
         update["servo"] = problem.servo.model_copy(update={"position_loop": loop})
-    if hasattr(problem, "physics"):
-        update["physics"] = problem.physics.model_copy(update={"tilt_m_s2": truth.tilt_m_s2})
+    update["physics"] = problem.physics.model_copy(update={"tilt_m_s2": truth.tilt_m_s2})
     return problem.model_copy(update=update)
 
 
@@ -101,8 +103,7 @@ def values(problem: Problem) -> dict[str, float]:
            "L4 mass_kg": problem.links.L4.mass_kg, "L4 inertia_kg_m2": problem.links.L4.inertia_kg_m2,
            "kp_n_m_rad": problem.servo.position_loop.kp_n_m_rad,
            "kd_n_m_s_rad": problem.servo.position_loop.kd_n_m_s_rad}
-    if hasattr(problem, "physics"):
-        out["tilt_x_m_s2"], out["tilt_y_m_s2"] = problem.physics.tilt_m_s2
+    out["tilt_x_m_s2"], out["tilt_y_m_s2"] = problem.physics.tilt_m_s2
     return out
 
 
@@ -142,7 +143,6 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
     from hopplan.plan import Target, plan
     from hopplan.plan.place import Place, plan_to
     from hopplan.plan.target import misses
-    from hopplan.scenario import Physics
 
     nominal = load_problem(PROBLEM)
     base = HopModel(nominal)
@@ -166,9 +166,6 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
             if problem is None:
                 continue
             model = HopModel(problem)
-            # Until a problem file carries [physics], the truth's tilt is given to the planner directly.
-            extra = Physics(accel_m_s2=truth.tilt_m_s2) if variant == "truth" and not hasattr(problem, "physics") \
-                else Physics()
             for direction, speed, start in TARGETS:
                 row = {"scenario": name, "variant": variant, "target": f"{direction:g} deg, {speed:g} m/s, SA "
                        f"{'free' if start is None else f'{start:g}'}"}
@@ -178,21 +175,32 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
                     f = fly_file(base, p.command, world, folder, p.command.release_time_s + 0.5)
                     row["speed_err"], row["dir_err_deg"] = misses(target, np.array(f.ab1.velocity_m_s))
                 except HopplanError as exc:
-                    row["error"] = str(exc)
+                    row["exit"], row["error"] = exc.exit_code, refusal(exc)
                 rows.append(row)
             for x, y, start in PLACES:
                 row = {"scenario": name, "variant": variant, "place": f"({x:g}, {y:g}) m, SA "
                        f"{'free' if start is None else f'{start:g}'}"}
                 try:
-                    pp = plan_to(model, Place(x, y), physics=extra, start_rad=_rad(start))
+                    pp = plan_to(model, Place(x, y), start_rad=_rad(start))
                     f = fly_file(base, pp.plan.command, world, folder, pp.passed.time_s + AFTER_PASS_S)
                     row["miss_m"], row["time_s"] = closest_in(f, np.array([x, y]))
                     row["planned_time_s"], row["hop_m"] = pp.passed.time_s, math.dist(pp.release.ab1_com_m, (x, y))
                 except HopplanError as exc:
-                    row["error"] = str(exc)
+                    row["exit"], row["error"] = exc.exit_code, refusal(exc)
                 places.append(row)
     return {"scenario": name, "specs": specs, "truth": truth, "rows": rows, "places": places,
             "calibrated_toml": calibrated_text, "values": table}
+
+
+def refusal(exc: HopplanError) -> str:
+    """A plan's refusal in a few words, without the problem file's path: the closest reachable launch
+    (a velocity target) or the closest approach (a place), else the message's first reason."""
+    text = str(exc)
+    if m := re.search(r"closest reachable launch is ([0-9.e+-]+) m/s toward ([0-9.e+-]+) deg", text):
+        return f"closest reachable {float(m[1]):.4g} m/s toward {float(m[2]):.2f} deg"
+    if m := re.search(r"closest approach is ([0-9.e+-]+) m", text):
+        return f"{text.split('): ', 1)[-1].split(';')[0]}: closest approach {100 * float(m[1]):.1f} cm"
+    return text.split("): ", 1)[-1].split(";")[0]
 
 
 def _rad(deg: float | None) -> float | None:
@@ -203,41 +211,73 @@ def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:+.2f} %"
 
 
+def _hit(row: dict) -> bool:
+    """A velocity plan within the issue's 2 % and 1.5 deg when flown."""
+    return "error" not in row and abs(row["speed_err"]) <= SPEED_TOL and abs(row["dir_err_deg"]) <= DIRECTION_TOL_DEG
+
+
+def _passed(row: dict) -> bool:
+    """A --to plan whose flight passes within the issue's 2 cm."""
+    return "error" not in row and row["miss_m"] <= PLACE_TOL_M
+
+
+def tally(results: list[dict], kind: str, ok) -> dict:
+    """Per variant, how many of the targets (kind: "rows") or places ("places") that the true testbed
+    can reach (its plan is not refused as out of reach, exit 3) the variant's plans hit (`ok`), and
+    the targets out of reach for the truth too (not misses of a calibration: no plan can hit them)."""
+    key = "target" if kind == "rows" else "place"
+    out_of_reach = {(r["scenario"], row[key]) for r in results for row in r[kind]
+                    if row["variant"] == "truth" and row.get("exit") == 3}
+    hits = {v: sum(1 for r in results for row in r[kind] if row["variant"] == v and ok(row)
+                   and (r["scenario"], row[key]) not in out_of_reach) for v in VARIANTS}
+    n = sum(1 for r in results for row in r[kind] if row["variant"] == "truth") - len(out_of_reach)
+    refused = sum(1 for r in results for row in r[kind] if row["variant"] == "calibrated" and row.get("exit") == 3
+                  and (r["scenario"], row[key]) in out_of_reach)
+    return {"hits": hits, "n": n, "out_of_reach": len(out_of_reach), "calibrated_refused": refused}
+
+
+def _cell(row: dict | None, shown) -> str:
+    if row is None:
+        return "-"
+    return f"exit {row['exit']}: {row['error']}" if "error" in row else shown(row)
+
+
 def summary(results: list[dict], line: str) -> list[str]:
     """summary.md's lines."""
-    ok = sum(1 for r in results for row in r["rows"] if row["variant"] == "calibrated" and "error" not in row
-             and abs(row["speed_err"]) <= 0.02 and abs(row["dir_err_deg"]) <= 1.5)
-    n_cal = sum(1 for r in results for row in r["rows"] if row["variant"] == "calibrated")
+    launches, places = tally(results, "rows", _hit), tally(results, "places", _passed)
+    hops = [row["hop_m"] for r in results for row in r["places"] if "hop_m" in row]
+
+    def headline(t: dict, what: str, within: str) -> str:
+        return (f"- {what} within {within}, of the {t['n']} that the true testbed can reach: calibrated "
+                f"{t['hits']['calibrated']}, nominal {t['hits']['nominal']}, truth {t['hits']['truth']}. "
+                f"{t['out_of_reach']} more are out of its reach (the truth's plan exits 3; the calibrated plan was "
+                f"refused there too for {t['calibrated_refused']}): no plan can hit them, so they are not counted")
+
     lines = ["# Calibrate from a rehearsal, replan, hit: shown on the MuJoCo engine (issue 11)", "",
              f"Problem: nps_fss_s3. Every number below is a plan's commands.csv flown in the independent MuJoCo "
              f"engine (engines/mujoco.py) with the scenario's physics concealed; the plans were made and verified "
              f"in hopplan's own simulator. Rehearsals: the nominal command, {REHEARSAL_S:g} s after a 1 s rest, "
-             f"measured at 100 Hz with 0.5 mm and 0.003 rad mocap noise and the 0.088 deg encoder.", "",
-             f"- calibrated plans within 2 % and 1.5 deg: {ok}/{n_cal}" if n_cal else
-             "- calibrated plans: `hopplan diagnose --calibrated` is not available in this tree; the 'truth' "
-             "column is the ceiling a perfect calibration reaches", "",
+             f"measured at 100 Hz with 0.5 mm and 0.003 rad mocap noise and the 0.088 deg encoder. 'truth' is "
+             f"the problem with the concealed physics written in: the ceiling a perfect calibration reaches.", "",
+             headline(launches, "launch velocity plans", f"{100 * SPEED_TOL:g} % and {DIRECTION_TOL_DEG:g} deg"),
+             headline(places, "`--to` plans", f"{100 * PLACE_TOL_M:g} cm")
+             + (f" (hops of {min(hops):.2f}-{max(hops):.2f} m)" if hops else ""), "",
+             "An exit cell is the plan's refusal: its exit code (3: out of reach) and the closest reachable "
+             "launch or the closest approach.", "",
              "## Launch velocity plans: misses in MuJoCo (speed %, direction deg)", "",
              "| scenario | target | " + " | ".join(VARIANTS) + " |", "|---|---|" + "---|" * len(VARIANTS)]
     for r in results:
-        targets = dict.fromkeys(row["target"] for row in r["rows"])
-        for t in targets:
-            cells = []
-            for v in VARIANTS:
-                row = next((x for x in r["rows"] if x["target"] == t and x["variant"] == v), None)
-                cells.append("-" if row is None else f"exit: {row['error'][:60]}" if "error" in row else
-                             f"{_pct(row['speed_err'])}, {row['dir_err_deg']:+.2f} deg")
+        for t in dict.fromkeys(row["target"] for row in r["rows"]):
+            cells = [_cell(next((x for x in r["rows"] if x["target"] == t and x["variant"] == v), None),
+                           lambda row: f"{_pct(row['speed_err'])}, {row['dir_err_deg']:+.2f} deg") for v in VARIANTS]
             lines.append(f"| {r['scenario']} | {t} | " + " | ".join(cells) + " |")
     lines += ["", "## `--to` plans: closest approach of AB1's CoM in MuJoCo [cm]", "",
               "| scenario | place | hop [m] | " + " | ".join(VARIANTS) + " |", "|---|---|---|" + "---|" * len(VARIANTS)]
     for r in results:
         for p in dict.fromkeys(row["place"] for row in r["places"]):
-            cells, hop = [], "-"
-            for v in VARIANTS:
-                row = next((x for x in r["places"] if x["place"] == p and x["variant"] == v), None)
-                if row is not None and "hop_m" in row:
-                    hop = f"{row['hop_m']:.2f}"
-                cells.append("-" if row is None else f"exit: {row['error'][:60]}" if "error" in row else
-                             f"{100 * row['miss_m']:.2f} (t {row['time_s']:.1f} s)")
+            rows = [next((x for x in r["places"] if x["place"] == p and x["variant"] == v), None) for v in VARIANTS]
+            hop = next((f"{row['hop_m']:.2f}" for row in rows if row is not None and "hop_m" in row), "-")
+            cells = [_cell(row, lambda row: f"{100 * row['miss_m']:.2f} (t {row['time_s']:.1f} s)") for row in rows]
             lines.append(f"| {r['scenario']} | {p} | {hop} | " + " | ".join(cells) + " |")
     lines += ["", "## Concealed physics and the calibrated problem", "",
               "| scenario | concealed (engine --effect) |", "|---|---|"]
@@ -267,19 +307,21 @@ def main(argv: list[str] | None = None) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     with (a.out / "misses.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["scenario", "variant", "target", "speed_error_frac", "direction_error_deg", "error"])
+        w.writerow(["scenario", "variant", "target", "speed_error_frac", "direction_error_deg", "exit", "error"])
         for r in results:
             for row in r["rows"]:
                 w.writerow([row["scenario"], row["variant"], row["target"], f"{row.get('speed_err', math.nan):.5f}",
-                            f"{row.get('dir_err_deg', math.nan):.4f}", row.get("error", "")])
+                            f"{row.get('dir_err_deg', math.nan):.4f}", row.get("exit", 0), row.get("error", "")])
     with (a.out / "places.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["scenario", "variant", "place", "hop_m", "miss_m", "time_s", "planned_time_s", "error"])
+        w.writerow(["scenario", "variant", "place", "hop_m", "miss_m", "time_s", "planned_time_s", "exit",
+                    "error"])
         for r in results:
             for row in r["places"]:
                 w.writerow([row["scenario"], row["variant"], row["place"], f"{row.get('hop_m', math.nan):.3f}",
                             f"{row.get('miss_m', math.nan):.5f}", f"{row.get('time_s', math.nan):.2f}",
-                            f"{row.get('planned_time_s', math.nan):.2f}", row.get("error", "")])
+                            f"{row.get('planned_time_s', math.nan):.2f}", row.get("exit", 0),
+                            row.get("error", "")])
     for r in results:
         if r["calibrated_toml"]:
             (a.out / f"calibrated_{r['scenario']}.toml").write_text(r["calibrated_toml"])

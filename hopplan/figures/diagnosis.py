@@ -42,7 +42,7 @@ def report(d: Diagnosis) -> str:
                      f"{', '.join(m.channels)}")
         lines += [f"  {s}" for s in m.shapes]
     lines.append("candidates (delta BIC vs nominal; negative is better):")
-    for f in sorted((d.nominal, *d.singles, *d.pairs), key=lambda f: f.bic):
+    for f in sorted((d.nominal, *d.singles, *d.combos), key=lambda f: f.bic):
         mark = "*" if f.label == d.chosen.label and d.named else " "
         lines.append(f" {mark} {f.label:<38} {d.delta_bic(f):>14.1f}   chi2/N {f.chi2 / f.n:8.3f}")
     v = d.judged
@@ -71,7 +71,7 @@ def report(d: Diagnosis) -> str:
     lines += [f"warning: {w}" for w in d.chosen.warnings]
     lines += [f"note: {n}" for n in p.notes]
     lines += [f"not fitted: {name} ({why})" for name, why in d.not_fitted.items()]
-    lines += [f"also consistent: {name} alone (BIC {dbic:+.1f} from {d.named[0]} alone): the recording cannot "
+    lines += [f"also consistent: {name} (BIC {dbic:+.1f} against {d.chosen.label}): the recording cannot "
               f"tell them apart clearly" for name, dbic in d.alternatives.items()]
     lines.append(f"verdict: {d.verdict}")
     return "\n".join(lines)
