@@ -330,5 +330,5 @@ def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, mo
     alone = diagnose(rec, model, workers=1)
     assert not submitted
     forked = diagnose(rec, model, workers=2)
-    assert {f.label for f in forked.pairs} and len(submitted) == len(forked.singles) + len(forked.pairs)
+    assert {f.label for f in forked.combos} and len(submitted) == len(forked.singles) + len(forked.combos)
     assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())
