@@ -4,7 +4,7 @@
 # calibrated with hopplan diagnose --calibrated, and the nominal, calibrated and truth plans' commands.csv
 # flown in the same engine (launch misses; --to passes). Needs the validation extra (mujoco).
 #
-#   bash results/make_calibrate.sh     (about 10 minutes on 2 cores)
+#   bash results/make_calibrate.sh     (about 6 minutes on 2 cores at load 3-4)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m hopplan.engines.calibrate_study results/calibrate
