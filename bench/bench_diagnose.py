@@ -1,9 +1,10 @@
 """Bench: diagnose a 20 s recording with every candidate (target, issue 10: at most 10 s on 2 cores).
 
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
-CVODES, per evaluation, started by a scan): its line shows what such a recording costs; the last
-line is a recording with two effects (the forward search's pairs). Then the whole `hopplan
-diagnose` process (imports, figures, report) on the coupling_compliance recording.
+CVODES, per evaluation, started by a scan): its line shows what such a recording costs; it is also
+fitted beside a named release delay or impulse (its look-alikes). The last two lines have two and
+three effects (the forward search's pairs and its step beyond them). Then the whole `hopplan
+diagnose` process (imports, figures, report) on the release_impulse recording.
 
 python bench/bench_diagnose.py [--workers N] -> per line the wall time of prepare + all fits + pair
 search and the CPU time of this process and its fit workers together (CPU too, because other work on
@@ -29,8 +30,9 @@ from hopplan.model import HopModel
 from hopplan.problem import load_problem
 
 TARGET_S = 10.0  # issue 10: a 20 s recording diagnosed in at most this long (wall) on 2 cores
-CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "table_tilt+drag")
-WHOLE = "coupling_compliance"  # the recording the whole process is timed on (the slowest line)
+CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "release_delay", "release_impulse",
+         "mass_error", "table_tilt+drag", "table_tilt+mass_error+release_delay")
+WHOLE = "release_impulse"  # the recording the whole process is timed on (the slowest single effect)
 
 
 def _cpu() -> float:
@@ -66,11 +68,11 @@ def main() -> None:
             wall, cpu = time.perf_counter() - t0, _cpu() - c0
             met &= wall <= TARGET_S
             n_fits = 1 + len(d.singles) + len(d.combos)
-            print(f"{name:<20} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
+            print(f"{name:<36} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
                   f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'}): {_verdict(wall)}", flush=True)
         wall, cpu = run_once([*hopplan(), "diagnose", str(Path(tmp) / f"run{CASES.index(WHOLE)}.csv"), "--problem",
                               str(PROBLEM), "--out", str(Path(tmp) / "out")])
-        print(f"{'hopplan diagnose':<20} (the whole process on the {WHOLE} recording, figures included): "
+        print(f"{'hopplan diagnose':<36} (the whole process on the {WHOLE} recording, figures included): "
               f"{wall:6.2f} s wall, {cpu:6.2f} s CPU: {_verdict(wall)}")
     met &= wall <= TARGET_S
     print(f"issue 10's target ({TARGET_S:g} s for a 20 s recording, wall): {'met' if met else 'NOT met'} on every "
