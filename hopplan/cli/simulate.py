@@ -48,9 +48,10 @@ def command(
         prob = load_problem(problem)
         cmd = default_command(prob, deg_opt(start_angle_deg), deg_opt(release_angle_deg),
                               deg_opt(release_rate_deg_s))
-        hop = simulate(HopModel(prob), cmd, servo=make_servo(prob, servo), duration_s=duration_s,
+        model = HopModel(prob)
+        hop = simulate(model, cmd, servo=make_servo(prob, servo), duration_s=duration_s,
                        release_time_s=release_time_s)
-        written = write_hop(prob, hop, cmd, out_dir(folder), animate=animate)
+        written = write_hop(model, hop, cmd, out_dir(folder), animate=animate)
         _print(hop.summary(), written, prob)
     finish()
 

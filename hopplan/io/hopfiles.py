@@ -29,21 +29,21 @@ def hop_meta(problem: Problem, hop: Hop, command: JointCommand, source: str) -> 
     }
 
 
-def write_hop(problem: Problem, hop: Hop, command: JointCommand, out: Path, *,
+def write_hop(model: HopModel, hop: Hop, command: JointCommand, out: Path, *,
               animate: bool = False, name: str = "simulate", title: str | None = None,
               joint_series: dict[str, dict] | None = None,
               place_xy: tuple[float, float] | None = None) -> list[Path]:
-    """Write the trajectory (recording format), the summary and the figures; return the paths.
+    """Write the trajectory (recording format), the summary and the figures of `model`'s hop; return the paths.
 
     `joint_series` adds labelled q4 series (e.g. the planned toss) to the joint figure; `place_xy`
     [m] marks a plan's target point on the ghost figure.
     """
+    problem = model.problem
     title = title or (f"{problem.name}: SA {math.degrees(command.start_rad):.0f} deg to RA "
                       f"{math.degrees(command.release_rad):.0f} deg, {hop.servo} servo")
     paths = [out / name for name in HOP_FILES]
-    model = HopModel(problem)
     c = hop.columns
-    calls = [  # what the figures need of the model made here: the worker has no Pinocchio
+    calls = [  # what the figures need of the model, computed here: the worker has no Pinocchio
         (ghost_plot, (Shapes.of(model), ghosts(model, c), c, paths[2]),
          {"title": f"Hop: {title}", "release_time_s": hop.release.time_s, "place_xy": place_xy}),
         (momentum_plot, (c["t"], link_momenta(model, c), paths[3]), {"title": f"Momentum: {title}"}),

@@ -97,7 +97,7 @@ def write_plan(p: Plan | PlacePlan, out: Path, *, animate: bool = False) -> list
         aim = f"AB1 past {place.place.label()} ({aim})"
     title = f"{prob.name}: plan for {aim}, {p.servo.name} servo"
     planned = {"planned (the command, to release)": p.planned()}
-    paths += write_hop(prob, hop, cmd, out, animate=animate, name="plan", title=title, joint_series=planned,
+    paths += write_hop(p.model, hop, cmd, out, animate=animate, name="plan", title=title, joint_series=planned,
                        place_xy=None if place is None else (place.place.x_m, place.place.y_m))
     commands = cmd.sample(prob.command.rate_hz)
 
