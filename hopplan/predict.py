@@ -457,10 +457,11 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
     if np.any(physics.drag("stack")):  # drag's couple along the path, on a quadrature grid
         tt = np.union1d(_grid(0.0, t_sep), tout)
         q6g, q6dg = (np.interp(tt, tout, x) for x in (q6, q6d))
-        sh = shape(model, hm.LINKS, *_values(profile, tt)[:1], q5, q6g, cached=False)
-        turn = stack.theta_rad + cumulative_simpson(-(sh.coupling["q4"] * _values(profile, tt)[1]
-                                                      + sh.coupling["q6"] * q6dg) / sh.inertia, tt)
-        thg, lgg = _drag_turn(model, sh, tt, turn, _values(profile, tt)[1], q6dg, physics)
+        q4g, q4dg = _values(profile, tt)
+        sh = shape(model, hm.LINKS, q4g, q5, q6g, cached=False)
+        turn = stack.theta_rad + cumulative_simpson(-(sh.coupling["q4"] * q4dg + sh.coupling["q6"] * q6dg)
+                                                    / sh.inertia, tt)
+        thg, lgg = _drag_turn(model, sh, tt, turn, q4dg, q6dg, physics)
         th, lg = th + np.interp(tout, tt, thg - turn), np.interp(tout, tt, lgg)
     return _Toss(q4, q4d, q6, q6d, th, lg, com, cd)
 

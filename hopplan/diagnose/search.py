@@ -296,9 +296,13 @@ def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
     the recording about as well (e.g. a short release delay and a release impulse)."""
     if not chosen.effects:
         return {}
-    unit = max(chosen.dispersion, 1.0)
     return {f.label: f.bic - chosen.bic for f in sorted(fits, key=lambda f: f.bic)
-            if not set(chosen.effects) <= set(f.effects) and (f.bic - chosen.bic) / unit < AMBIGUOUS_DBIC}
+            if not set(chosen.effects) <= set(f.effects) and _about_as_good(f, chosen)}
+
+
+def _about_as_good(f: Fit, chosen: Fit) -> bool:
+    """Whether fit f's BIC is within AMBIGUOUS_DBIC of the chosen fit's, per unit of its dispersion."""
+    return (f.bic - chosen.bic) / max(chosen.dispersion, 1.0) < AMBIGUOUS_DBIC
 
 
 def _widened(chosen: Fit, fits: tuple[Fit, ...]) -> Fit:
@@ -306,11 +310,9 @@ def _widened(chosen: Fit, fits: tuple[Fit, ...]) -> Fit:
     the other fits that have the chosen effects and explain the recording about as well (BIC
     within AMBIGUOUS_DBIC per unit of the misfit's dispersion): how far an estimate moves when
     another effect is let in is part of its uncertainty."""
-    unit = max(chosen.dispersion, 1.0)
     ci = {label: dict(v) for label, v in chosen.ci95.items()}
     for f in fits:
-        if f.label == chosen.label or not set(chosen.effects) <= set(f.effects) or \
-                (f.bic - chosen.bic) / unit >= AMBIGUOUS_DBIC:
+        if f.label == chosen.label or not set(chosen.effects) <= set(f.effects) or not _about_as_good(f, chosen):
             continue
         for label, params in ci.items():
             for name, (lo, hi) in params.items():
