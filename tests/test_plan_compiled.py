@@ -38,7 +38,7 @@ def small(tmp_path: Path) -> Path:
 
 def _key(model: HopModel, free_start: bool) -> str:
     opti = toss_problem(model, free_start).opti
-    return compiled.key(compiled.nlp_function({"x": opti.x, "p": opti.p, "f": opti.f, "g": opti.g}))
+    return compiled.key(compiled.nlp_function({"x": opti.x, "p": opti.p, "f": opti.f, "g": opti.g}).serialize())
 
 
 def test_cli_plan_compiles_and_the_compiled_solver_makes_the_same_plan(

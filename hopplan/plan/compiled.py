@@ -57,11 +57,11 @@ def nlp_function(nlp: dict) -> ca.Function:
     return ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"]).expand()
 
 
-def key(fn: ca.Function) -> str:
-    """The cache key of an expanded NLP function: its serialisation, the CasADi version and the
-    platform (a home folder shared by machines of two kinds), hashed."""
+def key(serial: str) -> str:
+    """The cache key of an expanded NLP function's serialisation (`nlp_function(...).serialize()`):
+    it, the CasADi version and the platform (a home folder shared by machines of two kinds), hashed."""
     digest = hashlib.sha256(f"casadi {ca.__version__} {sys.platform} {platform.machine()}\n".encode())
-    digest.update(fn.serialize().encode())
+    digest.update(serial.encode())
     return digest.hexdigest()[:32]
 
 
@@ -72,8 +72,8 @@ def load(nlp: dict, options: dict) -> ca.Function | None:
     base = folder()
     if base is None:
         return None
-    fn = nlp_function(nlp)
-    k = key(fn)
+    serial = nlp_function(nlp).serialize()
+    k = key(serial)
     lib = base / f"toss-{k}.so"
     if lib.is_file():
         try:
@@ -84,7 +84,7 @@ def load(nlp: dict, options: dict) -> ca.Function | None:
         except RuntimeError:
             with contextlib.suppress(OSError):
                 lib.unlink()  # a broken library: compiled again after this miss
-    _missed[k] = fn.serialize()
+    _missed[k] = serial
     return None
 
 

@@ -304,8 +304,8 @@ def plan_to(model: HopModel, place: Place, *, physics: Physics = NOMINAL, speed_
     p, rel, passed = best
     if passed.miss_m > place.tolerance_m:
         raise _missed(model, place, p, passed, aims, why if not arrival.feasible else None)
-    members = {name: closest_pass(_fly(model, p, member, physics), coast, place)
-               for name, member in family(model).items()}
+    members = {name: closest_pass(rel if member == servo else _fly(model, p, member, physics), coast, place)
+               for name, member in family(model).items()}  # the member that is `servo`: already flown
     return PlacePlan(p, place, physics, coast, rel, passed, aims, members)
 
 
