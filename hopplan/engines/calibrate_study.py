@@ -159,8 +159,8 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
         problems = {"nominal": nominal, "calibrated": calibrated_problem(rec, folder / "calibrated.toml"),
                     "truth": truth_problem(nominal, truth)}
         calibrated_text = (folder / "calibrated.toml").read_text() if problems["calibrated"] else None
-        table = {k: {v: values(pr)[k] if pr is not None and k in values(pr) else None for v, pr in problems.items()}
-                 for k in values(problems["truth"])}
+        known = {v: values(pr) for v, pr in problems.items() if pr is not None}
+        table = {k: {v: known[v][k] if v in known else None for v in problems} for k in known["truth"]}
         rows, places = [], []
         for variant, problem in problems.items():
             if problem is None:
@@ -188,7 +188,7 @@ def run_scenario(name: str, specs: tuple[str, ...], seed: int) -> dict:
                 except HopplanError as exc:
                     row["exit"], row["error"] = exc.exit_code, refusal(exc)
                 places.append(row)
-    return {"scenario": name, "specs": specs, "truth": truth, "rows": rows, "places": places,
+    return {"scenario": name, "specs": specs, "rows": rows, "places": places,
             "calibrated_toml": calibrated_text, "values": table}
 
 
