@@ -303,11 +303,15 @@ class _Separated:
 
     toss: list[_Segment]
     release: Release
-    t_sep: float
     ab1: _Phase
     ab2: _Phase
     y1: np.ndarray
     y2: np.ndarray
+
+    @property
+    def t_sep(self) -> float:
+        """When the grippers part [s]."""
+        return self.release.separation_time_s
 
 
 def _toss(
@@ -342,7 +346,8 @@ def _toss(
         dx, dv = stack.drift(physics, np.array([stack.rest_s]))
         y0[0:2] += dx[0]
         y0[2:4] = dv[0]
-        rest = [_Segment(toss.locked(model, 0.0, y_rest)[0], -stack.rest_s, 0.0, y_rest[:6].copy())]
+        rigid, y_rigid = toss.locked(model, 0.0, y_rest)
+        rest = [_Segment(rigid, -stack.rest_s, 0.0, y_rigid)]
 
     segments, t_rel, y_rel = _until_release(toss, y0, command, servo.name, release_time_s, max_time_s, rtol)
     segments = rest + segments
@@ -364,7 +369,7 @@ def _toss(
     spin2 = v2v[2] + (v2v[3] if q6_free else 0.0)  # AB2's body L4 turns with L3 plus q6
     release = Release(t_rel, q4_rel, q4d_rel, Launch(tuple(y1[2:4]), spin1), Launch(tuple(y2[2:4]), spin2),
                       tuple(links["L1"][:3]), tuple(links["L4"][:3]), t_sep, tuple(y1[0:2]))
-    return _Separated(segments, release, t_sep, ab1, ab2, y1, y2)
+    return _Separated(segments, release, ab1, ab2, y1, y2)
 
 
 def _until_release(toss: _Phase, y0: np.ndarray, command: JointCommand, servo: str, release_time_s: float | None,
