@@ -294,19 +294,44 @@ def test_a_mujoco_tilt_magnitude_within_15_percent(tilt_fit: dict[str, float]) -
     assert math.hypot(tilt_fit["ax"], tilt_fit["ay"]) == pytest.approx(math.hypot(*TILT), rel=0.15)
 
 
-def test_study_draws_scale_toward_no_effect_and_measure_in_range(nps) -> None:
-    from hopplan.engines.study import CLASSES, draw_effects, draw_measurement
+def test_study_measurements_in_range() -> None:
+    from hopplan.engines.study import draw_measurement
 
-    model, _ = nps
-    for name in CLASSES:
-        full, subtle = (draw_effects(name, np.random.default_rng(7), model, s) for s in (1.0, 0.1))
-        for (effect, v_full), (_, v_subtle) in zip(full, subtle, strict=True):
-            params = {p.name: p for p in getattr(effect, "params", ())}
-            for key, x in v_full.items():
-                null = params[key].null if key in params else None
-                expect = x if null is None else null + 0.1 * (x - null)
-                assert v_subtle[key] == pytest.approx(expect), (name, key)
     for seed in range(20):
         m = draw_measurement(np.random.default_rng(seed))
         m.check()
         assert 50.0 <= m.rate_hz <= 120.0 and 0.5e-3 <= m.position_noise_m <= 2e-3
+
+
+def test_study_signature_is_linear_in_a_tilt_and_sized_to_its_target(nps) -> None:
+    """A uniform field moves every body by a t^2 / 2 from the nominal flight: over the 1 s rest and 3 s
+    more, 1e-3 m/s^2 along x is 8 mm, 8 x a 1 mm noise; half the tilt, half the signature; sized to
+    5 x the noise, it lands there with its direction kept."""
+    from hopplan.diagnose.effects import TABLE_TILT
+    from hopplan.engines.study import Signature, shrink
+
+    model, _ = nps
+    sig = Signature(model, engine.Measurement(rate_hz=62.5, position_noise_m=1e-3, angle_noise_rad=0.005), 3.0)
+    tilt = {"ax": 1e-3, "ay": -5e-4}
+    full, channel = sig.of([(TABLE_TILT, tilt)])
+    half, _ = sig.of([(TABLE_TILT, shrink(TABLE_TILT, tilt, 0.5))])
+    assert channel in ("ab1_x", "ab2_x") and full == pytest.approx(0.5 * 1e-3 * 4.0**2 / 1e-3, rel=0.01)
+    assert half == pytest.approx(full / 2.0, rel=0.02)
+    values, z, _ = sig.sized(TABLE_TILT, tilt, 5.0)
+    assert z == pytest.approx(5.0, rel=0.02)
+    assert values["ax"] / values["ay"] == pytest.approx(-2.0)
+
+
+def test_study_signature_of_a_clock_offset_is_on_q4_and_a_spring_keeps_its_damping_ratio(nps) -> None:
+    """A time offset moves only the joint columns (q4 over its quantisation sigma, the poses not at all);
+    a spring made subtler is made more compliant at the same damping ratio (c / sqrt k)."""
+    from hopplan.diagnose.effects import COUPLING_COMPLIANCE, TIME_OFFSET
+    from hopplan.engines.study import Signature, shrink
+
+    model, _ = nps
+    sig = Signature(model, engine.Measurement(rate_hz=62.5), 2.0)
+    z, channel = sig.of([(TIME_OFFSET, {"dt": 0.01})])
+    assert channel == "q4" and z > 1.0
+    stiffer = shrink(COUPLING_COMPLIANCE, {"k": 10.0, "c": 0.2}, 0.25)
+    assert stiffer["k"] == pytest.approx(40.0) and stiffer["c"] / math.sqrt(stiffer["k"]) == pytest.approx(
+        0.2 / math.sqrt(10.0))

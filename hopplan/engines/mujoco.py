@@ -434,6 +434,25 @@ def fly(model: HopModel, command: Command, world: World = World(), *, rest_s: fl
                   run.launch["AB1"], run.launch["AB2"], m)
 
 
+def exact_columns(command: Command, flight: Flight, world: World, instants: np.ndarray) -> dict[str, np.ndarray]:
+    """The recording's columns at `instants` [s] as a perfect instrument gives them: each tracked
+    frame's pose (a frame offset's included), q4 unquantised and q4_cmd, the joint columns on their
+    (late) clock. `measure` adds the testbed's artefacts; the engine study compares two flights so."""
+    offsets = {vehicle: (dx, dy) for vehicle, dx, dy in world.frame_offsets_m}
+    cols: dict[str, np.ndarray] = {}
+    for vehicle, names in POSES.items():
+        tracked = {name: flight.column(name, instants) for name in names}
+        if vehicle in offsets:  # the tracked frame's origin: the CoM plus the offset turned by the body's angle
+            (dx, dy), th = offsets[vehicle], tracked[names[2]]
+            tracked[names[0]] = tracked[names[0]] + dx * np.cos(th) - dy * np.sin(th)
+            tracked[names[1]] = tracked[names[1]] + dx * np.sin(th) + dy * np.cos(th)
+        cols.update(tracked)
+    late = np.clip(instants - world.joint_delay_s, 0.0, flight.t[-1])
+    cols["q4"] = flight.column("q4", late)
+    cols["q4_cmd"] = np.array([command.at(x - flight.rest_s)[0] for x in late])
+    return cols
+
+
 def measure(model: HopModel, command: JointCommand, flight: Flight, world: World, measurement: Measurement,
             seed: int) -> dict[str, np.ndarray]:
     """Recording columns of a flight: t, poses, q4 (encoder), q4_cmd, measured per `measurement`."""
@@ -442,22 +461,16 @@ def measure(model: HopModel, command: JointCommand, flight: Flight, world: World
     instants = np.arange(0.0, flight.t[-1] + 1e-9, 1.0 / mm.rate_hz)
     cols: dict[str, np.ndarray] = {"t": instants + rng.uniform(-mm.jitter_s, mm.jitter_s, instants.size)}
     cols["t"][0] = max(cols["t"][0], 0.0)
-    offsets = {vehicle: (dx, dy) for vehicle, dx, dy in world.frame_offsets_m}
-    for vehicle, names in POSES.items():
+    exact = exact_columns(command, flight, world, instants)
+    for names in POSES.values():
         dropped = rng.random(instants.size) < mm.drop_fraction
-        tracked = {name: flight.column(name, instants) for name in names}
-        if vehicle in offsets:  # the tracked frame's origin: the CoM plus the offset turned by the body's angle
-            (dx, dy), th = offsets[vehicle], tracked[names[2]]
-            tracked[names[0]] = tracked[names[0]] + dx * np.cos(th) - dy * np.sin(th)
-            tracked[names[1]] = tracked[names[1]] + dx * np.sin(th) + dy * np.cos(th)
         for name, noise in zip(names, (mm.position_noise_m, mm.position_noise_m, mm.angle_noise_rad)):
-            x = tracked[name] + rng.normal(0.0, noise, instants.size)
+            x = exact[name] + rng.normal(0.0, noise, instants.size)
             cols[name] = np.where(dropped, np.nan, x)
-    late = np.clip(instants - world.joint_delay_s, 0.0, flight.t[-1])
     res = math.radians(model.problem.servo.encoder_resolution_deg)
-    q4 = np.round(flight.column("q4", late) / res) * res
+    q4 = np.round(exact["q4"] / res) * res
     cols["q4"] = np.where(rng.random(instants.size) < mm.drop_fraction, np.nan, q4)
-    cols["q4_cmd"] = np.array([command.at(x - flight.rest_s)[0] for x in late])
+    cols["q4_cmd"] = exact["q4_cmd"]
     return cols
 
 

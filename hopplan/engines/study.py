@@ -1,19 +1,33 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--scale F]`
+[--signature LO,HI]`
 flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
-diagnosis study's own random draws (diagnose study `draw`: each effect clearly present; `--scale`
-shrinks them toward no effect), measures it with random testbed
+diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
+measures it with random testbed
 artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, mocap noise
 0.5-2 mm and 0.003-0.01 rad, the quantised encoder), diagnoses it as `hopplan diagnose`
 does, and writes confusion.csv, params.csv and summary.md. Two classes must name nothing:
 nominal runs, and runs whose servo has other PD gains (q4 is recorded, so the joint's
 replay absorbs them). servo_slowdown is not studied: the engine's servo is a PD loop.
 Three classes are physics outside the diagnosis's library (`OUTSIDE`: a bowl-shaped table,
-stiction, a tracked frame offset from the body's CoM), drawn at full size whatever `--scale`:
-their right answer is "unexplained" (an unexplained mismatch, nothing named), in the right
-place (`located`).
+stiction, a tracked frame offset from the body's CoM), drawn at full size: their right answer
+is "unexplained" (an unexplained mismatch, nothing named), in the right place (`located`).
+
+Each concealed effect's size against the recording's noise is measured (`Signature`) and
+shown per recording: the SIGNATURE is the peak, over the recorded channels (AB1's and AB2's x,
+y, theta, and the encoder's q4; not q4_cmd, which has no noise) and the recording's sample
+instants, of |the exact recording of the flight with the effect - that of the same flight
+without it|, each channel in units of its noise (the recording's drawn mocap sigma; q4: an
+encoder step / sqrt 12, its quantisation), the two flown in MuJoCo from the same rest with
+the same command and read as a perfect instrument would (`mujoco.exact_columns`). A pair's
+effects are each measured alone. It is one definition for every class: a peak, not a
+chi-square (a drift of 2 x the noise held over 8 s is plain to a fit of 1 000 samples).
+With `--signature LO,HI` (the subtle study: 5,20, issue 10's "5-20x the noise") each
+library effect is then sized to a signature drawn uniformly in [LO, HI]: its draw scaled
+toward no effect (`shrink`; a spring made more compliant at the same damping ratio) by the
+factor that lands it there (`Signature.sized`: a few flights), its direction and shape kept;
+other servo gains and the physics outside the library are flown as drawn.
 """
 
 from __future__ import annotations
@@ -27,8 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hopplan.commands import default_command
+from hopplan.diagnose.effects import Effect
 from hopplan.diagnose.study import PROBLEM, confusion_table, draw, exactly_right, first_right, outcome
-from hopplan.engines.mujoco import OUTSIDE_LIBRARY, Measurement, synthesize
+from hopplan.engines.mujoco import OUTSIDE_LIBRARY, POSES, REST_S, Measurement, exact_columns, fly, synthesize, world_of
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.progress import run_timed
@@ -81,32 +97,132 @@ def draw_measurement(rng: np.random.Generator) -> Measurement:
                        angle_noise_rad=float(rng.uniform(0.003, 0.01)))
 
 
-def draw_effects(name: str, rng: np.random.Generator, model: HopModel, scale: float = 1.0) -> list:
-    """The class's effects: the diagnosis study's draw, or other servo gains (the engine's own).
-
-    `scale` shrinks each drawn effect toward its "no effect" value (not a spring's: a stiffer
-    spring is the subtler one, and it has no finite such value)."""
+def draw_effects(name: str, rng: np.random.Generator, model: HopModel) -> list:
+    """The class's effects: the diagnosis study's draw, or other servo gains (the engine's own)."""
     if name in OUTSIDE:
         return draw_outside(name, rng)
     if name == "servo_gains":
         return [("servo_gains", {"kp": float(rng.uniform(100.0, 220.0)), "kd": float(rng.uniform(5.0, 12.0))})]
-    out = []
-    for effect, values in draw(name, rng, model):
-        if all(p.null is not None for p in effect.params):
-            values = {p.name: p.null + scale * (values[p.name] - p.null) for p in effect.params}
+    return draw(name, rng, model)
+
+
+def noise_sigmas(model: HopModel, measurement: Measurement) -> dict[str, float]:
+    """Each signature channel's noise [its SI unit]: the mocap's drawn sigma for the poses, the
+    encoder's quantisation (a step / sqrt 12) for q4."""
+    sigma = {name: measurement.position_noise_m if name[-1] in "xy" else measurement.angle_noise_rad
+             for names in POSES.values() for name in names}
+    return {**sigma, "q4": math.radians(model.problem.servo.encoder_resolution_deg) / math.sqrt(12.0)}
+
+
+class Signature:
+    """How large effects are against a recording's noise: the peak over the recorded channels (the
+    six pose channels and q4; not q4_cmd, which has no noise) and the recording's sample instants
+    of |the exact recording with the effects - the same without them|, each channel in units of its
+    noise (`noise_sigmas`). Both are flown in MuJoCo with the same command from the same rest, and
+    read as a perfect instrument would (`mujoco.exact_columns`)."""
+
+    def __init__(self, model: HopModel, measurement: Measurement, duration_s: float) -> None:
+        self.model, self.duration_s = model, duration_s
+        self.command = default_command(model.problem)
+        self.sigma = noise_sigmas(model, measurement)
+        self.instants = np.arange(0.0, REST_S + duration_s + 1e-9, 1.0 / measurement.rate_hz)
+        self.nominal = self._columns([])
+
+    def _columns(self, effects: list) -> dict[str, np.ndarray]:
+        world = world_of(effects)
+        flight = fly(self.model, self.command, world, duration_s=self.duration_s)
+        return exact_columns(self.command, flight, world, self.instants)
+
+    def of(self, effects: list) -> tuple[float, str]:
+        """(peak deviation in noise units, the channel where it is) of `effects` against none."""
+        cols = self._columns(effects)
+        z = {k: float(np.max(np.abs(cols[k] - self.nominal[k]))) / s for k, s in self.sigma.items()}
+        channel = max(z, key=z.get)
+        return z[channel], channel
+
+    def sized(self, effect: Effect, values: dict[str, float], target: float) -> tuple[dict[str, float], float, str]:
+        """`values` shrunk (or grown) by a factor (`shrink`) until the effect's signature is `target`
+        (within 2 %; else the nearest of 10 flights; the parameters held within their bounds): (values,
+        signature, channel). Secant steps on the log-log line through the last two flights, halving
+        (in log) the bracket where a step would leave it (a ringing's peak need not grow smoothly)."""
+        s, (lo, hi) = 1.0, _shrink_range(effect, values)
+        z, channel = self.of([(effect, values)])
+        best = (s, z, channel)
+        below, above = lo, hi  # the bracket: the largest factor seen below the target, the smallest above
+        last = None
+        for _ in range(10):
+            if z == 0.0 or abs(z / target - 1.0) < 0.02:
+                break
+            if z < target:
+                below = s
+            else:
+                above = s
+            power = 1.0  # the signature's power law in the factor, from the last two flights
+            if last is not None and last[1] > 0.0 and last[0] != s and last[1] != z:
+                power = min(max(math.log(z / last[1]) / math.log(s / last[0]), 0.3), 3.0)
+            step = s * (target / z) ** (1.0 / power)
+            if not below < step < above:
+                step = math.sqrt(below * above)  # halve the bracket (the range's ends at first)
+            if step == s:
+                break
+            last = (s, z)
+            s = step
+            z, channel = self.of([(effect, shrink(effect, values, s))])
+            if z > 0.0 and (best[1] == 0.0 or abs(math.log(z / target)) < abs(math.log(best[1] / target))):
+                best = (s, z, channel)
+        return shrink(effect, values, best[0]), best[1], best[2]
+
+
+def shrink(effect: Effect, values: dict[str, float], s: float) -> dict[str, float]:
+    """The effect `s` times as large: each parameter s times as far from its "no effect" value; a
+    spring (no finite such value: rigid is k = inf) s times as compliant, its damping ratio kept
+    (k / s, c / sqrt s)."""
+    if effect.name == "coupling_compliance":
+        return {"k": values["k"] / s, "c": values["c"] / math.sqrt(s)}
+    return {p.name: p.null + s * (values[p.name] - p.null) for p in effect.params}
+
+
+def _shrink_range(effect: Effect, values: dict[str, float]) -> tuple[float, float]:
+    """The factors s about 1 (to within 12 %) for which `shrink` keeps every parameter within its bounds."""
+    grid = np.geomspace(1e-4, 1e4, 161)  # grid[80] = 1: the draw itself
+    ok = [all(p.lo <= shrink(effect, values, float(f))[p.name] <= p.hi for p in effect.params) for f in grid]
+    lo = hi = 80
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    while hi < grid.size - 1 and ok[hi + 1]:
+        hi += 1
+    return float(grid[lo]), float(grid[hi])
+
+
+def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement: Measurement, duration_s: float,
+          band: tuple[float, float] | None) -> tuple[list, list[tuple[str, float, str]]]:
+    """The effects and each one's signature: (effects, [(label, signature, channel)]). With `band`
+    (lo, hi), each library effect is sized alone to a signature drawn uniformly in that band (a
+    pair's two each to their own); other servo gains and the physics outside the library are
+    flown as drawn (their signature is measured all the same)."""
+    sig = Signature(model, measurement, duration_s)
+    out, sizes = [], []
+    for effect, values in effects:
+        if band is None or isinstance(effect, str):
+            z, channel = sig.of([(effect, values)])
+        else:
+            values, z, channel = sig.sized(effect, values, float(rng.uniform(*band)))
         out.append((effect, values))
-    return out
+        sizes.append((effect if isinstance(effect, str) else effect.label, z, channel))
+    return out, sizes
 
 
-def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict:
-    """Fly one recording of class `name` in MuJoCo (effects at `scale`), diagnose it blind, score it."""
+def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None) -> dict:
+    """Fly one recording of class `name` in MuJoCo (each effect sized to a signature in `band`, or as
+    drawn), diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
     model = HopModel(load_problem(PROBLEM))
     rng = np.random.default_rng(seed)
-    effects = draw_effects(name, rng, model, scale)
+    effects = draw_effects(name, rng, model)
     measurement = draw_measurement(rng)
+    effects, sizes = sized(effects, rng, model, measurement, duration_s, band)  # the draws above as before
     cols, meta = synthesize(model, effects, seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
@@ -115,11 +231,12 @@ def run_one(name: str, seed: int, duration_s: float, scale: float = 1.0) -> dict
     row = outcome(d, name, seed, effects, nothing=(*NOTHING, *OUTSIDE))  # neither may name an effect
     if name in OUTSIDE:
         row["located"] = row["named"] == "unexplained" and located(name, effects, row["where"])
-    return {**row, "rate_hz": measurement.rate_hz,
+    return {**row, "rate_hz": measurement.rate_hz, "signature": sizes,
             "position_mm": measurement.position_noise_m * 1e3, "reduced_chi2": d.nominal.chi2 / d.nominal.n}
 
 
-def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scale: float) -> list[str]:
+def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
+            band: tuple[float, float] | None) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -131,7 +248,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
         key = p["param"].split("(")[0] + "." + p["param"].split(".")[-1] if "(" in p["param"] else p["param"]
         err.setdefault(key, []).append(p["estimate"] / p["true"] - 1.0)  # > 0: too large in magnitude
     lines = [f"# Diagnosis study on the MuJoCo engine: {len(rows)} recordings ({duration_s:g} s after a 1 s rest, "
-             f"nps_fss_s3, seeds from {seed}, effects at {scale:g} x the diagnosis study's draws)", "",
+             f"nps_fss_s3, seeds from {seed}, {_sizes(band)})", "",
              f"- exactly right (the true effect, nothing more): {exact}/{len(rows)}; first named right: "
              f"{right}/{len(rows)}",
              f"- nothing named where nothing was concealed: "
@@ -143,7 +260,9 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
              f"- true parameter inside its 95 % interval: {sum(p['inside'] for p in params)}/{len(params)}; "
              f"within 15 %: {sum(abs(e) <= 0.15 for v in err.values() for e in v)}/{len(params)}",
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
-             "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg", "",
+             "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg",
+             f"- {SIGNATURE_LINE}; per library class (min-max): "
+             + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, CLASSES), "",
              "| parameter | relative errors (estimate / true - 1) |", "|---|---|"]
     lines += [f"| {k} | {', '.join(f'{e:+.1%}' for e in v)} |" for k, v in sorted(err.items())]
@@ -155,12 +274,42 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int, scal
                 true, est = (complex(v[a][k], v[b][k]) for k in ("true", "estimate"))
                 turn = math.degrees(cmath.phase(est / true))
                 lines.append(f"| {name} (seed {r['seed']}) | {abs(est) / abs(true) - 1:+.1%} | {turn:+.2f} |")
-    lines += ["", "| class | seed | named | alternatives | nominal chi2/N | unexplained: where |",
-              "|---|---|---|---|---|---|"]
-    lines += [f"| {r['true']} | {r['seed']} | {r['named']} | {', '.join(r['alternatives']) or '-'} | "
-              f"{r['reduced_chi2']:.3g} | {_where(r['where'])} |" for r in rows]
+    lines += ["", "| class | seed | signature [x noise] (channel) | named | alternatives | nominal chi2/N | "
+              "unexplained: where |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['true']} | {r['seed']} | {_signature(r['signature'])} | {r['named']} | "
+              f"{', '.join(r['alternatives']) or '-'} | {r['reduced_chi2']:.3g} | {_where(r['where'])} |" for r in rows]
     lines += ["", f"Regenerate: {argv_line}"]
     return lines
+
+
+SIGNATURE_LINE = ("signature: the peak over the pose channels and q4, at the recording's sample instants, of the "
+                  "exact recording with the effect less the same flight without it, in units of that channel's "
+                  "noise (the drawn mocap sigma; q4: an encoder step / sqrt 12)")
+
+
+def _sizes(band: tuple[float, float] | None) -> str:
+    """How the study's effects were sized, for its title."""
+    if band is None:
+        return "effects at the diagnosis study's draws"
+    return f"each library effect sized to a signature drawn uniformly in {band[0]:g}-{band[1]:g} x the noise"
+
+
+def _signatures(rows: list[dict]) -> dict[str, list[float]]:
+    """Each library effect's signatures over the study (label's name: the vehicle left out)."""
+    out: dict[str, list[float]] = {}
+    for r in rows:
+        if r["true"] in (*NOTHING, *OUTSIDE):
+            continue
+        for label, z, _ in r["signature"]:
+            out.setdefault(label.split("(")[0], []).append(z)
+    return dict(sorted(out.items()))
+
+
+def _signature(sizes: list[tuple[str, float, str]]) -> str:
+    """'12.1 (ab2_x)' for one effect; 'table_tilt 12.1 (ab2_x), drag 6.0 (ab1_y)' for a pair; '-' for none."""
+    if len(sizes) == 1:
+        return f"{sizes[0][1]:.3g} ({sizes[0][2]})"
+    return ", ".join(f"{label} {z:.3g} ({channel})" for label, z, channel in sizes) or "-"
 
 
 def _where(where: dict | None) -> str:
@@ -170,6 +319,17 @@ def _where(where: dict | None) -> str:
     return f"{'+'.join(where['phases'])} {where['t_start']:.1f}-{where['t_end']:.1f} s, {' and '.join(where['bodies'])}"
 
 
+def _band(text: str) -> tuple[float, float]:
+    """'5,20' -> (5.0, 20.0): a signature band, 0 < LO <= HI."""
+    try:
+        lo, hi = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give LO,HI, e.g. 5,20") from None
+    if not 0.0 < lo <= hi < math.inf:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 0 < LO <= HI")
+    return lo, hi
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path)
@@ -177,12 +337,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--per-pair", type=int, default=None, help="recordings of each pair class (default: --per-effect)")
     ap.add_argument("--duration", type=float, default=10.0, help="run length after the rest segment [s]")
     ap.add_argument("--seed", type=int, default=5000)
-    ap.add_argument("--scale", type=float, default=1.0,
-                    help="each effect this fraction of its draw (toward no effect; 0.1: subtle ones)")
+    ap.add_argument("--signature", type=_band, default=None, metavar="LO,HI",
+                    help="size each library effect to a signature drawn uniformly in LO-HI x the noise "
+                         "(5,20: subtle ones); default: the diagnosis study's draws as they are")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.scale) for i, name in enumerate(CLASSES)
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature) for i, name in enumerate(CLASSES)
             for k in range(per_pair if name in PAIRS else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -194,16 +355,18 @@ def main(argv: list[str] | None = None) -> None:
             w.writerow([name, *(sum(r["true"] == name and r["named"] == n for r in rows) for n in named)])
     with (a.out / "params.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["true_effect", "seed", "named", "param", "true", "estimate", "ci95_lo", "ci95_hi", "rel_error",
-                    "inside_ci95"])
+        w.writerow(["true_effect", "seed", "named", "param", "signature", "true", "estimate", "ci95_lo", "ci95_hi",
+                    "rel_error", "inside_ci95"])
         for r in rows:
+            size = {label: z for label, z, _ in r["signature"]}
             for p in r["params"]:
-                w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{p['true']:.6g}", f"{p['estimate']:.6g}",
-                            f"{p['lo']:.6g}", f"{p['hi']:.6g}", f"{(p['estimate'] - p['true']) / p['true']:+.4f}",
-                            p["inside"]])
+                w.writerow([r["true"], r["seed"], r["named"], p["param"], f"{size[p['param'].rsplit('.', 1)[0]]:.3g}",
+                            f"{p['true']:.6g}", f"{p['estimate']:.6g}", f"{p['lo']:.6g}", f"{p['hi']:.6g}",
+                            f"{(p['estimate'] - p['true']) / p['true']:+.4f}", p["inside"]])
     line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --per-pair {per_pair} "
-            f"--duration {a.duration:g} --seed {a.seed} --scale {a.scale:g}")
-    lines = summary(rows, line, a.duration, a.seed, a.scale)
+            f"--duration {a.duration:g} --seed {a.seed}"
+            + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}"))
+    lines = summary(rows, line, a.duration, a.seed, a.signature)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
