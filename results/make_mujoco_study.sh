@@ -5,7 +5,8 @@
 # hopplan/engines/study.py) in results/mujoco/subtle/; single effects (3 each) and pairs (2 each): 46
 # recordings a study. Needs the validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 25 minutes on 2 cores alone; an hour or more on a shared machine)
+#   bash results/make_mujoco_study.sh     (about 30 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m hopplan.engines.study results/mujoco --per-effect 3 --per-pair 2 --duration 10 --seed 7000
