@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,7 +24,7 @@ from hopplan.diagnose.effects import Uncertainty
 from hopplan.diagnose.replay import Replay, tracking_basis
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.recording import POSE_COLUMNS, Recording, diff_noise, q4_from_poses
-from hopplan.model import HopModel
+from hopplan.model import HopModel, lru
 from hopplan.problem import Problem
 from hopplan.scenario import Stack
 
@@ -39,6 +40,7 @@ POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise
 POSE_MISFIT_Z = 1.5  # the servo model's q4 within this (RMS, in noise levels) of the poses': its brake is trusted
 POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose within this of the heading's
 POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
+MASS_MODELS = 8  # models of other masses kept (each a fit's mass value, with its caches: all of them grew to GBs)
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,7 +63,7 @@ class Prepared:
     release_angle_rad: float
     rate_prior_rad_s: float
     notes: tuple[str, ...] = ()
-    models: dict = field(default_factory=dict, repr=False)  # masses -> HopModel (each with its caches)
+    models: OrderedDict = field(default_factory=OrderedDict, repr=False)  # masses -> HopModel (MASS_MODELS kept)
     rest_t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # the rest samples' times [s]
     scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
 
@@ -99,13 +101,16 @@ class Prepared:
         return Uncertainty(self.sigma.get(JOINT, encoder), self.rate_prior_rad_s)
 
     def model_for(self, masses_kg: tuple[tuple[str, float], ...]) -> HopModel:
-        """The model with these (link, mass) overrides, made once per set (it keeps its caches)."""
-        if masses_kg not in self.models:
+        """The model with these (link, mass) overrides, kept for the MASS_MODELS sets used last (it
+        keeps its caches: a fit's evaluations share one mass, its finite differences one more)."""
+
+        def make() -> HopModel:
             model = self.model
             for link, kg in masses_kg:
                 model = model.with_mass(link, kg)
-            self.models[masses_kg] = model
-        return self.models[masses_kg]
+            return model
+
+        return lru(self.models, masses_kg, make, MASS_MODELS)
 
 
 def prepare(recording: Recording, model: HopModel) -> Prepared:
