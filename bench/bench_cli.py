@@ -32,6 +32,7 @@ import argparse
 import contextlib
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -66,6 +67,13 @@ def hopplan() -> list[str]:
 def run_once(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
     """Wall and CPU (user + system) seconds of one process (`env`: variables set for it); its output
     is discarded, a failure raised."""
+    wall, usage = run_usage(argv, env)
+    return wall, usage.ru_utime + usage.ru_stime
+
+
+def run_usage(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, resource.struct_rusage]:
+    """Wall seconds of one process and its resource usage (with its waited-for children's: CPU
+    summed, peak memory the largest), as `run_once` runs it."""
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             env=None if env is None else {**os.environ, **env})
@@ -75,7 +83,7 @@ def run_once(argv: list[str], env: dict[str, str] | None = None) -> tuple[float,
     err = proc.stderr.read().decode() if proc.stderr else ""
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(argv)}: exit {proc.returncode}\n{err}")
-    return wall, usage.ru_utime + usage.ru_stime
+    return wall, usage
 
 
 def best(argv: list[str], repeat: int, env: dict[str, str] | None = None) -> tuple[float, float]:

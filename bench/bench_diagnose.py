@@ -3,12 +3,14 @@
 coupling_compliance is fitted only where AB2's heading asks for it (a ringing ODE, integrated by
 CVODES, per evaluation, started by a scan): its line shows what such a recording costs; it is also
 fitted beside a named release delay or impulse (its look-alikes). The last two lines have two and
-three effects (the forward search's pairs and its step beyond them). Then the whole `hopplan
-diagnose` process (imports, figures, report) on the release_impulse recording.
+three effects (the forward search's pairs and its step beyond them). Each recording is also
+diagnosed by the whole `hopplan diagnose` process (start to exit: imports, the diagnosis, figures,
+report), what a user waits for.
 
-python bench/bench_diagnose.py [--workers N] -> per line the wall time of prepare + all fits + pair
-search and the CPU time of this process and its fit workers together (CPU too, because other work on
-a shared machine stretches the wall time), and whether each wall time meets the target.
+python bench/bench_diagnose.py [--workers N] -> per recording the wall time of prepare + all fits +
+search (in this process) and of the whole process, each with its CPU time (this process's or the
+command's, its fit workers' included: other work on a shared machine stretches the wall time, not
+the CPU time), the peak memory of the command, and whether each wall time meets the target.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_cli import conditions, hopplan, run_once
+from bench_cli import conditions, hopplan, run_usage
 
 from hopplan.diagnose import diagnose
 from hopplan.diagnose.study import PROBLEM, draw
@@ -32,13 +34,19 @@ from hopplan.problem import load_problem
 TARGET_S = 10.0  # issue 10: a 20 s recording diagnosed in at most this long (wall) on 2 cores
 CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "release_delay", "release_impulse",
          "mass_error", "table_tilt+drag", "table_tilt+mass_error+release_delay")
-WHOLE = "release_impulse"  # the recording the whole process is timed on (the slowest single effect)
 
 
 def _cpu() -> float:
     """CPU seconds of this process and its finished children (the fit workers)."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _process(argv: list[str]) -> tuple[float, float, float]:
+    """Wall and CPU seconds of the whole command (its fit workers' CPU included), and the peak
+    memory [GB] of the command or of its largest worker."""
+    wall, usage = run_usage(argv)
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1e6  # ru_maxrss: kB on Linux
 
 
 def _verdict(wall: float) -> str:
@@ -70,11 +78,11 @@ def main() -> None:
             n_fits = 1 + len(d.singles) + len(d.combos)
             print(f"{name:<36} {rec.t[-1]:5.1f} s recording: diagnosed in {wall:6.2f} s wall, {cpu:6.2f} s CPU "
                   f"({n_fits} fits; named: {', '.join(d.named) or 'nothing'}): {_verdict(wall)}", flush=True)
-        wall, cpu = run_once([*hopplan(), "diagnose", str(Path(tmp) / f"run{CASES.index(WHOLE)}.csv"), "--problem",
-                              str(PROBLEM), "--out", str(Path(tmp) / "out")])
-        print(f"{'hopplan diagnose':<36} (the whole process on the {WHOLE} recording, figures included): "
-              f"{wall:6.2f} s wall, {cpu:6.2f} s CPU: {_verdict(wall)}")
-    met &= wall <= TARGET_S
+            argv = [*hopplan(), "diagnose", str(path), "--problem", str(PROBLEM), "--out", str(Path(tmp) / f"out{i}")]
+            wall, cpu, peak = _process(argv)
+            met &= wall <= TARGET_S
+            print(f"{'  the whole hopplan diagnose process':<36} {'':24}{wall:6.2f} s wall, {cpu:6.2f} s CPU (peak "
+                  f"{peak:.2f} GB in one process, figures included): {_verdict(wall)}", flush=True)
     print(f"issue 10's target ({TARGET_S:g} s for a 20 s recording, wall): {'met' if met else 'NOT met'} on every "
           f"line; at the end: {conditions()}")
 
