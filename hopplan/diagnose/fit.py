@@ -169,8 +169,10 @@ def interval(v: tuple[float, float]) -> list[float] | None:
 
 def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None) -> Fit:
     """Least squares over the hypothesis's parameters and its nuisances (scaled variables), from
-    `start` (parameters) where given and from the effects' own starts; a slow hypothesis only
-    from `start` where given."""
+    the effects' own starts, or from `start` (parameters: where the fit of the hypothesis less its
+    last effect ended, that effect at its own start; a step of the forward search) and the last
+    effect's further starts (that fit tried the others' already); a slow hypothesis only from
+    `start` where given."""
     scale, lo, hi = _layout(prep, hyp)
 
     def fun(z: np.ndarray) -> np.ndarray:
@@ -189,9 +191,10 @@ def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarr
            lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None) -> OptimizeResult:
     """The best of the least-squares runs from each start (scaled variables)."""
     n_nuisance = len(hyp.nuisances)
-    starts = [] if start is None else [start]
-    if start is None or not hyp.slow:
-        starts += starts_of(prep, hyp)
+    if start is None:
+        starts = starts_of(prep, hyp)
+    else:
+        starts = [start] if hyp.slow else [start, *starts_of(prep, hyp, len(hyp.effects) - 1)]
     # A slow fit first frees all the rest with the slow effects' parameters held: those evaluations reuse the toss.
     held = np.array([e.on_demand is not None for e, _ in hyp.params] + [False] * n_nuisance)
     best = None
@@ -263,23 +266,26 @@ def _confounded(hyp: Hypothesis, cov: np.ndarray | None, names: list[str], k: in
     return tuple(sorted(confounded))
 
 
-def starts_of(prep: Prepared, hyp: Hypothesis) -> list[np.ndarray]:
+def starts_of(prep: Prepared, hyp: Hypothesis, fitted: int = 0) -> list[np.ndarray]:
     """Starting points of the parameters: each effect's own (a scan's best where it has a scan),
-    and its further starts where its misfit has several minima."""
-    base = [s for e in hyp.effects for s in e.start]
-    starts = [np.array(base, dtype=float)]
+    and its further starts where its misfit has several minima; with `fitted`, only the further
+    starts of the effects after the first `fitted` (whose starts a fit without the rest tried)."""
+    base = np.array([s for e in hyp.effects for s in e.start], dtype=float)
     k = 0
     for e in hyp.effects:
-        n = len(e.params)
         if e.scan:
             if e.label not in prep.scans:
                 prep.scans[e.label] = scan_start(prep, e)
-            starts[0][k:k + n] = prep.scans[e.label]
-        for extra in e.more_starts:
-            s = starts[0].copy()
+            base[k:k + len(e.params)] = prep.scans[e.label]
+        k += len(e.params)
+    starts = [base] if not fitted else []
+    k = 0
+    for i, e in enumerate(hyp.effects):
+        for extra in e.more_starts if i >= fitted else ():
+            s = base.copy()
             s[k:k + len(extra)] = extra
             starts.append(s)
-        k += n
+        k += len(e.params)
     return starts
 
 
