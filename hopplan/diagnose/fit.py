@@ -36,6 +36,10 @@ SCAN_WINDOWS_S = (1.0, 2.0, 4.0, 8.0, 16.0)  # from the toss start: a scan sees 
 # fits take finite differences ten times wider and stop where the cost changes by less than 3e-6
 # of itself (a small share of one unit of chi-square, about the integrator's noise).
 SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0}
+# A slow fit stops where this many times its mean gain per step so far, over the rest of its budget,
+# would not bring its BIC down to where it explains the recording about as well as the nearest fit
+# made before it (`_Hopeless`).
+HOPELESS_PACE = 100.0
 PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
 PROFILE_BISECTIONS = 5
 
@@ -167,18 +171,22 @@ def interval(v: tuple[float, float]) -> list[float] | None:
     return list(v) if all(math.isfinite(x) for x in v) else None
 
 
-def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None) -> Fit:
+Bar = tuple[float, float]  # a fit made before: its BIC, and the BIC up to which another explains about as well
+
+
+def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None, bars: Sequence[Bar] = ()) -> Fit:
     """Least squares over the hypothesis's parameters and its nuisances (scaled variables), from
     the effects' own starts, or from `start` (parameters: where the fit of the hypothesis less its
     last effect ended, that effect at its own start; a step of the forward search) and the last
     effect's further starts (that fit tried the others' already); a slow hypothesis only from
-    `start` where given."""
+    `start` where given, and stopped where it cannot reach the nearest of `bars` (the fits made
+    before) below it (`_Hopeless`)."""
     scale, lo, hi = _layout(prep, hyp)
 
     def fun(z: np.ndarray) -> np.ndarray:
         return residuals(prep, hyp, z * scale)
 
-    best = _solve(prep, hyp, fun, scale, lo, hi, start)
+    best = _solve(prep, hyp, fun, scale, lo, hi, start, tuple(bars))
     return _summary(hyp, best, scale, _memory(prep))
 
 
@@ -188,7 +196,7 @@ def _memory(prep: Prepared) -> int:
 
 
 def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarray], scale: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None) -> OptimizeResult:
+           lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None, bars: tuple[Bar, ...]) -> OptimizeResult:
     """The best of the least-squares runs from each start (scaled variables)."""
     n_nuisance = len(hyp.nuisances)
     if start is None:
@@ -200,13 +208,47 @@ def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarr
     best = None
     for s in starts:
         z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
-        if hyp.slow:
-            z0 = _refit(fun, z0, ~held, lo, hi, **SLOW_TOLERANCES).x
-        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=(10 if hyp.slow else 40) * (len(z0) + 1),
-                            **(SLOW_TOLERANCES if hyp.slow else {"diff_step": 1e-4, "x_scale": 1.0}))
+        budget = (10 if hyp.slow else 40) * (len(z0) + 1)
+        if hyp.slow:  # the held fit's budget is least_squares's own (100 per variable)
+            z0 = _refit(fun, z0, ~held, lo, hi, **SLOW_TOLERANCES,
+                        callback=_Hopeless(bars, hyp, 100 * int(np.sum(~held)))).x
+        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=budget,
+                            **({**SLOW_TOLERANCES, "callback": _Hopeless(bars, hyp, budget)} if hyp.slow
+                               else {"diff_step": 1e-4, "x_scale": 1.0}))
         if best is None or sol.cost < best.cost:
             best = sol
     return best
+
+
+class _Hopeless:
+    """A slow fit's callback: it stops the fit (StopIteration) where, at HOPELESS_PACE times its
+    mean gain per step so far, the rest of its budget could not bring its BIC down to where it
+    explains the recording about as well as the nearest fit of `bars` below it (a fit within that
+    of one runs on). Such a fit could change no comparison (which fit is best, which lowers BIC
+    alone, which explains the recording about as well): its misfit is reported where it stopped,
+    within a hundredth of that gap of where it would have ended. A spring fitted to a recording
+    without one (a look-alike's, or physics outside the library) wanders to stiff values and
+    crawls there for seconds a fit."""
+
+    def __init__(self, bars: tuple[Bar, ...], hyp: Hypothesis, budget: int) -> None:
+        self.bars, self.budget, self.n_nuisance = bars, budget, len(hyp.nuisances)
+        self.k = len(hyp.params) + self.n_nuisance - 1  # as Fit.k
+        self.first: float | None = None
+        self.steps = 0
+
+    def __call__(self, intermediate_result: OptimizeResult) -> None:
+        r = intermediate_result.fun[:-self.n_nuisance]
+        bic = float(np.sum(r ** 2)) + self.k * math.log(r.size)
+        self.steps += 1
+        if self.first is None:
+            self.first = bic
+            return
+        if any(lo < bic <= hi for lo, hi in self.bars):
+            return
+        below = [hi for _, hi in self.bars if hi < bic]
+        pace = max(self.first - bic, 0.0) / (self.steps - 1)
+        if below and bic - max(below) > HOPELESS_PACE * pace * (self.budget - intermediate_result.nfev):
+            raise StopIteration
 
 
 def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int) -> Fit:

@@ -26,7 +26,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from hopplan.diagnose.effects import LIBRARY, Effect
-from hopplan.diagnose.fit import Fit, Hypothesis, fit, interval, predict, profiled, starts_of
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, profiled, starts_of
 from hopplan.diagnose.locate import Mismatch, locate, rms
 from hopplan.diagnose.prepare import Prepared, prepare
 from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
@@ -135,7 +135,7 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
     combos: dict[frozenset[str], Fit] = {}
-    with Fitter(prep, every, workers) as fitter:
+    with Fitter(prep, every, workers, nominal, _bar) as fitter:
         singles = tuple(fitter.fits([(Hypothesis((e,)), None) for e in effects]))
         chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         # A slow effect is fitted only where the search so far leaves its channel out of its band, or
@@ -303,6 +303,11 @@ def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
 def _about_as_good(f: Fit, chosen: Fit) -> bool:
     """Whether fit f's BIC is within AMBIGUOUS_DBIC of the chosen fit's, per unit of its dispersion."""
     return (f.bic - chosen.bic) / max(chosen.dispersion, 1.0) < AMBIGUOUS_DBIC
+
+
+def _bar(f: Fit) -> Bar:
+    """A fit's BIC, and the BIC below which another explains the recording about as well (`_about_as_good`)."""
+    return f.bic, f.bic + AMBIGUOUS_DBIC * max(f.dispersion, 1.0)
 
 
 def _widened(chosen: Fit, fits: tuple[Fit, ...]) -> Fit:

@@ -22,7 +22,7 @@ from types import TracebackType
 import numpy as np
 
 from hopplan.diagnose.effects import Effect
-from hopplan.diagnose.fit import Fit, Hypothesis, fit, scan_costs, scan_start
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, scan_costs, scan_start
 from hopplan.diagnose.prepare import Prepared
 from hopplan.progress import leave_interrupts_to_parent
 
@@ -38,9 +38,12 @@ def available_cores() -> int:
 class Fitter:
     """`fits(jobs)`: `fit.fit` of each job, on `workers` forked processes where that is possible."""
 
-    def __init__(self, prep: Prepared, effects: Sequence[Effect], workers: int) -> None:
+    def __init__(self, prep: Prepared, effects: Sequence[Effect], workers: int, nominal: Fit,
+                 bar: Callable[[Fit], Bar]) -> None:
         self.prep, self.effects, self.workers = prep, {e.label: e for e in effects}, workers
         self.pool: ProcessPoolExecutor | None = None
+        self.bar = bar
+        self.bars = [bar(nominal)]  # the fits made so far, as a slow fit's `bars`
 
     def __enter__(self) -> Fitter:
         if self.workers > 1 and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
@@ -67,14 +70,18 @@ class Fitter:
         self.prep.scans[effect.label] = scan_start(self.prep, effect, costs)
 
     def fits(self, jobs: Sequence[Job]) -> list[Fit]:
-        """The jobs' fits, in order (a scan one of them made is kept on the prepared recording)."""
+        """The jobs' fits, in order (a scan one of them made is kept on the prepared recording); a slow
+        fit's bars are the BICs of the fits made before the batch."""
+        bars = tuple(self.bars)
         if self.pool is None or len(jobs) < 2:
-            return [fit(self.prep, hyp, start) for hyp, start in jobs]
-        out = []
-        for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start, dict(self.prep.scans)))
-                                         for hyp, start in jobs]):
-            self.prep.scans.update(scans)
-            out.append(f)
+            out = [fit(self.prep, hyp, start, bars) for hyp, start in jobs]
+        else:
+            out = []
+            for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start,
+                                                     dict(self.prep.scans), bars)) for hyp, start in jobs]):
+                self.prep.scans.update(scans)
+                out.append(f)
+        self.bars += [self.bar(f) for f in out]
         return out
 
     def _submitted(self, calls: Sequence[tuple[Callable, tuple]]) -> list:
@@ -93,8 +100,8 @@ def _scan_costs(label: str, points: list[int]) -> list[float]:
     return scan_costs(_inherited["prep"], _inherited["effects"][label], points)
 
 
-def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict) -> tuple[Fit, dict]:
+def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict, bars: tuple[Bar, ...]) -> tuple[Fit, dict]:
     """In a worker: one fit, and the scans it knows of (the parent's and any it made)."""
     prep, effects = _inherited["prep"], _inherited["effects"]
     prep.scans.update(scans)
-    return fit(prep, Hypothesis(tuple(effects[label] for label in labels)), start), dict(prep.scans)
+    return fit(prep, Hypothesis(tuple(effects[label] for label in labels)), start, bars), dict(prep.scans)
