@@ -286,6 +286,24 @@ def test_the_study_draws_pairs_and_scores_them_in_either_order() -> None:
     assert not exactly_right("drag", "nothing") and exactly_right("nothing", "nothing")
 
 
+def test_a_study_row_keeps_the_vehicle_of_a_mass_on_the_other_vehicle() -> None:
+    """A mass named or listed for the vehicle that does not carry the concealed one keeps its vehicle:
+    it is no right answer, and the other vehicle's mass is no alternative 'of itself'."""
+    from types import SimpleNamespace
+
+    from hopplan.diagnose.effects import LIBRARY
+    from hopplan.diagnose.study import exactly_right, outcome
+
+    model = HopModel(load_problem(PROBLEM))
+    ab1, ab2 = (next(e for e in LIBRARY if e.label == f"mass_error({v})").bounded(model) for v in ("AB1", "AB2"))
+    d = SimpleNamespace(judged=SimpleNamespace(kind="named", where=None), named=(ab1.label,),
+                        alternatives={ab2.label: 3.0, f"{ab2.label} + drag": 5.0, "release_delay": 8.0},
+                        chosen=SimpleNamespace(values={ab1.label: {"mass_kg": 11.0}}, ci95={}))
+    row = outcome(d, "mass_error", 1, [(ab2, {"mass_kg": 11.0})])
+    assert row["named"] == "mass_error(AB1)" and not exactly_right(row["named"], "mass_error")
+    assert row["alternatives"] == ["mass_error", "mass_error + drag", "release_delay"] and row["params"] == []
+
+
 def _fit(effects: dict[str, tuple[float, float, float]], chi2: float, dispersion: float = 1.0):
     """A Fit of effects label -> (value, lo, hi) of one parameter 'p', k = 1 per effect, N = 1000."""
     from hopplan.diagnose.fit import Fit

@@ -86,9 +86,16 @@ def outcome(d, name: str, seed: int, effects: list[tuple[Effect, dict[str, float
     interval against its true value (none for the classes in `nothing`, whose recordings must
     name no effect)."""
     judged = d.judged
-    named = ("unexplained" if judged.kind == "unexplained"
-             else "+".join(x.split("(")[0] for x in d.named) or "nothing")
-    row = {"true": name, "seed": seed, "named": named, "alternatives": [x.split("(")[0] for x in d.alternatives],
+    concealed = {getattr(e, "label", e) for e, _ in effects}  # (the MuJoCo study's own physics are names)
+
+    def shown(label: str) -> str:
+        """An effect's label as the study's class names it; one on another vehicle than the concealed
+        one's keeps its vehicle (AB1's mass named for AB2's is no right answer)."""
+        return label.split("(")[0] if label in concealed or "(" not in label else label
+
+    named = "unexplained" if judged.kind == "unexplained" else "+".join(map(shown, d.named)) or "nothing"
+    row = {"true": name, "seed": seed, "named": named,
+           "alternatives": [" + ".join(map(shown, a.split(" + "))) for a in d.alternatives],
            "params": [], "where": None if judged.where is None else judged.where.to_json()}
     for effect, values in ([] if name in nothing else effects):
         if effect.label not in d.chosen.values:
