@@ -451,17 +451,25 @@ def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: floa
 
 
 def _stack(model: HopModel, m: dict[str, float], q4: float, sigma: dict[str, float], rest_s: float) -> Stack:
-    """The stack where its rest begins, `rest_s` before the toss: AB1's pose from the rest fit; q5,
-    q6 from where AB2 sits relative to AB1."""
-    th1 = m["ab1_theta"]
+    """The stack where its rest begins, `rest_s` before the toss: AB1's pose and q5, q6 fitted to
+    both bodies' rest means together, each weighted by its channel's noise (q4 is the joint's).
+
+    AB1's heading is not taken as measured: at 0.003-0.01 rad of heading noise its rest mean is
+    off by up to ~1.5e-3 rad, which swings AB2 (0.56 m away) by ~0.4 mm, more than AB2's own mean
+    is off, and no q5, q6 can take that back where the chain is straight (at q4 = 90 deg every
+    joint moves AB2 along AB1's x only). The rigid stack's six rest means tell its heading to the
+    bodies' relative position (MuJoCo seed 7600 had AB2's y 0.8 noise levels off its rest mean,
+    and that offset on through the toss and the coast)."""
 
     def res(x: np.ndarray) -> np.ndarray:
-        p, angle = simulators.body_offset(model, q4, x[0], x[1])
-        c, s = math.cos(th1), math.sin(th1)
-        px, py = m["ab1_x"] + c * p[0] - s * p[1], m["ab1_y"] + s * p[0] + c * p[1]
-        return np.array([(px - m["ab2_x"]) / sigma["ab2_x"], (py - m["ab2_y"]) / sigma["ab2_y"],
-                         (th1 + angle - m["ab2_theta"]) / sigma["ab2_theta"]])
+        p, angle = simulators.body_offset(model, q4, x[3], x[4])
+        c, s = math.cos(x[2]), math.sin(x[2])
+        pose = {"ab1_x": x[0], "ab1_y": x[1], "ab1_theta": x[2], "ab2_x": x[0] + c * p[0] - s * p[1],
+                "ab2_y": x[1] + s * p[0] + c * p[1], "ab2_theta": x[2] + angle}
+        return np.array([(v - m[k]) / sigma[k] for k, v in pose.items()])
 
-    x0 = np.array([model.problem.joints.q5.initial, model.problem.joints.q6.initial])
+    x0 = np.array([m["ab1_x"], m["ab1_y"], m["ab1_theta"], model.problem.joints.q5.initial,
+                   model.problem.joints.q6.initial])
     sol = least_squares(res, x0)
-    return Stack(m["ab1_x"], m["ab1_y"], th1, q4, float(sol.x[0]), float(sol.x[1]), max(rest_s, 0.0))
+    x1, y1, th1, q5, q6 = (float(v) for v in sol.x)
+    return Stack(x1, y1, th1, q4, q5, q6, max(rest_s, 0.0))
