@@ -322,7 +322,7 @@ def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion
     impulse = _fit({"release_impulse": (0.01, 0.009, 0.011)}, 1030.0)
     both = _fit({"release_delay": (0.066, 0.063, 0.069), "drag": (0.001, 0.0, 0.002)}, 995.0)
     far = _fit({"drag": (0.1, 0.09, 0.11)}, 1100.0)
-    assert _alternatives((delay, impulse, both, far), delay) == {"release_impulse": pytest.approx(30.0)}
+    assert _alternatives((delay, impulse, both, far), delay) == {"release_impulse": pytest.approx(6.0)}
     assert _alternatives((delay, impulse), dataclasses.replace(delay, dispersion=1.0)) == {}
     assert _widened(delay, (impulse, both, far)).ci95["release_delay"]["p"] == (0.058, 0.069)
     assert _widened(delay, (impulse, far)).ci95 == delay.ci95

@@ -8,8 +8,9 @@ when it lowers BIC by a margin, removes a share of the nominal model's excess mi
 parameter's 95 % interval excludes its "no effect" value, so that a real engine's small
 imperfections are not named. A slow effect (`Effect.on_demand`: a ringing ODE) is fitted only
 where its channel is still out of its band after the search of the others. Another fit without
-the named effects within AMBIGUOUS_DBIC of the named one (counted in units of the misfit's
-dispersion) explains the recording about as well: it is reported as an alternative. The verdict
+the named effects within AMBIGUOUS_DBIC of the named one (its chi-square counted in units of the
+misfit's dispersion: the quasi-likelihood BIC, which also picks the best of each size) explains
+the recording about as well: it is reported as an alternative. The verdict
 (`verdict.judge`) names the chosen effects only where their model explains the recording within
 its noise; otherwise, or where nothing is chosen and the nominal model misses, it is an
 "unexplained mismatch" with where, which channels, what shape and the best candidates.
@@ -221,7 +222,7 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     `combos` collects the fits of two or more effects (their labels -> fit), so that a second
     search refits none; each size's fits run as one batch on `fitter`."""
     sample_s = float(np.median(np.diff(prep.t)))
-    best = min(singles, key=lambda f: f.bic)
+    best = _best(singles)
     first = next(e for e in effects if e.label == best.label)
     if not (significant(best, nominal) and distinct(best, first, sample_s)):
         return nominal
@@ -229,7 +230,7 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     chosen = best
     level = _combined(prep, combos, _paired(nominal, singles, effects, best), effects, fitter)
     while level:
-        top = min(level, key=lambda f: f.bic)
+        top = _best(level)
         if not (significant(top, chosen) and all(distinct(top, by_label[lbl], sample_s) for lbl in top.effects)):
             break
         chosen = top
@@ -241,8 +242,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
 
 def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: list[tuple[Fit, Effect]],
               effects: list[Effect], fitter: Fitter) -> list[Fit]:
-    """The fits of each candidate (a fit, an effect more), from `combos` where fitted before, the
-    others in one batch: each started where its fit ended and at the added effect's own start."""
+    """The fits of the candidates (a fit, an effect more; each fit once), from `combos` where fitted
+    before, the others in one batch: each started where its fit ended and at the added effect's own start."""
     jobs: dict[frozenset[str], Job] = {}
     for one, e in candidates:
         key = frozenset((*one.effects, e.label))
@@ -251,7 +252,10 @@ def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: lis
             n = sum(len(x.params) for x in lead)
             jobs[key] = (Hypothesis((*lead, e)), np.concatenate([one.x[:n], starts_of(prep, Hypothesis((e,)))[0]]))
     combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
-    return [combos[frozenset((*one.effects, e.label))] for one, e in candidates]
+    # Each fit once: a pair reached from both its effects (tilt + AB1's mass, AB1's mass + tilt) would
+    # otherwise fill both of the next size's GROW_PARENTS places.
+    keys = dict.fromkeys(frozenset((*one.effects, e.label)) for one, e in candidates)
+    return [combos[k] for k in keys]
 
 
 def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best: Fit) -> list[tuple[Fit, Effect]]:
@@ -289,19 +293,38 @@ def _grown(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], level:
     return out
 
 
+def quasi_gap(f: Fit, ref: Fit) -> float:
+    """Fit f's BIC above `ref`'s with the chi-squares counted in units of ref's dispersion (the
+    quasi-likelihood BIC, chi2 / c + k ln N, c the overdispersion of the best model): a misfit
+    correlated in time, as any real engine leaves, makes chi-square differences larger than the
+    evidence by that factor, while a parameter more costs ln N all the same."""
+    return (f.chi2 - ref.chi2) / max(ref.dispersion, 1.0) + (f.k - ref.k) * math.log(f.n)
+
+
+def _best(fits: list[Fit] | tuple[Fit, ...]) -> Fit:
+    """The fit the search takes among `fits`: the lowest quasi-likelihood BIC (`quasi_gap`), the
+    dispersion the lowest-BIC fit's. Look-alikes part by their parameters then: on the MuJoCo engine
+    a 42 ms release delay beside drag was named a release impulse (two parameters to the delay's
+    one) on a chi2 16 lower at a dispersion of 7, 2.3 of its units: less than the ln N = 8.9 that
+    the impulse's second parameter costs (seed 8501 of the large study)."""
+    ref = min(fits, key=lambda f: f.bic)
+    return min(fits, key=lambda f: quasi_gap(f, ref))
+
+
 def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
-    """Other fits (singles, pairs, more) without all of the named effects whose BIC is within
-    AMBIGUOUS_DBIC of the chosen fit's, counted in units of its dispersion (a misfit correlated in
-    time, as any real engine leaves, makes BIC differences larger than the evidence): they explain
-    the recording about as well (e.g. a short release delay and a release impulse)."""
+    """Other fits (singles, pairs, more) without all of the named effects whose quasi-likelihood
+    BIC (`quasi_gap`) is within AMBIGUOUS_DBIC of the chosen fit's: they explain the recording
+    about as well (e.g. a short release delay and a release impulse); the values are those gaps."""
     if not chosen.effects:
         return {}
-    return {f.label: f.bic - chosen.bic for f in sorted(fits, key=lambda f: f.bic)
-            if not set(chosen.effects) <= set(f.effects) and _about_as_good(f, chosen)}
+    gaps = {f.label: quasi_gap(f, chosen) for f in fits if not set(chosen.effects) <= set(f.effects)}
+    return {label: g for label, g in sorted(gaps.items(), key=lambda x: x[1]) if g < AMBIGUOUS_DBIC}
 
 
 def _about_as_good(f: Fit, chosen: Fit) -> bool:
-    """Whether fit f's BIC is within AMBIGUOUS_DBIC of the chosen fit's, per unit of its dispersion."""
+    """Whether fit f's BIC is within AMBIGUOUS_DBIC of the chosen fit's, the whole difference per unit
+    of its dispersion (its parameter cost too: more generous than `quasi_gap` to a fit with more
+    effects, whose spread the widened intervals take in)."""
     return (f.bic - chosen.bic) / max(chosen.dispersion, 1.0) < AMBIGUOUS_DBIC
 
 
@@ -338,7 +361,8 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
     """The verdict's sentence for named effects: what, by how much, and what explains it about as well."""
-    also = "".join(f", though {label} instead explains it almost as well (BIC {d:+.1f})"
+    also = "".join(f", though {label} instead explains it almost as well (BIC {d:+.1f}, its chi2 in units of the "
+                   "misfit's dispersion)"
                    for label, d in alternatives.items())
     return (f"The recording shows {described(chosen)}: BIC lower by {nominal.bic - chosen.bic:.0f} than the "
             f"nominal model" + (f", mismatch from the {mismatch.phase} at {mismatch.t_start:.2f} s"

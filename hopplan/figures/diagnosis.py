@@ -71,7 +71,8 @@ def report(d: Diagnosis) -> str:
     lines += [f"warning: {w}" for w in d.chosen.warnings]
     lines += [f"note: {n}" for n in p.notes]
     lines += [f"not fitted: {name} ({why})" for name, why in d.not_fitted.items()]
-    lines += [f"also consistent: {name} (BIC {dbic:+.1f} against {d.chosen.label}): the recording cannot "
+    lines += [f"also consistent: {name} (BIC {dbic:+.1f} against {d.chosen.label}, its chi2 in units of the "
+              f"misfit's dispersion): the recording cannot "
               f"tell them apart clearly" for name, dbic in d.alternatives.items()]
     lines.append(f"verdict: {d.verdict}")
     return "\n".join(lines)
