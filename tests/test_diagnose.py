@@ -330,16 +330,17 @@ def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion
 
 def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
     """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
-    to the last digit: a 25 ms release delay, whose search fits pairs."""
+    to the last digit: a 25 ms release delay, whose search fits pairs, and the ends of its profile
+    intervals."""
     from concurrent.futures import ProcessPoolExecutor
 
     from hopplan.diagnose import workers
 
-    submitted: list[tuple[str, ...]] = []
+    submitted: list[str] = []
 
     class Counting(ProcessPoolExecutor):
         def submit(self, fn, /, *args, **kwargs):
-            submitted.append(args[0])
+            submitted.append(fn.__name__)
             return super().submit(fn, *args, **kwargs)
 
     monkeypatch.setattr(workers, "ProcessPoolExecutor", Counting)
@@ -348,5 +349,7 @@ def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, mo
     alone = diagnose(rec, model, workers=1)
     assert not submitted
     forked = diagnose(rec, model, workers=2)
-    assert {f.label for f in forked.combos} and len(submitted) == len(forked.singles) + len(forked.combos)
+    slow = sum(f.label == "coupling_compliance" for f in forked.singles)  # a batch of one runs in this process
+    assert {f.label for f in forked.combos} and submitted.count("_fit") >= len(forked.singles) - slow
+    assert forked.chosen.confounded and submitted.count("_profile_end") == 2 * len(forked.chosen.confounded)
     assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())

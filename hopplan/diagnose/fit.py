@@ -375,13 +375,31 @@ def _layout(prep: Prepared, hyp: Hypothesis) -> tuple[np.ndarray, np.ndarray, np
     return scale, lo, hi
 
 
-def profiled(prep: Prepared, hyp: Hypothesis, f: Fit) -> Fit:
+Ends = Callable[["Hypothesis", "Fit", list[tuple[int, float]]], list[float]]  # (i, side) -> profile ends
+
+
+def profiled(prep: Prepared, hyp: Hypothesis, f: Fit, ends: Ends | None = None) -> Fit:
     """A confounded parameter's linear interval can be far too narrow where the misfit is not
     quadratic: widen it to the profile-likelihood interval (the parameter held at a value, all
     the rest refitted, out to where the objective has risen by PROFILE_LEVEL times the misfit's
-    dispersion)."""
+    dispersion). Each end is its own search (`profile_end`): `ends` computes them (default: one
+    after the other here; the workers split them)."""
     if not f.confounded:
         return f
+    jobs = [(i, sign) for i in f.confounded for sign in (-1.0, 1.0)]
+    found = ends(hyp, f, jobs) if ends is not None else [profile_end(prep, hyp, f, i, sign) for i, sign in jobs]
+    ci = {e: dict(v) for e, v in f.ci95.items()}
+    for i in f.confounded:
+        e, p = hyp.params[i]
+        a_lo, a_hi = ci[e.label][p.name]
+        lo_end, hi_end = (end for (j, _), end in zip(jobs, found, strict=True) if j == i)
+        ci[e.label][p.name] = (float(min(a_lo, lo_end)), float(max(a_hi, hi_end)))
+    return dataclasses.replace(f, ci95=ci)
+
+
+def profile_end(prep: Prepared, hyp: Hypothesis, f: Fit, i: int, sign: float) -> float:
+    """Where variable i's profile objective reaches the profile level, on the side `sign` (its
+    value, unscaled)."""
     scale, lo, hi = _layout(prep, hyp)
     z_best = np.array(f.x) / scale
     s2 = max(f.dispersion, 1.0)
@@ -393,14 +411,10 @@ def profiled(prep: Prepared, hyp: Hypothesis, f: Fit) -> Fit:
         return 2.0 * _refit(lambda zz: residuals(prep, hyp, zz * scale), z, np.arange(z.size) != i, lo, hi,
                             diff_step=1e-4).cost
 
-    ci = {e: dict(v) for e, v in f.ci95.items()}
-    for i in f.confounded:
-        e, p = hyp.params[i]
-        a_lo, a_hi = ci[e.label][p.name]
-        ends = [_profile_end(objective, i, sign, z_best[i], a / scale[i], bound, level) * scale[i]
-                for sign, a, bound in ((-1.0, a_lo, lo[i]), (1.0, a_hi, hi[i]))]
-        ci[e.label][p.name] = (float(min(a_lo, ends[0])), float(max(a_hi, ends[1])))
-    return dataclasses.replace(f, ci95=ci)
+    e, p = hyp.params[i]
+    linear = f.ci95[e.label][p.name][0 if sign < 0 else 1]
+    return _profile_end(objective, i, sign, z_best[i], linear / scale[i], lo[i] if sign < 0 else hi[i], level) \
+        * scale[i]
 
 
 def _profile_end(objective: Callable[[int, float], float], i: int, sign: float, best: float, linear: float,

@@ -155,15 +155,15 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             effects += asked
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked]))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
-    pred1 = _prediction(prep, chosen, effects)
-    alternatives = _alternatives((*singles, *combos.values()), chosen)
-    judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
-                   lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
-    if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
-        chosen, pred1, alternatives = nominal, pred0, {}
-    final = Hypothesis(_effects_of(chosen, effects))
-    if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
-        chosen = profiled(prep, final, chosen)
+        pred1 = _prediction(prep, chosen, effects)
+        alternatives = _alternatives((*singles, *combos.values()), chosen)
+        judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
+                       lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
+        if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
+            chosen, pred1, alternatives = nominal, pred0, {}
+        final = Hypothesis(_effects_of(chosen, effects))
+        if chosen.effects and not final.slow:  # a slow effect's profile refits would cost minutes
+            chosen = profiled(prep, final, chosen, fitter.profile_ends)
     chosen = _widened(chosen, (*singles, *combos.values()))
     return Diagnosis(prep, mismatch, nominal, singles, tuple(combos.values()), chosen, chosen.effects,
                      rms(prep, pred0), rms(prep, pred1), judged, pred0, pred1,

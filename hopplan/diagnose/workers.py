@@ -4,7 +4,8 @@ pairs) is independent once the recording is prepared, so on two cores it takes a
 `Fitter` forks its workers once the recording is prepared and the nominal fit has warmed the
 predictor's caches; a worker reads the prepared recording and the effects from what it inherited
 (only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here;
-a slow effect's scan grid is split over them too (`scanned`).
+a slow effect's scan grid is split over them too (`scanned`), and so are the ends of the profile-likelihood
+intervals (`profile_ends`).
 Where fork is not available, this process already runs threads, or one worker is asked for, the
 fits run here, in order: the same fits.
 """
@@ -22,7 +23,7 @@ from types import TracebackType
 import numpy as np
 
 from hopplan.diagnose.effects import Effect
-from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, scan_costs, scan_start
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, profile_end, scan_costs, scan_start
 from hopplan.diagnose.prepare import Prepared
 from hopplan.progress import leave_interrupts_to_parent
 
@@ -84,6 +85,13 @@ class Fitter:
         self.bars += [self.bar(f) for f in out]
         return out
 
+    def profile_ends(self, hyp: Hypothesis, f: Fit, jobs: list[tuple[int, float]]) -> list[float]:
+        """`fit.profile_end` of each (variable, side) of fit f, on the workers (`fit.Ends`)."""
+        if self.pool is None or len(jobs) < 2:
+            return [profile_end(self.prep, hyp, f, i, sign) for i, sign in jobs]
+        labels = tuple(e.label for e in hyp.effects)
+        return self._submitted([(_profile_end, (labels, f, i, sign)) for i, sign in jobs])
+
     def _submitted(self, calls: Sequence[tuple[Callable, tuple]]) -> list:
         """Each call's result, computed on the workers."""
         assert self.pool is not None
@@ -98,6 +106,12 @@ class Fitter:
 def _scan_costs(label: str, points: list[int]) -> list[float]:
     """In a worker: the misfits at these points of an effect's scan grid."""
     return scan_costs(_inherited["prep"], _inherited["effects"][label], points)
+
+
+def _profile_end(labels: tuple[str, ...], f: Fit, i: int, sign: float) -> float:
+    """In a worker: one end of a fit's profile-likelihood interval."""
+    effects = _inherited["effects"]
+    return profile_end(_inherited["prep"], Hypothesis(tuple(effects[label] for label in labels)), f, i, sign)
 
 
 def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict, bars: tuple[Bar, ...]) -> tuple[Fit, dict]:
