@@ -79,13 +79,20 @@ def report(d: Diagnosis) -> str:
 
 
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
-    """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked)."""
-    from matplotlib import ticker
+    """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked),
+    drawn side by side on two cores (`figures.worker.draw_split`)."""
+    from hopplan.figures.worker import draw_split
 
+    paths = [out / name for name in FIGURES]
+    draw_split([(_trajectories, (d, nominal, refit, paths[0]), {}), (_residuals, (d, nominal, refit, paths[1]), {})])
+    return paths
+
+
+def _trajectories(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], path: Path) -> None:
+    """The recording, the nominal model and the refit, per channel."""
     p = d.prepared
     t = p.t
     chans = p.channels
-    paths = [out / name for name in FIGURES]
     fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {p.recording.label}\n"
                          f"{d.judged.headline}", title_pt=10,
                          left_in=0.9, hspace=0.15)
@@ -99,8 +106,16 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
         ax.axvline(p.release_time_s, color="k", lw=0.6, ls=":")
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s] (dotted: release)")
-    hop.save(fig, paths[0])
+    hop.save(fig, path)
 
+
+def _residuals(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], path: Path) -> None:
+    """Each channel's residual before and after, in noise units, the located window marked."""
+    from matplotlib import ticker
+
+    p = d.prepared
+    t = p.t
+    chans = p.channels
     fig = hop.new_figure(9, 2.0 * len(chans), "Residuals in noise units, linear to +-3 then logarithmic\n(thin: each "
                          "sample; thick: 0.5 s mean; dashed: where the mean leaves the noise band)\n"
                          f"{p.recording.label}; {d.judged.headline}", title_pt=9, left_in=0.9, hspace=0.15)
@@ -121,5 +136,4 @@ def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.nd
         ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s]")
-    hop.save(fig, paths[1])
-    return paths
+    hop.save(fig, path)

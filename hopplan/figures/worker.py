@@ -191,6 +191,30 @@ def drawing(calls: Sequence[Call]) -> Iterator[None]:
         fn(*args, **kwargs)
 
 
+def draw_split(calls: Sequence[Call]) -> None:
+    """Make the figures of `calls` now, in this process and one forked from it once matplotlib is
+    loaded (the calls in two halves, as the worker splits them: for a command that has nothing else
+    to do meanwhile, `diagnose`); one after the other where this process cannot fork (or runs
+    threads) or the split fails: the same figures, the same files."""
+    rendered = None
+    if hasattr(os, "fork") and threading.active_count() == 1 and (os.cpu_count() or 1) > 1 and len(calls) > 1:
+        import importlib
+
+        for name in PRELOAD:
+            importlib.import_module(name)
+        status, rendered = _render_split(calls)
+        rendered = rendered if status == "ok" else None
+    if rendered is None:
+        for fn, args, kwargs in calls:
+            fn(*args, **kwargs)
+        return
+    from hopplan.io.output import atomic_path
+
+    for path, data in rendered.items():
+        with atomic_path(path) as tmp:
+            tmp.write_bytes(data)
+
+
 def draw(calls: Sequence[Call]) -> None:
     """Make the figures of `calls` now (`drawing` with nothing to do meanwhile)."""
     with drawing(calls):
