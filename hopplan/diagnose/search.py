@@ -260,7 +260,7 @@ def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: lis
 
 def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best: Fit) -> list[tuple[Fit, Effect]]:
     """The pairs the search tries (a single, the effect to add): the best single with each of the
-    next few by BIC (its own variants take no place) and every effect fitted on demand, its
+    next few by BIC (its own variants take no place; theirs join them) and every effect fitted on demand, its
     variants with the same (a late release splits the momentum as a heavier AB1 would: AB2's mass
     with the delay can be the truth where AB1's mass is the best single), and the next few singles
     (the first's variants among them) that are significant alone in pairs among themselves."""
@@ -268,6 +268,9 @@ def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best:
     first = by_label[best.label]
     ranked = sorted((f for f in singles if by_label[f.label].name != first.name), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:SLOW_SHORTLIST if first.on_demand is not None else PAIR_SHORTLIST]}
+    # A shortlisted effect's variants too: one vehicle's mass error splits the momentum much as the
+    # other's of the opposite sign does, so beside another effect the wrong one can rank above it alone.
+    shortlist |= {e.label for e in effects if e.name in {by_label[x].name for x in shortlist}}
     shortlist |= {e.label for e in effects if e.on_demand is not None}  # fitted because its signature is left
     variants = [f for f in singles if by_label[f.label].name == first.name and f.label != best.label]
     candidates = [(one, e) for one in (best, *variants) for e in effects
