@@ -328,6 +328,21 @@ def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion
     assert _widened(delay, (impulse, far)).ci95 == delay.ci95
 
 
+def test_a_named_parameter_interval_holds_it_in_an_alternative_that_shares_it() -> None:
+    """Drag named beside a release impulse where drag beside a release delay explains the recording
+    about as well: which partner is right is part of the drag's uncertainty, so its interval holds
+    the drag of both; a fit that is clearly worse widens nothing."""
+    from hopplan.diagnose.search import _widened
+
+    named = _fit({"drag": (0.011, 0.0105, 0.0115), "release_impulse": (0.003, 0.002, 0.004)}, 1000.0,
+                 dispersion=5.0)
+    rival = _fit({"drag": (0.0121, 0.0117, 0.0125), "release_delay": (0.027, 0.025, 0.029)}, 1006.0)
+    worse = _fit({"drag": (0.02, 0.019, 0.021), "time_offset": (0.01, 0.009, 0.011)}, 1200.0)
+    widened = _widened(named, (rival, worse)).ci95
+    assert widened["drag"]["p"] == (0.0105, 0.0125)
+    assert widened["release_impulse"] == named.ci95["release_impulse"]
+
+
 def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
     """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
     to the last digit: a 25 ms release delay, whose search fits pairs, and the ends of its profile

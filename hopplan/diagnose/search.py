@@ -338,14 +338,18 @@ def _bar(f: Fit) -> Bar:
 
 def _widened(chosen: Fit, fits: tuple[Fit, ...]) -> Fit:
     """The chosen fit with each interval widened to hold the intervals of the same parameters in
-    the other fits that have the chosen effects and explain the recording about as well (BIC
-    within AMBIGUOUS_DBIC per unit of the misfit's dispersion): how far an estimate moves when
-    another effect is let in is part of its uncertainty."""
+    the other fits that have the effect and explain the recording about as well (BIC within
+    AMBIGUOUS_DBIC per unit of the misfit's dispersion): those with one more effect (how far an
+    estimate moves when another is let in) and the alternatives (a drag named beside a release
+    impulse, where drag beside a release delay is about as good: which partner is right is part of
+    the drag's uncertainty)."""
     ci = {label: dict(v) for label, v in chosen.ci95.items()}
     for f in fits:
-        if f.label == chosen.label or not set(chosen.effects) <= set(f.effects) or not _about_as_good(f, chosen):
+        if f.label == chosen.label or not _about_as_good(f, chosen):
             continue
         for label, params in ci.items():
+            if label not in f.ci95:
+                continue
             for name, (lo, hi) in params.items():
                 a, b = f.ci95[label][name]
                 if math.isfinite(a) and math.isfinite(b):
