@@ -231,6 +231,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     level = _combined(prep, combos, _paired(nominal, singles, effects, best), effects, fitter)
     while level:
         top = _best(level)
+        if significant(top, chosen):
+            top = _without_indistinct(prep, top, singles, effects, combos, fitter, sample_s)
         if not (significant(top, chosen) and all(distinct(top, by_label[lbl], sample_s) for lbl in top.effects)):
             break
         chosen = top
@@ -238,6 +240,22 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
             break
         level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
     return chosen
+
+
+def _without_indistinct(prep: Prepared, top: Fit, singles: tuple[Fit, ...], effects: list[Effect],
+                        combos: dict[frozenset[str], Fit], fitter: Fitter, sample_s: float) -> Fit:
+    """`top`, or where some of its effects are not told apart from their absence (`distinct`) and
+    two or more are, the fit of those others: an effect that the fit does without may have stood in
+    for the search's way there (a tilt, the best single beside a heavier AB1 and a release impulse
+    that is too small alone to be tried in pairs), not for the recording."""
+    by_label = {e.label: e for e in effects}
+    kept = [lbl for lbl in top.effects if distinct(top, by_label[lbl], sample_s)]
+    if len(kept) == len(top.effects) or len(kept) < 2:
+        return top
+    base = combos.get(frozenset(kept[:-1])) or next((f for f in singles if (f.label,) == tuple(kept[:-1])), None)
+    if base is None:
+        return top
+    return _combined(prep, combos, [(base, by_label[kept[-1]])], effects, fitter)[0]
 
 
 def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: list[tuple[Fit, Effect]],
