@@ -343,14 +343,15 @@ def _alternatives(fits: tuple[Fit, ...], chosen: Fit) -> dict[str, float]:
 
 
 def _about_as_good(f: Fit, chosen: Fit) -> bool:
-    """Whether fit f's BIC is within AMBIGUOUS_DBIC of the chosen fit's, the whole difference per unit
-    of its dispersion (its parameter cost too: more generous than `quasi_gap` to a fit with more
-    effects, whose spread the widened intervals take in)."""
-    return (f.bic - chosen.bic) / max(chosen.dispersion, 1.0) < AMBIGUOUS_DBIC
+    """Whether fit f's BIC is below the chosen fit's `_bar`: within AMBIGUOUS_DBIC of it, the whole
+    difference per unit of its dispersion (its parameter cost too: more generous than `quasi_gap` to
+    a fit with more effects, whose spread the widened intervals take in)."""
+    return f.bic < _bar(chosen)[1]
 
 
 def _bar(f: Fit) -> Bar:
-    """A fit's BIC, and the BIC below which another explains the recording about as well (`_about_as_good`)."""
+    """A fit's BIC, and the BIC below which another explains the recording about as well: AMBIGUOUS_DBIC
+    units of its dispersion above it (`_about_as_good`; a slow fit's `_Hopeless` stop)."""
     return f.bic, f.bic + AMBIGUOUS_DBIC * max(f.dispersion, 1.0)
 
 
