@@ -318,8 +318,16 @@ def quasi_gap(f: Fit, ref: Fit) -> float:
     """Fit f's BIC above `ref`'s with the chi-squares counted in units of ref's dispersion (the
     quasi-likelihood BIC, chi2 / c + k ln N, c the overdispersion of the best model): a misfit
     correlated in time, as any real engine leaves, makes chi-square differences larger than the
-    evidence by that factor, while a parameter more costs ln N all the same."""
-    return (f.chi2 - ref.chi2) / max(ref.dispersion, 1.0) + (f.k - ref.k) * math.log(f.n)
+    evidence by that factor, while a parameter more costs ln N all the same. Only the effects'
+    parameters count (`_free`): a nuisance has its prior's residual in chi2 already, and a spring's
+    two ringing-state nuisances, counted as free too, cost it 2 ln N: the subtle MuJoCo spring 6700
+    was named a release impulse and the tilt + spring 7600 an unexplained mismatch."""
+    return (f.chi2 - ref.chi2) / max(ref.dispersion, 1.0) + (_free(f) - _free(ref)) * math.log(f.n)
+
+
+def _free(f: Fit) -> int:
+    """The number of a fit's effect parameters (its nuisances, held by their priors, not counted)."""
+    return sum(len(v) for v in f.values.values())
 
 
 def _best(fits: list[Fit] | tuple[Fit, ...]) -> Fit:
