@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates everything in results/ from hopplan's own commands (never edit these files by hand).
 #
-#   bash results/regenerate.sh        (about 10 minutes on 2 cores)
+#   bash results/regenerate.sh        (about 35 minutes on 2 cores: the MuJoCo studies and the calibrate study are most of it)
 #
 # Each part can also be made on its own with the script named below.
 set -euo pipefail
@@ -11,5 +11,5 @@ bash results/make_plans.sh           # plan/: planned, commanded and verified ho
 bash results/make_sweeps.sh          # sweep/, reach/: release angle vs launch tables, the reachable sets
 bash results/make_export_animate.sh  # export/, animate/: URDFs of both chains, animated hops
 bash results/make_diagnose.sh        # diagnose/: blind study of the diagnosis (confusion matrix, parameter errors)
-bash results/make_mujoco_study.sh    # mujoco/: the diagnosis on recordings from the independent MuJoCo engine
+bash results/make_mujoco_study.sh    # diagnose/mujoco/: the diagnosis on recordings from the independent MuJoCo engine
 bash results/make_calibrate.sh       # calibrate/: rehearse, calibrate, replan on the MuJoCo engine (issue 11)

@@ -1,6 +1,6 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
-`python -m hopplan.engines.study results/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
+`python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
 [--signature LO,HI]`
 flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
 diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
