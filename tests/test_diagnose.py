@@ -137,6 +137,25 @@ def _short_gap(cols: dict) -> None:
     cols["ab1_x"][150:153] = np.nan  # three dropped samples: handled
 
 
+def test_the_resting_joint_is_its_command_not_its_rounded_reading(tmp_path: Path) -> None:
+    """90 deg reads 90.024 deg at the encoder's 0.088 deg: the rest's joint is the command (the
+    rounding does not average out while still), and a noise-free nominal recording then shows no
+    joint lateness (it showed 0.7 ms with the reading replayed)."""
+    from hopplan.diagnose.effects import TIME_OFFSET
+    from hopplan.diagnose.fit import Hypothesis, fit
+    from hopplan.diagnose.prepare import prepare
+
+    model = HopModel(load_problem(PROBLEM))
+    cols, meta = synthesize(model, [], 3, duration_s=6.0, position_noise_m=2e-5, angle_noise_rad=1e-4)
+    start = np.radians(model.problem.defaults.simulate.start_angle_deg)
+    assert abs(cols["q4"][0] - start) > 3e-4  # the reading is rounded
+    write_recording(tmp_path / "nominal.csv", cols, meta)
+    prep = prepare(read_recording(tmp_path / "nominal.csv"), model)
+    assert abs(prep.stack.q4_rad - start) < 1e-4  # a quarter of the rounding
+    late = fit(prep, Hypothesis((TIME_OFFSET,))).values["time_offset"]["dt"]
+    assert abs(late) < 2e-4
+
+
 @pytest.mark.parametrize(("edit", "words"), [(_gap, ["column ab2_y", "rows 108 to 187", "empty"]),
                                              (_degrees, ["column q4", "degrees"])])
 def test_unusable_cells_exit_2(tmp_path: Path, edit, words: list[str]) -> None:
