@@ -39,7 +39,6 @@ ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many 
 POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise levels at the toss start
 POSE_MISFIT_Z = 1.5  # the servo model's q4 within this (RMS, in noise levels) of the poses': its brake is trusted
 POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose within this of the heading's
-STILL_WEIGHT = 1e4  # the rest's joint, taken as its command, is known to 1/100 of a reading's noise
 POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
 MASS_MODELS = 8  # models of other masses kept (each a fit's mass value, with its caches: all of them grew to GBs)
 
@@ -342,23 +341,22 @@ def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None, t0: f
     return Replay.from_pieces([_smooth(t, q4)], []), None
 
 
-def _still_as_commanded(t: np.ndarray, q4: np.ndarray, command: Replay, t0: float,
-                        step: float) -> tuple[np.ndarray, np.ndarray]:
-    """The encoder's readings with those of the rest before the toss start t0 taken as the command
-    where every one of them rounds to it, and which samples were so taken. A still joint reads its
-    angle rounded to the encoder's step, the same at every sample, so that error does not average
-    out as it does in motion (90 deg reads 90.024 deg at a 0.088 deg step); a servo at rest holds
-    its command. Replayed as read, 0.4 mrad across the 0.56 m chain put AB2 0.2 mm off the rest
-    fit's q5, q6 from the toss on: on nominal recordings, noise-free, of the own simulator and of
-    MuJoCo alike, a joint 0.7-0.9 ms late (now 0.04 and 0.16 ms)."""
+def _still_as_commanded(t: np.ndarray, q4: np.ndarray, command: Replay, t0: float, step: float) -> np.ndarray:
+    """The encoder's readings with those of the rest before the toss start t0 taken as the command,
+    where every one of them rounds to it. A still joint reads its angle rounded to the encoder's
+    step, the same at every sample, so that error does not average out as it does in motion (90 deg
+    reads 90.024 deg at a 0.088 deg step); a servo at rest holds its command. Replayed as read, 0.4
+    mrad across the 0.56 m chain put AB2 0.2 mm off the rest fit's q5, q6 from the toss on: a
+    noise-free nominal recording of the own simulator showed a joint 0.68 ms late (now 0.34 ms:
+    the rest is that much smoothed into the toss's start), MuJoCo's 0.93 ms (now 0.55 ms)."""
     rest = t < t0
     cmd = command.values(t[rest])[0]
     read = np.isfinite(q4[rest])
     if not np.any(rest) or np.any(np.abs(q4[rest][read] - cmd[read]) > 0.5 * step * (1.0 + 1e-9)):
-        return q4, np.zeros(t.size, dtype=bool)  # the encoder disagrees beyond its rounding: as it reads
+        return q4  # the encoder disagrees beyond its rounding: as it reads
     out = q4.copy()
     out[rest] = np.where(read, cmd, np.nan)
-    return out, rest & np.isfinite(out)
+    return out
 
 
 def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
@@ -408,9 +406,9 @@ def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
     return float(t0) if tq[max(k - 1, 0)] - 0.2 <= t0 <= tq[k] else fallback
 
 
-def _smooth(t: np.ndarray, q: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ok = np.isfinite(q)
-    sp = make_smoothing_spline(t[ok], q[ok], None if w is None else w[ok])
+    sp = make_smoothing_spline(t[ok], q[ok])
     return t, sp(t)
 
 
@@ -450,16 +448,15 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
 
 def _track(t: np.ndarray, q4: np.ndarray, command: Replay, t0: float, step: float) -> tuple[Replay, np.ndarray]:
     """The joint as its command through a fitted linear tracker plus the smoothed remainder (the
-    rest's readings as the command where they round to it: `_still_as_commanded`, weighed as known
-    STILL_WEIGHT times better than a reading); returns the replay and the tracker's q4 (the joint
-    channel's nominal prediction)."""
-    q4, still = _still_as_commanded(t, q4, command, t0, step)
+    rest's readings as the command where they round to it: `_still_as_commanded`); returns the
+    replay and the tracker's q4 (the joint channel's nominal prediction)."""
+    q4 = _still_as_commanded(t, q4, command, t0, step)
     cmd = command.values(t)[0]
     basis = tracking_basis(lambda x: command.values(x)[0], t, TRACKING_LAGS, TRACKING_STEP_S)
     ok = np.isfinite(q4)
     coef, *_ = np.linalg.lstsq(basis[ok], (q4 - cmd)[ok], rcond=None)
     tracked = cmd + basis @ coef
-    _, smooth = _smooth(t, q4 - tracked, np.where(still, STILL_WEIGHT, 1.0))
+    _, smooth = _smooth(t, q4 - tracked)
     return Replay.from_pieces([(t, tracked + smooth)], []), tracked
 
 
