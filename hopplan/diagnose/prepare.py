@@ -15,13 +15,13 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import least_squares
 
 from hopplan.commands import JointCommand, make_command
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import Uncertainty
 from hopplan.diagnose.replay import Replay, tracking_basis
+from hopplan.diagnose.smoothing import gcv_spline
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.recording import POSE_COLUMNS, Recording, diff_noise, q4_from_poses
 from hopplan.model import HopModel, lru
@@ -239,7 +239,7 @@ def _pose_refit(model: HopModel, rec: Recording, stack: Stack, rate: float, obse
     top, latency = problem.command.max_velocity_rad_s, problem.gripper.latency_s
     before = t <= t_rel
     ok = before & np.isfinite(observed["ab1_theta"])  # AB1's heading turns smoothly: smoothed, its noise
-    th1 = make_smoothing_spline(t[ok], observed["ab1_theta"][ok])(t[before])  # no longer swings AB2's offset
+    th1 = gcv_spline(t[ok], observed["ab1_theta"][ok])(t[before])  # no longer swings AB2's offset
     d = np.column_stack([observed["ab2_x"][before] - observed["ab1_x"][before],
                          observed["ab2_y"][before] - observed["ab1_y"][before]])
     c, s = np.cos(th1), np.sin(th1)
@@ -408,7 +408,7 @@ def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
 
 def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ok = np.isfinite(q)
-    sp = make_smoothing_spline(t[ok], q[ok])
+    sp = gcv_spline(t[ok], q[ok])
     return t, sp(t)
 
 

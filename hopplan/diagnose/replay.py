@@ -6,7 +6,7 @@ tracking filter (`TrackingFit`: FIR on the command's recent history, separate
 before and after release, when the load changes) plus a smoothed residual, so the
 quantisation averages out over the whole toss while whatever the filter cannot
 follow still comes from the measurement. Smoothing is a penalised cubic spline
-(scipy's make_smoothing_spline, smoothing chosen by generalised cross-validation).
+(scipy's make_smoothing_spline, smoothing chosen by generalised cross-validation: `smoothing.gcv_spline`).
 Outside the samples the joint holds its first or last value.
 """
 
@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
+
+from hopplan.diagnose.smoothing import gcv_spline
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +65,8 @@ class Replay:
         """Smooth samples (t [s], q [rad]); NaN samples are dropped."""
         ok = np.isfinite(q) & np.isfinite(t)
         t, q = np.asarray(t, dtype=float)[ok], np.asarray(q, dtype=float)[ok]
-        return cls(make_smoothing_spline(t, q, lam=lam), float(t[0]), float(t[-1]), shift_s)
+        spline = gcv_spline(t, q) if lam is None else make_smoothing_spline(t, q, lam=lam)
+        return cls(spline, float(t[0]), float(t[-1]), shift_s)
 
     @classmethod
     def from_pieces(cls, pieces: list[tuple[np.ndarray, np.ndarray]], breaks: list[float]) -> Replay:
