@@ -68,3 +68,28 @@ def test_no_figure_when_the_block_fails(tmp_path: Path) -> None:
                 worker.drawing(_calls(tmp_path)):
             raise RuntimeError("the CSV could not be written")
         assert not list(tmp_path.iterdir())
+
+
+def test_diagnosis_figures_in_the_worker_equal_in_process(tmp_path: Path) -> None:
+    """`hopplan diagnose` starts the worker before its diagnosis: the figures travel to it as plain arrays
+    (figures.diagnosis.Shown), and it draws the files this process draws."""
+    from hopplan.diagnose import diagnose
+    from hopplan.diagnose.synth import synthesize
+    from hopplan.figures.diagnosis import FIGURES, figures
+    from hopplan.io.recording import read_recording, write_recording
+    from hopplan.model import HopModel
+    from hopplan.problem import load_problem
+
+    model = HopModel(load_problem(Path(__file__).resolve().parent.parent / "problems" / "nps_fss_s3.toml"))
+    cols, meta = synthesize(model, [], 3, duration_s=4.0)
+    write_recording(tmp_path / "rec.csv", cols, meta)
+    d = diagnose(read_recording(tmp_path / "rec.csv"), model, workers=1)
+    here, there = tmp_path / "here", tmp_path / "there"
+    figures(d, d.nominal_columns, d.refit_columns, here)
+    with worker.started((*worker.PRELOAD, "hopplan.figures.diagnosis")):
+        assert worker._worker is not None, "this test process can fork: a worker must start"
+        figures(d, d.nominal_columns, d.refit_columns, there)
+        assert worker._worker is None, "the figures went to the worker"
+    for name in FIGURES:
+        a, b = (here / name).read_bytes(), (there / name).read_bytes()
+        assert a[:8] == b"\x89PNG\r\n\x1a\n" and a == b

@@ -31,6 +31,17 @@ def command(
                                                   "interval; plan and simulate with it.")] = None,
 ) -> None:
     """Diagnose a recording: locate where it leaves the nominal model and name the left-out physics."""
+    from hopplan.figures import worker
+
+    # Forked before the heavy imports (the figures are drawn from plain arrays, figures.diagnosis.Shown):
+    # matplotlib loads there while Pinocchio and CasADi load here and the recording is prepared.
+    with worker.started((*worker.PRELOAD, "hopplan.figures.diagnosis")):
+        _diagnose(recording, problem, out, json_path, animate, other_problem, calibrated)
+
+
+def _diagnose(recording: Path, problem: Path | None, out: Path | None, json_path: Path | None, animate: bool,
+              other_problem: bool, calibrated: Path | None) -> None:
+    """`command`'s work, the figure worker started."""
     from hopplan.diagnose import diagnose
     from hopplan.errors import InputError
     from hopplan.figures.diagnosis import FIGURES, figures, report

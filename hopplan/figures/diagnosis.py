@@ -3,19 +3,25 @@
 Figures: recording vs nominal vs refit for each pose channel (and q4), and the
 residuals before and after in noise units, with the window means that `diagnose.locate`
 tests, the band they leave it at, and the located window shaded.
-Degrees only here (labelled); the library works in SI and radians.
+Degrees only here (labelled); the library works in SI and radians. The figures are drawn from
+`Shown`, the arrays and words they show, so that the figure worker (`figures.worker`, started by
+`hopplan diagnose` before its heavy imports) draws them with matplotlib loaded meanwhile, and
+without the diagnosis's own modules (this module imports them only where it reads a `Diagnosis`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hopplan.diagnose import Diagnosis, band
-from hopplan.diagnose.verdict import ALPHA
 from hopplan.figures import hop
+
+if TYPE_CHECKING:
+    from hopplan.diagnose import Diagnosis
 
 FIGURES = ("trajectories.png", "residuals.png")
 UNITS = {"m": ("mm", 1e3), "rad": ("deg", math.degrees(1.0))}
@@ -45,6 +51,8 @@ def report(d: Diagnosis) -> str:
     for f in sorted((d.nominal, *d.singles, *d.combos), key=lambda f: f.bic):
         mark = "*" if f.label == d.chosen.label and d.named else " "
         lines.append(f" {mark} {f.label:<38} {d.delta_bic(f):>14.1f}   chi2/N {f.chi2 / f.n:8.3f}")
+    from hopplan.diagnose.verdict import ALPHA
+
     v = d.judged
     lines.append(f"noise test (reduced chi2 per channel, limit at alpha {ALPHA:g}): nominal -> "
                  f"{v.tested}" + ("" if d.named or v.tested == "nominal" else " (the search's best, not named)"))
@@ -78,57 +86,72 @@ def report(d: Diagnosis) -> str:
     return "\n".join(lines)
 
 
+@dataclass(frozen=True)
+class Shown:
+    """What the figures show of a diagnosis: plain arrays and words (it travels to the figure worker)."""
+
+    label: str  # the recording's
+    headline: str  # the verdict's
+    refit_label: str  # the chosen fit's
+    t: np.ndarray
+    channels: tuple[str, ...]
+    observed: dict[str, np.ndarray]
+    release_time_s: float
+    window: tuple[float, float] | None  # the located mismatch [s], if any
+    before: dict[str, tuple[np.ndarray, np.ndarray, float]]  # `diagnose.band` of the nominal model ...
+    after: dict[str, tuple[np.ndarray, np.ndarray, float]]  # ... and of the refit
+
+
 def figures(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], out: Path) -> list[Path]:
     """trajectories.png (recording, nominal, refit) and residuals.png (before/after, window marked),
-    drawn side by side on two cores (`figures.worker.draw_split`)."""
+    drawn side by side on two cores (`figures.worker.draw_split`: in the figure worker where one was started)."""
+    from hopplan.diagnose import band
     from hopplan.figures.worker import draw_split
 
+    p, m = d.prepared, d.mismatch
+    shown = Shown(p.recording.label, d.judged.headline, d.chosen.label, p.t, p.channels,
+                  {c: p.observed[c] for c in p.channels}, p.release_time_s,
+                  None if m.phase is None else (m.t_start, m.t_end), band(p, nominal), band(p, refit))
     paths = [out / name for name in FIGURES]
-    draw_split([(_trajectories, (d, nominal, refit, paths[0]), {}), (_residuals, (d, nominal, refit, paths[1]), {})])
+    draw_split([(_trajectories, (shown, nominal, refit, paths[0]), {}), (_residuals, (shown, paths[1]), {})])
     return paths
 
 
-def _trajectories(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], path: Path) -> None:
+def _trajectories(s: Shown, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], path: Path) -> None:
     """The recording, the nominal model and the refit, per channel."""
-    p = d.prepared
-    t = p.t
-    chans = p.channels
-    fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {p.recording.label}\n"
-                         f"{d.judged.headline}", title_pt=10,
+    t, chans = s.t, s.channels
+    fig = hop.new_figure(9, 2.0 * len(chans), f"Recording vs nominal vs refit: {s.label}\n{s.headline}", title_pt=10,
                          left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
     for ax, c in zip(axes, chans, strict=True):
         u, k = _unit(c)
-        ax.plot(t, p.observed[c] * k, ".", ms=1.5, color="0.5", label="recording")
+        ax.plot(t, s.observed[c] * k, ".", ms=1.5, color="0.5", label="recording")
         ax.plot(t, nominal[c] * k, "-", lw=1.0, color="tab:red", label="nominal model")
-        ax.plot(t, refit[c] * k, "--", lw=1.0, color="tab:blue", label=f"refit ({d.chosen.label})")
+        ax.plot(t, refit[c] * k, "--", lw=1.0, color="tab:blue", label=f"refit ({s.refit_label})")
         ax.set_ylabel(f"{c} [{u}]")
-        ax.axvline(p.release_time_s, color="k", lw=0.6, ls=":")
+        ax.axvline(s.release_time_s, color="k", lw=0.6, ls=":")
     axes[0].legend(loc="best", fontsize=7)
     axes[-1].set_xlabel("time t [s] (dotted: release)")
     hop.save(fig, path)
 
 
-def _residuals(d: Diagnosis, nominal: dict[str, np.ndarray], refit: dict[str, np.ndarray], path: Path) -> None:
+def _residuals(s: Shown, path: Path) -> None:
     """Each channel's residual before and after, in noise units, the located window marked."""
     from matplotlib import ticker
 
-    p = d.prepared
-    t = p.t
-    chans = p.channels
+    t, chans = s.t, s.channels
     fig = hop.new_figure(9, 2.0 * len(chans), "Residuals in noise units, linear to +-3 then logarithmic\n(thin: each "
                          "sample; thick: 0.5 s mean; dashed: where the mean leaves the noise band)\n"
-                         f"{p.recording.label}; {d.judged.headline}", title_pt=9, left_in=0.9, hspace=0.15)
+                         f"{s.label}; {s.headline}", title_pt=9, left_in=0.9, hspace=0.15)
     axes = fig.subplots(len(chans), 1, sharex=True, squeeze=False)[:, 0]
-    before, after = band(p, nominal), band(p, refit)
     for ax, c in zip(axes, chans, strict=True):
-        (z0, m0, level), (z1, m1, _) = before[c], after[c]
+        (z0, m0, level), (z1, m1, _) = s.before[c], s.after[c]
         ax.plot(t, z0, lw=0.4, color="tab:red", alpha=0.35)
         ax.plot(t, z1, lw=0.4, color="tab:blue", alpha=0.35)
         ax.plot(t, m0, lw=1.4, color="tab:red", label="before (nominal): residual, and its 0.5 s mean")
-        ax.plot(t, m1, lw=1.4, color="tab:blue", label=f"after (refit: {d.chosen.label})")
-        if d.mismatch.phase is not None:
-            ax.axvspan(d.mismatch.t_start, d.mismatch.t_end, color="orange", alpha=0.15, label="located mismatch")
+        ax.plot(t, m1, lw=1.4, color="tab:blue", label=f"after (refit: {s.refit_label})")
+        if s.window is not None:
+            ax.axvspan(*s.window, color="orange", alpha=0.15, label="located mismatch")
         for sign in (1, -1):
             ax.axhline(sign * level, color="k", lw=0.6, ls="--", label="noise band of the mean" if sign > 0 else None)
         ax.set_ylabel(f"{c} [{'encoder steps' if c == 'q4' else 'noise sigma'}]")

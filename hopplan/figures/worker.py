@@ -192,10 +192,14 @@ def drawing(calls: Sequence[Call]) -> Iterator[None]:
 
 
 def draw_split(calls: Sequence[Call]) -> None:
-    """Make the figures of `calls` now, in this process and one forked from it once matplotlib is
-    loaded (the calls in two halves, as the worker splits them: for a command that has nothing else
-    to do meanwhile, `diagnose`); one after the other where this process cannot fork (or runs
-    threads) or the split fails: the same figures, the same files."""
+    """Make the figures of `calls` now, on two cores: by the worker where one was started (`draw`: it
+    has matplotlib loaded and splits them itself), else in this process and one forked from it once
+    matplotlib is loaded (the calls in two halves, as the worker splits them: for a command that has
+    nothing else to do meanwhile, `diagnose`); one after the other where this process cannot fork (or
+    runs threads) or the split fails: the same figures, the same files."""
+    if _worker is not None:
+        draw(calls)
+        return
     rendered = None
     if hasattr(os, "fork") and threading.active_count() == 1 and (os.cpu_count() or 1) > 1 and len(calls) > 1:
         import importlib
