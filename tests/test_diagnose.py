@@ -137,26 +137,6 @@ def _short_gap(cols: dict) -> None:
     cols["ab1_x"][150:153] = np.nan  # three dropped samples: handled
 
 
-def test_the_resting_joint_is_its_command_not_its_rounded_reading(tmp_path: Path) -> None:
-    """90 deg reads 90.024 deg at the encoder's 0.088 deg: the rest's joint is replayed as the
-    command (a still joint's rounding does not average out), and a noise-free nominal recording
-    shows less joint lateness (0.68 ms with the reading replayed)."""
-    from hopplan.diagnose.effects import TIME_OFFSET
-    from hopplan.diagnose.fit import Hypothesis, fit
-    from hopplan.diagnose.prepare import prepare
-
-    model = HopModel(load_problem(PROBLEM))
-    cols, meta = synthesize(model, [], 3, duration_s=6.0, position_noise_m=2e-5, angle_noise_rad=1e-4)
-    start = np.radians(model.problem.defaults.simulate.start_angle_deg)
-    assert abs(cols["q4"][0] - start) > 3e-4  # the reading is rounded
-    write_recording(tmp_path / "nominal.csv", cols, meta)
-    prep = prepare(read_recording(tmp_path / "nominal.csv"), model)
-    rest = np.linspace(0.0, 0.5 * prep.toss_start_s, 20)  # the rest (its end is smoothed into the toss)
-    assert np.max(np.abs(prep.joint.values(rest)[0] - start)) < 1e-6
-    late = fit(prep, Hypothesis((TIME_OFFSET,))).values["time_offset"]["dt"]
-    assert abs(late) < 5e-4
-
-
 @pytest.mark.parametrize(("edit", "words"), [(_gap, ["column ab2_y", "rows 108 to 187", "empty"]),
                                              (_degrees, ["column q4", "degrees"])])
 def test_unusable_cells_exit_2(tmp_path: Path, edit, words: list[str]) -> None:

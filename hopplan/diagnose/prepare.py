@@ -127,7 +127,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     sigma, at_start, rest_t = _rest_segment(t, observed, t0, res, notes)
     t_rel, rel_source = _release(rec, command, t0)
     if rec.has("q4"):
-        joint, tracking = _measured_joint(t, rec.columns["q4"], command, t0, res)
+        joint, tracking = _measured_joint(t, rec.columns["q4"], command)
         stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
         source = "q4"
@@ -333,30 +333,11 @@ def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, 
     return t_rel, source
 
 
-def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None, t0: float,
-                    step: float) -> tuple[Replay, np.ndarray | None]:
+def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None) -> tuple[Replay, np.ndarray | None]:
     """The measured joint to replay, and its nominal prediction from the command (None without one)."""
     if command is not None:
-        return _track(t, q4, command, t0, step)
+        return _track(t, q4, command)
     return Replay.from_pieces([_smooth(t, q4)], []), None
-
-
-def _still_as_commanded(t: np.ndarray, q4: np.ndarray, command: Replay, t0: float, step: float) -> np.ndarray:
-    """The encoder's readings with those of the rest before the toss start t0 taken as the command,
-    where every one of them rounds to it. A still joint reads its angle rounded to the encoder's
-    step, the same at every sample, so that error does not average out as it does in motion (90 deg
-    reads 90.024 deg at a 0.088 deg step); a servo at rest holds its command. Replayed as read, 0.4
-    mrad across the 0.56 m chain put AB2 0.2 mm off the rest fit's q5, q6 from the toss on: a
-    noise-free nominal recording of the own simulator showed a joint 0.68 ms late (now 0.34 ms:
-    the rest is that much smoothed into the toss's start), MuJoCo's 0.93 ms (now 0.55 ms)."""
-    rest = t < t0
-    cmd = command.values(t[rest])[0]
-    read = np.isfinite(q4[rest])
-    if not np.any(rest) or np.any(np.abs(q4[rest][read] - cmd[read]) > 0.5 * step * (1.0 + 1e-9)):
-        return q4  # the encoder disagrees beyond its rounding: as it reads
-    out = q4.copy()
-    out[rest] = np.where(read, cmd, np.nan)
-    return out
 
 
 def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
@@ -446,11 +427,9 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 
-def _track(t: np.ndarray, q4: np.ndarray, command: Replay, t0: float, step: float) -> tuple[Replay, np.ndarray]:
-    """The joint as its command through a fitted linear tracker plus the smoothed remainder (the
-    rest's readings as the command where they round to it: `_still_as_commanded`); returns the
-    replay and the tracker's q4 (the joint channel's nominal prediction)."""
-    q4 = _still_as_commanded(t, q4, command, t0, step)
+def _track(t: np.ndarray, q4: np.ndarray, command: Replay) -> tuple[Replay, np.ndarray]:
+    """The joint as its command through a fitted linear tracker plus the smoothed remainder;
+    returns the replay and the tracker's q4 (the joint channel's nominal prediction)."""
     cmd = command.values(t)[0]
     basis = tracking_basis(lambda x: command.values(x)[0], t, TRACKING_LAGS, TRACKING_STEP_S)
     ok = np.isfinite(q4)
