@@ -199,6 +199,28 @@ def test_a_q6_spring_leaves_the_momenta_the_reference_simulator_gives(nps) -> No
     assert spin[0] == pytest.approx(spin[1], rel=1e-3)
 
 
+def test_the_replay_follows_a_q6_springs_ringing_of_the_joint(nps, tmp_path: Path) -> None:
+    """The spring's reaction rings AB1's servo in the toss (q4 0.4 deg off what the command's tracker
+    gives, at k = 25.9 N m/rad); q4 sampled exactly at 52 Hz is replayed through it within 0.01 deg
+    (measured 2e-3). One smoothing spline across the separation, where the unloaded arm's fast
+    transient is not resolved, took that transient for noise and replayed the ringing as a line."""
+    from hopplan.diagnose.prepare import prepare
+    from hopplan.io.recording import write_recording
+
+    model, command = nps
+    world = _effect(model, "coupling_compliance=k:25.9,c:0.477")
+    flight = engine.fly(model, command, world, duration_s=4.0)
+    instants = np.arange(0.0, flight.t[-1], 1.0 / 52.4)
+    d = model.problem.defaults.simulate
+    write_recording(tmp_path / "spring.csv", {"t": instants, **engine.exact_columns(command, flight, world, instants)},
+                    {"problem": model.problem.name, "start_angle_deg": f"{d.start_angle_deg:g}",
+                     "release_angle_deg": f"{d.release_angle_deg:g}", "release_time": f"{flight.release_time_s:.4f}"})
+    prep = prepare(read_recording(tmp_path / "spring.csv"), model)
+    t = np.arange(prep.toss_start_s, flight.separation_time_s, 1e-3)
+    replayed = prep.replay.values(t - prep.toss_start_s)[0]
+    assert np.degrees(np.abs(replayed - flight.column("q4", t)).max()) < 0.01
+
+
 def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:
     out = tmp_path / "mj.csv"
     r = runner.invoke(build_app(), ["synth", str(NPS), "--engine", "mujoco", "--effect", "time_offset=dt:0.05",

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,8 @@ POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise
 POSE_MISFIT_Z = 1.5  # the servo model's q4 within this (RMS, in noise levels) of the poses': its brake is trusted
 POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose within this of the heading's
 POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
+MIN_PIECE_SAMPLES = 8  # a replay's piece on one side of the separation has at least this many samples
+PARTING_OVERLAP_S = 0.1  # ... and its spline takes the other side's samples this close to the separation too
 MASS_MODELS = 8  # models of other masses kept (each a fit's mass value, with its caches: all of them grew to GBs)
 
 
@@ -127,7 +130,8 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     sigma, at_start, rest_t = _rest_segment(t, observed, t0, res, notes)
     t_rel, rel_source = _release(rec, command, t0)
     if rec.has("q4"):
-        joint, tracking = _measured_joint(t, rec.columns["q4"], command)
+        parting = t_rel + model.problem.gripper.latency_s  # the vehicles part (a release delay aside)
+        joint, tracking = _measured_joint(t, rec.columns["q4"], command, parting)
         stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
         source = "q4"
@@ -333,11 +337,13 @@ def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, 
     return t_rel, source
 
 
-def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None) -> tuple[Replay, np.ndarray | None]:
-    """The measured joint to replay, and its nominal prediction from the command (None without one)."""
+def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None,
+                    parting_s: float) -> tuple[Replay, np.ndarray | None]:
+    """The measured joint to replay, and its nominal prediction from the command (None without one);
+    smoothed on each side of the separation at `parting_s` [s] apart (`_parted`)."""
     if command is not None:
-        return _track(t, q4, command)
-    return Replay.from_pieces([_smooth(t, q4)], []), None
+        return _track(t, q4, command, parting_s)
+    return _parted(t, q4, parting_s, np.zeros_like), None
 
 
 def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
@@ -387,10 +393,33 @@ def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
     return float(t0) if tq[max(k - 1, 0)] - 0.2 <= t0 <= tq[k] else fallback
 
 
-def _smooth(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    ok = np.isfinite(q)
-    sp = gcv_spline(t[ok], q[ok])
-    return t, sp(t)
+def _parted(t: np.ndarray, x: np.ndarray, parting_s: float, trend: Callable[[np.ndarray], np.ndarray]) -> Replay:
+    """The samples x (NaN: dropped) smoothed on each side of the separation at `parting_s` [s] apart,
+    plus `trend` (a function of time), as a replay of two pieces that meet there.
+
+    At separation AB1's arm loses AB2's load and the servo drives it alone: the joint's rate kinks
+    and a fast transient follows, which the samples do not resolve. One smoothing spline across
+    both sides has one smoothing for both, and generalised cross-validation takes that transient
+    for noise and smooths the toss with it: a q6 spring's 0.4 deg ringing of q4 in the toss
+    (MuJoCo, 52 Hz, q4 exact) was smoothed to a line, and the spring's k came out 23 % low (at
+    250 Hz: -0.03 %). Each side's spline also takes the samples within PARTING_OVERLAP_S beyond the
+    parting, so that its free end (a smoothing spline's is straight) lies outside what it gives:
+    the vehicles part later than `parting_s` where the release is late, and free ends at the parting
+    put the joint's rate there off (an own-simulator recording's tilt came out 13 % off; with 30 ms of
+    overlap a slowing servo's bench recording was left unexplained, with 0.1 s named as before). A side with
+    fewer than MIN_PIECE_SAMPLES samples is not parted off."""
+    ok = np.isfinite(x)
+    before, after = t <= parting_s, t > parting_s
+    if min(np.sum(ok & before), np.sum(ok & after)) < MIN_PIECE_SAMPLES:
+        sp = gcv_spline(t[ok], x[ok])
+        return Replay.from_pieces([(t, trend(t) + sp(t))], [])
+    pieces = []
+    for fitted, ends in ((t <= parting_s + PARTING_OVERLAP_S, np.append(t[before], parting_s)),
+                         (t > parting_s - PARTING_OVERLAP_S, np.insert(t[after], 0, parting_s))):
+        sp = gcv_spline(t[ok & fitted], x[ok & fitted])
+        ts = np.unique(ends)
+        pieces.append((ts, trend(ts) + sp(ts)))
+    return Replay.from_pieces(pieces, [parting_s])
 
 
 def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:
@@ -427,16 +456,23 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 
-def _track(t: np.ndarray, q4: np.ndarray, command: Replay) -> tuple[Replay, np.ndarray]:
-    """The joint as its command through a fitted linear tracker plus the smoothed remainder;
-    returns the replay and the tracker's q4 (the joint channel's nominal prediction)."""
-    cmd = command.values(t)[0]
-    basis = tracking_basis(lambda x: command.values(x)[0], t, TRACKING_LAGS, TRACKING_STEP_S)
+def _track(t: np.ndarray, q4: np.ndarray, command: Replay, parting_s: float) -> tuple[Replay, np.ndarray]:
+    """The joint as its command through a fitted linear tracker plus the remainder smoothed on each
+    side of the separation at `parting_s` (`_parted`); returns the replay and the tracker's q4 (the
+    joint channel's nominal prediction)."""
+
+    def cmd(x: np.ndarray) -> np.ndarray:
+        return command.values(x)[0]
+
     ok = np.isfinite(q4)
-    coef, *_ = np.linalg.lstsq(basis[ok], (q4 - cmd)[ok], rcond=None)
-    tracked = cmd + basis @ coef
-    _, smooth = _smooth(t, q4 - tracked)
-    return Replay.from_pieces([(t, tracked + smooth)], []), tracked
+    coef, *_ = np.linalg.lstsq(tracking_basis(cmd, t[ok], TRACKING_LAGS, TRACKING_STEP_S), (q4 - cmd(t))[ok],
+                               rcond=None)
+
+    def tracker(x: np.ndarray) -> np.ndarray:
+        return cmd(x) + tracking_basis(cmd, x, TRACKING_LAGS, TRACKING_STEP_S) @ coef
+
+    tracked = tracker(t)
+    return _parted(t, q4 - tracked, parting_s, tracker), tracked
 
 
 def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: float) -> float:
