@@ -71,6 +71,9 @@ class Param:
     null: float | None = 0.0  # the value that means "no effect" (None: no finite such value)
     floor_samples: float = 0.0  # below this many sample intervals a time is not resolved
     meaning: str = ""
+    # The 95 % half-width, relative to the value, that the model's own error adds to the interval (a
+    # bias the residuals cannot show); None: the replayed joint's error every parameter has (fit.MODEL_REL_ERROR).
+    model_rel_error: float | None = None
 
     def check(self, effect: str, value: float) -> None:
         """An InputError unless `value` lies within the bounds."""
@@ -218,10 +221,18 @@ RELEASE_DELAY = Effect(
     (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25, meaning="separation after the release time"),),
     lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,),
     lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),))
+# The spring's ringing in the toss is driven by the replayed joint's acceleration, the replay's least
+# certain number: the encoder's 0.088 deg steps and the stamps' jitter move the fitted damping by
+# about 9 % (RMS; the stiffness by 2 %). Measured on MuJoCo flights of 8 springs (k 5-67 N m/rad,
+# c 0.16-0.49 N m s/rad) at 60-118 Hz, stamps jittering 0.1-1 ms, mocap noise 10-40 times below a
+# testbed's so that the fit's own spread is small: c -18 % to +9 %, k within 4 %; noise-free with
+# q4 exact c within 2 % (docs/diagnosis.md, "Limits"; the replay's parting overlap then 30 ms).
+SPRING_DAMPING_REL_ERROR = 0.2
 COUPLING_COMPLIANCE = Effect(
     "coupling_compliance", "the passive joint q6 is a torsional spring-damper, not rigid",
     (Param("k", "N m/rad", 2.0, 5000.0, 20.0, null=None, meaning="q6's stiffness"),
-     Param("c", "N m s/rad", 0.0, 20.0, 0.2, null=None, meaning="q6's damping")),
+     Param("c", "N m s/rad", 0.0, 20.0, 0.2, null=None, meaning="q6's damping",
+           model_rel_error=SPRING_DAMPING_REL_ERROR)),
     lambda s, p: _physics(s, q6_spring=(p["k"], p["c"])), (50.0, 0.5),
     lambda rng, e: {"k": _log_uniform(rng, 4.0, 40.0), "c": rng.uniform(0.05, 0.4)},
     # Over a long run the ringing's phase makes the misfit a comb of narrow valleys in k: scan

@@ -7,7 +7,8 @@ The 95 % intervals come from the Jacobian with the misfit's own size and correla
 Newey-West sandwich: what a model leaves unexplained is not white noise, and an engine's
 misfit is correlated over a fraction of a second), never narrower than the noise alone
 makes them, combined with MODEL_REL_ERROR of the effect's size (the replayed joint's own
-error, a bias the residuals cannot show); a confounded parameter's interval is widened to
+error, a bias the residuals cannot show; a parameter may say its own, `Param.model_rel_error`:
+the spring's damping); a confounded parameter's interval is widened to
 its profile likelihood's (`profiled`).
 """
 
@@ -266,7 +267,7 @@ def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int
     size = _sizes(hyp, x)
     for i, (e, p) in enumerate(hyp.params):
         stat = 1.96 * math.sqrt(max(cov[i, i], 0.0)) if cov is not None else math.inf
-        half = math.hypot(stat, MODEL_REL_ERROR * size[i])
+        half = math.hypot(stat, (MODEL_REL_ERROR if p.model_rel_error is None else p.model_rel_error) * size[i])
         values.setdefault(e.label, {})[p.name] = float(x[i])
         ci.setdefault(e.label, {})[p.name] = (float(x[i] - half), float(x[i] + half))
         units.setdefault(e.label, {})[p.name] = p.unit
