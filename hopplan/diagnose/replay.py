@@ -2,10 +2,10 @@
 
 The encoder is quantised (0.088 deg) and sampled at 100 Hz. Where the command is
 recorded too, the joint is estimated as the command through a fitted linear
-tracking filter (`TrackingFit`: FIR on the command's recent history, separate
-before and after release, when the load changes) plus a smoothed residual, so the
-quantisation averages out over the whole toss while whatever the filter cannot
-follow still comes from the measurement. Smoothing is a penalised cubic spline
+tracking filter (`tracking_basis`: FIR on the command's recent history, one filter
+for the whole recording) plus the residual smoothed on each side of the separation
+(`prepare._parted`), so the quantisation averages out over the toss while whatever
+the filter cannot follow still comes from the measurement. Smoothing is a penalised cubic spline
 (scipy's make_smoothing_spline, smoothing chosen by generalised cross-validation: `smoothing.gcv_spline`).
 Outside the samples the joint holds its first or last value.
 """
