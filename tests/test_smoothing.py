@@ -10,8 +10,8 @@ from hopplan.diagnose.smoothing import gcv_spline
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("weighted", [False, True])
 def test_gcv_spline_is_scipys(seed: int, weighted: bool) -> None:
-    """Seeded jittered samples of a smooth motion with noise (some weighed as far better known, as
-    prepare weighs a still joint's): the same knots and coefficients (to rounding)."""
+    """Seeded jittered samples of a smooth motion with noise (with scipy's weights too: some weighed
+    as far better known): the same knots and coefficients (to rounding)."""
     rng = np.random.default_rng(seed)
     n = 400
     t = np.arange(n) * 0.01 + rng.uniform(-1e-3, 1e-3, n)
