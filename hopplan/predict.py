@@ -10,7 +10,8 @@ reference, which checks this module in tests/test_predict.py), with q4 prescribe
   the stack's CoM, so without drag its angular momentum stays zero: theta1' = -(J4 q4' + J6
   q6') / I. The CoM obeys `scenario.translate` from where the rest left it. With a rigid q6
   that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) the
-  base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by CVODES. The
+  base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by classical
+  Runge-Kutta steps (`native`: compiled where a C compiler is at hand). The
   drag on each vehicle's CoM makes a couple as the vehicles move apart: the angular momentum
   it builds up, L' = couple(L), a linear ODE along that path, turns the stack by the integral
   of L / I (`_drag_turn`; exact for a rigid q6 and isotropic drag; with a q6 spring its small
@@ -40,16 +41,15 @@ from hopplan import symbolic
 from hopplan.integrate import cumulative_simpson
 from hopplan.io.recording import POSE_COLUMNS
 from hopplan.model import HopModel
+from hopplan.native import Native
 from hopplan.scenario import Physics, Stack, VectorProfile, translate
 
 COAST_STEP_S = 0.0025  # grid on which the toss turn and AB1's coast spin are integrated
-JOINT_STEP_S = 0.0005  # with a q6 spring, q4, q4', q4'' are read from the profile on this grid
+RK_STEP_S = 0.001  # with a q6 spring, the toss's Runge-Kutta steps: this long on the clock, and to each sample
+COAST_CVODES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}  # AB2's coast with a q6 spring
 CACHE_SIZE = 64  # shapes kept per model: a fit evaluates the same joint path hundreds of times
 CLOCK_BLOCK = 200  # a quadrature grid's clock points are taken from a multiple of this many steps (0.5 s)
 GRIDS_CACHE_SIZE = 8  # quadrature grids' shapes kept per model, apart (a fit that moves an end makes many)
-TOLERANCES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}
-TOSS_CVODES = {**TOLERANCES, "linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"}
-COAST_CVODES = TOLERANCES  # BDF: once a stiff spring's ringing has died out, long steps
 
 
 def rotate(theta: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -352,7 +352,7 @@ def _separate(model: HopModel, path: _Toss, t_sep: float, q5: float, rate_offset
 
 def _coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float, physics: Physics,
                q6_offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """AB2 (L3 + L4) after separation: one rigid body, or with q6 a spring-damper (CVODES):
+    """AB2 (L3 + L4) after separation: one rigid body, or with q6 a spring-damper:
     L4's position (N, 2) and angle (N,) at times tc."""
     ab2 = hm.VEHICLES["AB2"]
     if physics.q6_spring:
@@ -384,24 +384,34 @@ def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.
 # --------------------------------------------------------------------------- the compliant q6
 
 
-def _dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function]:
-    """q6'' and the root's spin from the model's chains, as CasADi functions (kept on the model):
+def _dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
+    """q6's motion and the root's spin from the model's chains, as CasADi functions (kept on the model):
 
-      toss(q4, q4', q4'', q6, q6', tau6) -> (q6'', theta1')   stack at zero momentum, q4 prescribed
-      coast(q6, q6', l2, tau6) -> (q6'', theta3')             AB2, angular momentum l2 about its CoM
+      toss(q4, q4', q5, q6, p6, tau6) -> (q6', p6', theta1')   stack at zero momentum, q4 prescribed
+      coast(q6, q6', l2, tau6) -> (q6'', theta3')               AB2, angular momentum l2 about its CoM
+
+    The toss is Routh's reduction: at zero momentum the stack's kinetic energy is
+    T(q, w) = w^T (M_ss - M_sr M_rr^-1 M_rs) w / 2 over the joint rates w = (q4', q6') (the root's
+    rows r eliminated), and q6 obeys Lagrange's equation in it with p6 = dT/dq6' its momentum,
+    p6' = dT/dq6 + tau6. No q4'' is needed: where the replayed rate steps (its two sides are
+    smoothed apart at the separation), q6' steps with it and p6 is continuous.
     """
-    return model.cached(("predict.dynamics", q5), lambda: _make_dynamics(model, q5))
+    return model.cached("predict.dynamics", lambda: _make_dynamics(model))
 
 
-def _make_dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function]:
-    q4, q4d, q4dd, q6, q6d, l2, tau6 = (ca.SX.sym(n) for n in ("q4", "q4d", "q4dd", "q6", "q6d", "l2", "tau6"))
-    stack = symbolic.symbolic(model, hm.LINKS, ("q4", "q6"), {"q5": q5})
-    q = ca.vertcat(0, 0, 0, q4, q6)  # the dynamics do not depend on the root's pose
-    v = ca.vertcat(symbolic.root_velocity(stack, q, ca.vertcat(q4d, q6d)), q4d, q6d)
-    Mq, nle = stack.mass_matrix(q), stack.nle(q, v)
-    free = [0, 1, 2, 4]  # root and q6 rows; q4's torque is whatever the prescribed q4'' takes
-    a = ca.solve(Mq[free, free], ca.vertcat(0, 0, 0, tau6) - nle[free] - Mq[free, 3] * q4dd)
-    toss = ca.Function("toss", [q4, q4d, q4dd, q6, q6d, tau6], [a[3], v[2]])
+def _make_dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
+    q4, q4d, q5, q6, q6d, p6, l2, tau6 = (ca.SX.sym(n) for n in ("q4", "q4d", "q5", "q6", "q6d", "p6", "l2", "tau6"))
+    stack = symbolic.symbolic(model, hm.LINKS, ("q4", "q5", "q6"))
+    q = ca.vertcat(0, 0, 0, q4, q5, q6)  # the dynamics do not depend on the root's pose
+    Mq = stack.mass_matrix(q)
+    r, j = [0, 1, 2], [3, 5]  # the root's rows, and q4's and q6's (q5 is held)
+    reduced = Mq[j, j] - Mq[j, r] @ ca.solve(Mq[r, r], Mq[r, j])
+    w = ca.vertcat(q4d, q6d)
+    energy = 0.5 * ca.bilin(reduced, w, w)
+    rate = (p6 - reduced[1, 0] * q4d) / reduced[1, 1]  # q6' at momentum p6
+    force = ca.substitute(ca.gradient(energy, q6), q6d, rate) + tau6
+    spin = symbolic.root_velocity(stack, q, ca.vertcat(q4d, 0, rate))[2]
+    toss = ca.Function("toss", [q4, q4d, q5, q6, p6, tau6], [rate, force, spin])
 
     ab2 = symbolic.symbolic(model, hm.VEHICLES["AB2"], ("q6",))
     q = ca.vertcat(0, 0, 0, q6)
@@ -411,46 +421,82 @@ def _make_dynamics(model: HopModel, q5: float) -> tuple[ca.Function, ca.Function
     return toss, coast
 
 
-def _spring(p: ca.SX, y: ca.SX) -> ca.SX:
-    """tau6 of the spring-damper, p = (k, c, q6_rest, ...), y = (q6, q6', ...)."""
-    return -p[0] * (y[0] - p[2]) - p[1] * y[1]
+def _spring(p: ca.SX, q6: ca.SX, q6d: ca.SX) -> ca.SX:
+    """tau6 of the spring-damper, p = (k, c, q6_rest, ...)."""
+    return -p[0] * (q6 - p[2]) - p[1] * q6d
 
 
-def _joint(profile: VectorProfile, t_end: float) -> ca.Function:
-    """q4, q4', q4'' on [0, t_end] as a CasADi interpolant (linear on JOINT_STEP_S)."""
+def _rk4(f: Callable[[ca.SX, ca.SX], ca.SX], y: ca.SX, h: ca.SX, given: tuple[ca.SX, ca.SX, ca.SX]) -> ca.SX:
+    """One classical Runge-Kutta step of y' = f(y, given) over h, `given` at the step's start,
+    middle and end."""
+    k1 = f(y, given[0])
+    k2 = f(y + h / 2 * k1, given[1])
+    k3 = f(y + h / 2 * k2, given[1])
+    k4 = f(y + h * k3, given[2])
+    return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    def make() -> ca.Function:
-        tj = np.arange(0.0, t_end + 2 * JOINT_STEP_S, JOINT_STEP_S)
-        q, qd = _values(profile, tj)
-        return ca.interpolant("q4", "linear", [tj], np.column_stack([q, qd, np.gradient(qd, tj)]).ravel())
 
-    return _memo(profile, ("predict.joint", t_end), make)
+def _steps(start: float, tout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Runge-Kutta steps from `start` to tout's last: their ends, on a fixed RK_STEP_S grid on the
+    clock and at each output time (so that moving the start or an output moves no other step end,
+    and a fit's finite differences stay smooth), and the step end of each output time."""
+    grid = np.arange(np.floor(start / RK_STEP_S) + 1, np.ceil(tout[-1] / RK_STEP_S)) * RK_STEP_S
+    ends = np.union1d(np.concatenate([[start], grid[grid > start]]), tout)
+    return ends, np.searchsorted(ends, tout)
 
 
-def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
-    """A solver's states (3, len(tout))."""
-    return np.array(solver(x0=y0, p=p)["xf"]).reshape(3, -1)
+def _toss_step(model: HopModel) -> Native:
+    """One Runge-Kutta step of the compliant toss, kept on the model:
+
+      step(y, h, joint, p) -> (y after h, q6' then)   y = (q6, p6, theta1), p = (k, c, q6_rest, q5),
+          joint = (q4, q4') at the step's start, middle and end (read before it), and at its end (read after)
+    """
+
+    def make() -> Native:
+        toss_dyn = _dynamics(model)[0]
+        y, h, joint, p = ca.SX.sym("y", 3), ca.SX.sym("h"), ca.SX.sym("joint", 8), ca.SX.sym("p", 4)
+
+        def f(yy: ca.SX, j: ca.SX) -> ca.SX:
+            q6d = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], 0)[0]  # q6' does not depend on the torque
+            _, force, spin = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], _spring(p, yy[0], q6d))
+            return ca.vertcat(q6d, force, spin)
+
+        end = _rk4(f, y, h, (joint[0:2], joint[2:4], joint[4:6]))
+        rate = toss_dyn(joint[6], joint[7], p[3], end[0], end[1], 0)[0]
+        return Native(ca.Function("hopplan_toss_step", [y, h, joint, p], [end, rate]))
+
+    return model.cached("predict.toss_step", make)
+
+
+def _toss_steps(profile: VectorProfile, tout: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The compliant toss's steps from 0 (`_steps`): their lengths (1, N), the joint at each one's
+    start, middle and end (8, N; `_toss_step`), and the step end of each output time. A step reads
+    its end from just before it: where the replay's rate steps there (at the separation), the step
+    is integrated on the smooth side, and the step's q6' is the one after."""
+    ends, at = _steps(0.0, tout)
+    h = np.diff(ends)
+    start, mid, before, after = (np.vstack(profile.values(tt)) for tt in
+                                 (ends[:-1], ends[:-1] + h / 2, np.nextafter(ends[1:], -np.inf), ends[1:]))
+    return h[None, :], np.vstack([start, mid, before, after]), at
 
 
 def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physics: Physics, t_sep: float,
                     tout: np.ndarray, c0: np.ndarray, v0: np.ndarray) -> _Toss:
-    """The toss with q6 a spring-damper: y = (q6, q6', theta1) by CVODES (a fit's finite differences
-    in what acts at separation or after reuse it: kept on the profile)."""
+    """The toss with q6 a spring-damper: y = (q6, p6, theta1) by Runge-Kutta steps (`_toss_steps`;
+    a fit's finite differences in what acts at separation or after reuse it: kept on the profile)."""
     q5, q6_rest = stack.q5_rad, stack.q6_rad
-    (k, c), toss_dyn = physics.q6_spring, _dynamics(model, q5)[0]
-    key = (model, q5, t_sep, tout.tobytes())
+    k, c = physics.q6_spring
+    key = (model, tout.tobytes())
 
-    def solver() -> ca.Function:
-        joint = _joint(profile, t_sep)
-        tt, y, p = ca.SX.sym("t"), ca.SX.sym("y", 3), ca.SX.sym("p", 3)
-        q4, q4d, q4dd = ca.vertsplit(joint(tt))
-        q6dd, th1d = toss_dyn(q4, q4d, q4dd, y[0], y[1], _spring(p, y))
-        ode = {"t": tt, "x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th1d)}
-        return ca.integrator("toss", "cvodes", ode, 0.0, tout, TOSS_CVODES)
+    def run() -> np.ndarray:
+        h, joint, at = _memo(profile, ("predict.toss.steps", tout.tobytes()), lambda: _toss_steps(profile, tout))
+        y0 = np.array([q6_rest, 0.0, stack.theta_rad])  # still: no momentum in q6
+        if not h.size:  # the toss's only output is its start
+            return y0[:, None]
+        ys, q6d = (np.array(v) for v in _toss_step(model).mapaccum(h.shape[1])(y0, h, joint, [k, c, q6_rest, q5]))
+        return np.vstack([np.append(y0[0], ys[0]), np.append(0.0, q6d[0]), np.append(y0[2], ys[2])])[:, at]
 
-    run = _memo(profile, ("predict.toss", *key), solver)
-    q6, q6d, th = _memo(profile, ("predict.toss.y", *key, q6_rest, stack.theta_rad, k, c),
-                        lambda: _run(run, [q6_rest, 0.0, stack.theta_rad], [k, c, q6_rest]))
+    q6, q6d, th = _memo(profile, ("predict.toss.y", *key, q5, q6_rest, stack.theta_rad, k, c), run)
     q4, q4d = profile.values(tout)
     com, cd = translate(c0, v0, tout, physics, "stack")
     lg = np.zeros(tout.shape)
@@ -466,18 +512,24 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
     return _Toss(q4, q4d, q6, q6d, th, lg, com, cd)
 
 
+def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
+    """A CVODES solver's states (3, len(tout))."""
+    return np.array(solver(x0=y0, p=p)["xf"]).reshape(3, -1)
+
+
 def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float,
                          physics: Physics, q6_offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """AB2 (L3 + L4) after separation with q6 a spring-damper: q6 and L3's angle at times tc (CVODES)."""
-    coast_dyn = _dynamics(model, q5)[1]
+    """AB2 (L3 + L4) after separation with q6 a spring-damper: q6 and L3's angle at times tc (CVODES's
+    BDF: AB2 alone is stiff, its light L3 on the spring rings fast and a damper stops it faster)."""
+    coast_dyn = _dynamics(model)[1]
 
     def solver() -> ca.Function:
         y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4)
-        q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y))
+        q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y[0], y[1]))
         ode = {"x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th3d)}
         return ca.integrator("coast", "cvodes", ode, sep.time_s, tc, COAST_CVODES)
 
-    run = model.cached(("predict.coast", q5, sep.time_s, tc.tobytes()), solver, CACHE_SIZE)
+    run = model.cached(("predict.coast", sep.time_s, tc.tobytes()), solver, CACHE_SIZE)
     k, c = physics.q6_spring
     y0 = [sep.q6 + q6_offset, sep.q6_rate, sep.theta1 + sep.q4 + q5]
     q6c, _, th3 = _run(run, y0, [k, c, q6_rest, sep.ab2.spin_momentum])

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from hopplan import native
 from hopplan.model import HopModel
 from hopplan.plan import Target, compiled, plan
 from hopplan.plan.collocation import toss_problem
@@ -23,7 +24,7 @@ AIM, START = Target.from_degrees(-127.5, 0.035), math.radians(90.0)
 @pytest.fixture
 def cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """The cache turned on in a fresh folder; returns its folder of compiled solvers."""
-    monkeypatch.setenv(compiled.CACHE_ENV, str(tmp_path / "cache"))
+    monkeypatch.setenv(native.CACHE_ENV, str(tmp_path / "cache"))
     monkeypatch.setattr(compiled, "_missed", {})
     return tmp_path / "cache" / compiled.SUBDIR
 
@@ -53,7 +54,7 @@ def test_cli_plan_compiles_and_the_compiled_solver_makes_the_same_plan(
     problem = load_problem(small)
     loaded = plan(HopModel(problem), AIM, start_rad=START)
     assert not compiled._missed, "the compiled library was not used"
-    monkeypatch.setenv(compiled.CACHE_ENV, "")
+    monkeypatch.setenv(native.CACHE_ENV, "")
     built = plan(HopModel(problem), AIM, start_rad=START)
     assert loaded.iterations == built.iterations
     for a, b in ((loaded.command.release_rad, built.command.release_rad),
@@ -81,7 +82,7 @@ def test_broken_library_is_not_used_and_is_compiled_again(small: Path, cache: Pa
 
 
 def test_cache_off(small: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv(compiled.CACHE_ENV, "")
+    monkeypatch.setenv(native.CACHE_ENV, "")
     monkeypatch.setattr(compiled, "_missed", {})
     assert compiled.folder() is None
     plan(HopModel(load_problem(small)), AIM, start_rad=START)

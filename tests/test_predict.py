@@ -156,3 +156,31 @@ def test_a_q6_rate_offset_at_separation_moves_momentum_between_the_vehicles() ->
         spins[rate] = [np.polyfit(t[late], out[c][late], 1)[0] for c in ("ab1_theta", "ab2_theta")]
     d1, d2 = np.subtract(spins[0.05], spins[0.0])
     assert abs(d2) > 1e-3 * abs(spins[0.0][1]) and d1 * d2 < 0
+
+
+def test_the_compliant_toss_converges_where_the_replayed_rate_steps(monkeypatch) -> None:
+    """A replay's two sides are smoothed apart at the separation, so its rate may step there. The
+    toss's q6 is integrated in its momentum (Routh), which needs no q4'' and stays continuous:
+    halving the Runge-Kutta step twice moves no pose by more than a micrometre or microradian (an
+    acceleration taken from the rate's step would kick q6 by what the grid makes of it)."""
+    from hopplan.diagnose.replay import Replay
+
+    p = load_problem(PROBLEM)
+    cmd = default_command(p)
+    t_sep = cmd.release_time_s + p.gripper.latency_s
+    tj = np.arange(0.0, 6.0, 0.005)
+    q = np.array([cmd.at(x)[0] for x in tj])
+    before, after = tj <= t_sep, tj >= t_sep
+    profile = Replay.from_pieces([(tj[before], q[before]), (tj[after], q[after] + 0.01 * (tj[after] - t_sep))],
+                                 [t_sep])
+    assert profile.values(np.array([t_sep]))[1][0] - profile.values(np.array([t_sep - 1e-9]))[1][0] > 0.009
+    stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
+    t = np.arange(0.0, 6.0, 0.01)
+    poses = {}
+    for step in (predict.RK_STEP_S, predict.RK_STEP_S / 4):
+        monkeypatch.setattr(predict, "RK_STEP_S", step)
+        poses[step] = predict.predict(HopModel(p), stack, profile, t, cmd.release_time_s,
+                                      Physics(q6_spring=(200.0, 0.5)))
+    coarse, fine = poses.values()
+    for c in POSE_COLUMNS:
+        assert np.max(np.abs(coarse[c] - fine[c])) < 1e-6, c

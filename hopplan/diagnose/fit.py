@@ -336,8 +336,10 @@ def scan_start(prep: Prepared, effect: Effect, costs: Sequence[float] | None = N
     """Where to start the fit of an effect whose misfit has many narrow minima (a q6 spring: over
     a long run the ringing's phase makes it a comb of valleys in k, one per period gained): the
     best of its scan grid on the toss's first second, where the valleys are wide (`costs`: the
-    grid's `scan_costs`, where they are known), then followed while the window doubles, up to the
-    release."""
+    grid's `scan_costs`, where they are known), then its first parameter followed while the window
+    doubles, up to the release, the others held at the grid's (the toss hardly sees a stiff
+    spring's damping: followed too, it drifted to where AB2's light L3 rings on after the release
+    for the whole coast, each evaluation of the fits that start there several times dearer)."""
     hyp = Hypothesis((effect,))
     scale, lo, hi = _layout(prep, hyp)
     n = len(effect.params)
@@ -350,8 +352,8 @@ def scan_start(prep: Prepared, effect: Effect, costs: Sequence[float] | None = N
     z = np.array(effect.scan[int(np.argmin(costs))]) / scale[:n]
     for window in SCAN_WINDOWS_S[1:]:  # up to the release: the coast needs the nuisances
         until = min(prep.toss_start_s + window, prep.release_time_s)
-        z = least_squares(lambda zz, until=until: cost(zz * scale[:n], until), z, bounds=(lo[:n], hi[:n]),
-                          diff_step=1e-4, max_nfev=20).x
+        z = _refit(lambda zz, until=until: cost(zz * scale[:n], until), z, np.arange(n) < 1, lo[:n], hi[:n],
+                   diff_step=1e-4, max_nfev=20).x
         if until >= prep.release_time_s:
             break
     return tuple(float(v) for v in z * scale[:n])

@@ -25,7 +25,6 @@ import contextlib
 import hashlib
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -34,7 +33,8 @@ from pathlib import Path
 
 import casadi as ca
 
-CACHE_ENV = "HOPPLAN_CACHE_DIR"
+from hopplan.native import cache_root, compiler
+
 SUBDIR = "solvers"
 CFLAGS = ("-O0", "-fPIC", "-shared")  # -O1 takes three times as long to compile and solves no faster
 STALE_LOCK_S = 900.0  # a lock older than this is from a compile that died
@@ -45,11 +45,8 @@ _missed: dict[str, str] = {}  # key -> the serialised NLP of a solver made witho
 
 def folder() -> Path | None:
     """The cache folder of compiled solvers, or None where the cache is off."""
-    root = os.environ.get(CACHE_ENV)
-    if root is None:
-        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        root = str(Path(xdg) / "hopplan")
-    return Path(root) / SUBDIR if root else None
+    root = cache_root()
+    return root / SUBDIR if root is not None else None
 
 
 def nlp_function(nlp: dict) -> ca.Function:
@@ -92,7 +89,7 @@ def compile_missed() -> list[str]:
     """Start a background compile for each solver this process made without the cache (where a C
     compiler is found and none is compiling it already); return their keys. Never raises."""
     base, started = folder(), []
-    if base is None or _compiler() is None:
+    if base is None or compiler() is None:
         return started
     for k, serial in list(_missed.items()):
         try:
@@ -128,7 +125,7 @@ def compile_nlp(source: Path) -> Path:
                 solver.generate_dependencies(c_file.name)
             finally:
                 os.chdir(cwd)
-            subprocess.run([_compiler() or "cc", *CFLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True,
+            subprocess.run([compiler() or "cc", *CFLAGS, str(c_file), "-o", str(so_file), "-lm"], check=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             os.replace(so_file, lib)
         _prune(base)
@@ -161,10 +158,6 @@ def _prune(base: Path, keep: int = KEEP) -> None:
     for old in libs[keep:]:
         with contextlib.suppress(OSError):
             old.unlink()
-
-
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "cc"))
 
 
 def _stale(lock: Path) -> bool:
