@@ -9,9 +9,9 @@ reference, which checks this module in tests/test_predict.py), with q4 prescribe
 - toss: the stack's shape is a function of the joints. A uniform field makes no torque about
   the stack's CoM, so without drag its angular momentum stays zero: theta1' = -(J4 q4' + J6
   q6') / I. The CoM obeys `scenario.translate` from where the rest left it. With a rigid q6
-  that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) the
-  base rows and the q6 row of M(q) a + nle = tau give q6'' as well, integrated by classical
-  Runge-Kutta steps (`native`: compiled where a C compiler is at hand). The
+  that is a quadrature along the q4 path; with q6 a spring-damper (`Physics.q6_spring`) q6
+  follows Lagrange's equation of the stack's kinetic energy at zero momentum (`_dynamics`),
+  integrated by classical Runge-Kutta steps (`native`: compiled where a C compiler is at hand). The
   drag on each vehicle's CoM makes a couple as the vehicles move apart: the angular momentum
   it builds up, L' = couple(L), a linear ODE along that path, turns the stack by the integral
   of L / I (`_drag_turn`; exact for a rigid q6 and isotropic drag; with a q6 spring its small
