@@ -2,7 +2,7 @@
 virtual machine: the same arithmetic either way (no fast-math, no contracted multiply-adds).
 
 A function evaluated thousands of times per call (one Runge-Kutta step, accumulated over a
-toss) costs a few microseconds an evaluation in the virtual machine and a tenth of that
+toss) costs a few microseconds an evaluation in the virtual machine and an eighth of that
 compiled. The library is kept on disk under a hash of its C source, so a later process (or a
 fit's worker) loads it in milliseconds. Compiling takes about half a second, so a function not
 yet on disk is compiled only once it has been called `NATIVE_AFTER` times (a fit's model, not
