@@ -345,8 +345,8 @@ def test_a_named_parameter_interval_holds_it_in_an_alternative_that_shares_it() 
 
 def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
     """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
-    to the last digit: a 25 ms release delay, whose search fits pairs, and the ends of its profile
-    intervals."""
+    to the last digit: a 25 ms release delay, whose search fits pairs, the ends of its profile
+    intervals, and the finite differences of the fit made alone (the spring, its look-alike)."""
     from concurrent.futures import ProcessPoolExecutor
 
     from hopplan.diagnose import workers
@@ -366,5 +366,6 @@ def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, mo
     forked = diagnose(rec, model, workers=2)
     slow = sum(f.label == "coupling_compliance" for f in forked.singles)  # a batch of one runs in this process
     assert {f.label for f in forked.combos} and submitted.count("_fit") >= len(forked.singles) - slow
+    assert slow and "_residuals" in submitted  # ... its finite differences on the workers
     assert forked.chosen.confounded and submitted.count("_profile_end") == 2 * len(forked.chosen.confounded)
     assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())

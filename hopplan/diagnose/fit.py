@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -173,21 +173,28 @@ def interval(v: tuple[float, float]) -> list[float] | None:
 
 
 Bar = tuple[float, float]  # a fit made before: its BIC, and the BIC up to which another explains about as well
+# Where a fit's finite differences are evaluated: (hypothesis, variables (unscaled) of each point) -> the
+# residuals at each (the fit workers', for a fit made alone while they would idle).
+Columns = Callable[["Hypothesis", list[np.ndarray]], list[np.ndarray]]
+MapLike = Callable[[Callable, Iterable[np.ndarray]], list[np.ndarray]]  # scipy's `workers`
 
 
-def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None, bars: Sequence[Bar] = ()) -> Fit:
+def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None, bars: Sequence[Bar] = (),
+        columns: Columns | None = None) -> Fit:
     """Least squares over the hypothesis's parameters and its nuisances (scaled variables), from
     the effects' own starts, or from `start` (parameters: where the fit of the hypothesis less its
     last effect ended, that effect at its own start; a step of the forward search) and the last
     effect's further starts (that fit tried the others' already); a slow hypothesis only from
     `start` where given, and stopped where it cannot reach the nearest of `bars` (the fits made
-    before) below it (`_Hopeless`)."""
+    before) below it (`_Hopeless`). With `columns`, the finite differences' points are evaluated
+    there (the same numbers: the same residuals at the same points)."""
     scale, lo, hi = _layout(prep, hyp)
 
     def fun(z: np.ndarray) -> np.ndarray:
         return residuals(prep, hyp, z * scale)
 
-    best = _solve(prep, hyp, fun, scale, lo, hi, start, tuple(bars))
+    spread: MapLike = map if columns is None else (lambda _, zs: columns(hyp, [z * scale for z in zs]))
+    best = _solve(prep, hyp, fun, scale, lo, hi, start, tuple(bars), spread)
     return _summary(hyp, best, scale, _memory(prep))
 
 
@@ -197,8 +204,10 @@ def _memory(prep: Prepared) -> int:
 
 
 def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarray], scale: np.ndarray,
-           lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None, bars: tuple[Bar, ...]) -> OptimizeResult:
-    """The best of the least-squares runs from each start (scaled variables)."""
+           lo: np.ndarray, hi: np.ndarray, start: np.ndarray | None, bars: tuple[Bar, ...],
+           spread: MapLike) -> OptimizeResult:
+    """The best of the least-squares runs from each start (scaled variables; the finite differences'
+    points evaluated by `spread`)."""
     n_nuisance = len(hyp.nuisances)
     if start is None:
         starts = starts_of(prep, hyp)
@@ -211,9 +220,9 @@ def _solve(prep: Prepared, hyp: Hypothesis, fun: Callable[[np.ndarray], np.ndarr
         z0 = np.clip(np.append(s, np.zeros(n_nuisance)) / scale, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
         budget = (10 if hyp.slow else 40) * (len(z0) + 1)
         if hyp.slow:  # the held fit's budget is least_squares's own (100 per variable)
-            z0 = _refit(fun, z0, ~held, lo, hi, **SLOW_TOLERANCES,
+            z0 = _refit(fun, z0, ~held, lo, hi, spread, **SLOW_TOLERANCES,
                         callback=_Hopeless(bars, hyp, 100 * int(np.sum(~held)))).x
-        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=budget,
+        sol = least_squares(fun, z0, bounds=(lo, hi), max_nfev=budget, workers=spread,
                             **({**SLOW_TOLERANCES, "callback": _Hopeless(bars, hyp, budget)} if hyp.slow
                                else {"diff_step": 1e-4, "x_scale": 1.0}))
         if best is None or sol.cost < best.cost:
@@ -436,16 +445,21 @@ def _profile_end(objective: Callable[[int, float], float], i: int, sign: float, 
 
 
 def _refit(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, free: np.ndarray, lo: np.ndarray,
-           hi: np.ndarray, **opts: object) -> OptimizeResult:
+           hi: np.ndarray, spread: MapLike = map, **opts: object) -> OptimizeResult:
     """Least squares over the variables `free` (a mask) only, the others held at z; the result's
-    x is the whole vector."""
+    x is the whole vector (the finite differences' points, whole, evaluated by `spread`)."""
 
-    def sub(zf: np.ndarray) -> np.ndarray:
+    def whole_of(zf: np.ndarray) -> np.ndarray:
         zz = z.copy()
         zz[free] = zf
-        return fun(zz)
+        return zz
 
-    sol = least_squares(sub, z[free], bounds=(lo[free], hi[free]), **opts)
+    def sub(zf: np.ndarray) -> np.ndarray:
+        return fun(whole_of(zf))
+
+    sol = least_squares(sub, z[free], bounds=(lo[free], hi[free]),
+                        workers=map if spread is map else (lambda _, zfs: spread(fun, [whole_of(zf) for zf in zfs])),
+                        **opts)
     whole = z.copy()
     whole[free] = sol.x
     sol.x = whole

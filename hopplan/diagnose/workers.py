@@ -5,7 +5,8 @@ pairs) is independent once the recording is prepared, so on two cores it takes a
 predictor's caches; a worker reads the prepared recording and the effects from what it inherited
 (only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here;
 a slow effect's scan grid is split over them too (`scanned`), and so are the ends of the profile-likelihood
-intervals (`profile_ends`).
+intervals (`profile_ends`) and a fit made alone's finite differences (`residuals`: a slow effect's fit is
+often a batch of one, the workers idle otherwise).
 Where fork is not available, this process already runs threads, or one worker is asked for, the
 fits run here, in order: the same fits.
 """
@@ -23,7 +24,7 @@ from types import TracebackType
 import numpy as np
 
 from hopplan.diagnose.effects import Effect
-from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, profile_end, scan_costs, scan_start
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, profile_end, residuals, scan_costs, scan_start
 from hopplan.diagnose.prepare import Prepared
 from hopplan.progress import leave_interrupts_to_parent
 
@@ -74,8 +75,9 @@ class Fitter:
         """The jobs' fits, in order (a scan one of them made is kept on the prepared recording); a slow
         fit's bars are the BICs of the fits made before the batch."""
         bars = tuple(self.bars)
-        if self.pool is None or len(jobs) < 2:
-            out = [fit(self.prep, hyp, start, bars) for hyp, start in jobs]
+        if self.pool is None or len(jobs) < 2:  # a fit alone: its finite differences on the workers
+            columns = self.residuals if self.pool is not None else None
+            out = [fit(self.prep, hyp, start, bars, columns) for hyp, start in jobs]
         else:
             out = []
             for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start,
@@ -84,6 +86,13 @@ class Fitter:
                 out.append(f)
         self.bars += [self.bar(f) for f in out]
         return out
+
+    def residuals(self, hyp: Hypothesis, points: list[np.ndarray]) -> list[np.ndarray]:
+        """`fit.residuals` of the hypothesis at each point (its variables, unscaled), on the workers
+        (`fit.Columns`)."""
+        assert self.pool is not None
+        labels = tuple(e.label for e in hyp.effects)
+        return self._submitted([(_residuals, (labels, x)) for x in points])
 
     def profile_ends(self, hyp: Hypothesis, f: Fit, jobs: list[tuple[int, float]]) -> list[float]:
         """`fit.profile_end` of each (variable, side) of fit f, on the workers (`fit.Ends`)."""
@@ -106,6 +115,12 @@ class Fitter:
 def _scan_costs(label: str, points: list[int]) -> list[float]:
     """In a worker: the misfits at these points of an effect's scan grid."""
     return scan_costs(_inherited["prep"], _inherited["effects"][label], points)
+
+
+def _residuals(labels: tuple[str, ...], x: np.ndarray) -> np.ndarray:
+    """In a worker: a hypothesis's residuals at variables x."""
+    effects = _inherited["effects"]
+    return residuals(_inherited["prep"], Hypothesis(tuple(effects[label] for label in labels)), x)
 
 
 def _profile_end(labels: tuple[str, ...], f: Fit, i: int, sign: float) -> float:
