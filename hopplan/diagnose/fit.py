@@ -458,8 +458,7 @@ def _refit(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, free: np.ndar
         return fun(whole_of(zf))
 
     sol = least_squares(sub, z[free], bounds=(lo[free], hi[free]),
-                        workers=map if spread is map else (lambda _, zfs: spread(fun, [whole_of(zf) for zf in zfs])),
-                        **opts)
+                        workers=lambda _, zfs: spread(fun, [whole_of(zf) for zf in zfs]), **opts)
     whole = z.copy()
     whole[free] = sol.x
     sol.x = whole
