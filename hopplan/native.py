@@ -39,6 +39,12 @@ def cache_root() -> Path | None:
     return Path(root) if root else None
 
 
+def build_key() -> str:
+    """What a compiled library was built for: the CasADi version and the platform (a home folder
+    may be shared by machines of two kinds)."""
+    return f"casadi {ca.__version__} {sys.platform} {platform.machine()}"
+
+
 def compiler() -> str | None:
     """The system's C compiler (`$CC`, else `cc`), or None."""
     return shutil.which(os.environ.get("CC", "cc"))
@@ -77,7 +83,7 @@ def compiled(fn: ca.Function, make: bool = True) -> ca.Function | None:
     gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
     gen.add(fn)
     source = gen.dump()
-    stamp = f"casadi {ca.__version__} {sys.platform} {platform.machine()} {' '.join(FLAGS)}\n"
+    stamp = f"{build_key()} {' '.join(FLAGS)}\n"
     digest = hashlib.sha256((stamp + source).encode()).hexdigest()[:24]
     folder = root / "native"
     lib = folder / f"{fn.name()}-{digest}.so"

@@ -112,6 +112,12 @@ class Fitter:
         return [future.result() for future in futures]
 
 
+def _hypothesis(labels: tuple[str, ...]) -> Hypothesis:
+    """In a worker: the hypothesis of these effects (by label, from what it inherited)."""
+    effects = _inherited["effects"]
+    return Hypothesis(tuple(effects[label] for label in labels))
+
+
 def _scan_costs(label: str, points: list[int]) -> list[float]:
     """In a worker: the misfits at these points of an effect's scan grid."""
     return scan_costs(_inherited["prep"], _inherited["effects"][label], points)
@@ -119,18 +125,16 @@ def _scan_costs(label: str, points: list[int]) -> list[float]:
 
 def _residuals(labels: tuple[str, ...], x: np.ndarray) -> np.ndarray:
     """In a worker: a hypothesis's residuals at variables x."""
-    effects = _inherited["effects"]
-    return residuals(_inherited["prep"], Hypothesis(tuple(effects[label] for label in labels)), x)
+    return residuals(_inherited["prep"], _hypothesis(labels), x)
 
 
 def _profile_end(labels: tuple[str, ...], f: Fit, i: int, sign: float) -> float:
     """In a worker: one end of a fit's profile-likelihood interval."""
-    effects = _inherited["effects"]
-    return profile_end(_inherited["prep"], Hypothesis(tuple(effects[label] for label in labels)), f, i, sign)
+    return profile_end(_inherited["prep"], _hypothesis(labels), f, i, sign)
 
 
 def _fit(labels: tuple[str, ...], start: np.ndarray | None, scans: dict, bars: tuple[Bar, ...]) -> tuple[Fit, dict]:
     """In a worker: one fit, and the scans it knows of (the parent's and any it made)."""
-    prep, effects = _inherited["prep"], _inherited["effects"]
+    prep = _inherited["prep"]
     prep.scans.update(scans)
-    return fit(prep, Hypothesis(tuple(effects[label] for label in labels)), start, bars), dict(prep.scans)
+    return fit(prep, _hypothesis(labels), start, bars), dict(prep.scans)

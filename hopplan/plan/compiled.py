@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -33,7 +32,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from hopplan.native import cache_root, compiler
+from hopplan.native import build_key, cache_root, compiler
 
 SUBDIR = "solvers"
 CFLAGS = ("-O0", "-fPIC", "-shared")  # -O1 takes three times as long to compile and solves no faster
@@ -57,7 +56,7 @@ def nlp_function(nlp: dict) -> ca.Function:
 def key(serial: str) -> str:
     """The cache key of an expanded NLP function's serialisation (`nlp_function(...).serialize()`):
     it, the CasADi version and the platform (a home folder shared by machines of two kinds), hashed."""
-    digest = hashlib.sha256(f"casadi {ca.__version__} {sys.platform} {platform.machine()}\n".encode())
+    digest = hashlib.sha256(f"{build_key()}\n".encode())
     digest.update(serial.encode())
     return digest.hexdigest()[:32]
 
