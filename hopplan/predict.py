@@ -117,10 +117,10 @@ def _values(profile: VectorProfile, t: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return _memo(profile, (t.shape, t.tobytes()), lambda: profile.values(t))
 
 
-def _grid(a: float, b: float) -> np.ndarray:
-    """Integration grid from a to b: fixed COAST_STEP_S steps on the clock (so that moving an end
-    moves no other point and a fit's finite differences stay smooth), then the end itself."""
-    inner = np.arange(np.ceil(a / COAST_STEP_S + 1e-9), np.floor(b / COAST_STEP_S - 1e-9) + 1) * COAST_STEP_S
+def _grid(a: float, b: float, step: float = COAST_STEP_S) -> np.ndarray:
+    """Integration grid from a to b: fixed steps on the clock (so that moving an end moves no other
+    point and a fit's finite differences stay smooth), then the end itself."""
+    inner = np.arange(np.ceil(a / step + 1e-9), np.floor(b / step - 1e-9) + 1) * step
     return np.concatenate([[a], inner[(inner > a) & (inner < b)], [b]]) if b > a else np.array([a, a + 1e-9])
 
 
@@ -436,15 +436,6 @@ def _rk4(f: Callable[[ca.SX, ca.SX], ca.SX], y: ca.SX, h: ca.SX, given: tuple[ca
     return y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _steps(start: float, tout: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Runge-Kutta steps from `start` to tout's last: their ends, on a fixed RK_STEP_S grid on the
-    clock and at each output time (so that moving the start or an output moves no other step end,
-    and a fit's finite differences stay smooth), and the step end of each output time."""
-    grid = np.arange(np.floor(start / RK_STEP_S) + 1, np.ceil(tout[-1] / RK_STEP_S)) * RK_STEP_S
-    ends = np.union1d(np.concatenate([[start], grid[grid > start]]), tout)
-    return ends, np.searchsorted(ends, tout)
-
-
 def _toss_step(model: HopModel) -> Native:
     """One Runge-Kutta step of the compliant toss, kept on the model:
 
@@ -469,11 +460,14 @@ def _toss_step(model: HopModel) -> Native:
 
 
 def _toss_steps(profile: VectorProfile, tout: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The compliant toss's steps from 0 (`_steps`): their lengths (1, N), the joint at each one's
-    start, middle and end (8, N; `_toss_step`), and the step end of each output time. A step reads
-    its end from just before it: where the replay's rate steps there (at the separation), the step
-    is integrated on the smooth side, and the step's q6' is the one after."""
-    ends, at = _steps(0.0, tout)
+    """The compliant toss's steps from 0 to tout's last (tout >= 0): their lengths (1, N), the joint
+    at each one's start, middle and end (8, N; `_toss_step`), and the step end of each output time.
+    The steps end on a fixed RK_STEP_S `_grid` and at each output time (so that moving an output
+    moves no other step end). A step reads its end from just before it: where the replay's rate
+    steps there (at the separation), the step is integrated on the smooth side, and the step's q6'
+    is the one after."""
+    ends = np.union1d(_grid(0.0, float(tout[-1]), RK_STEP_S), tout) if tout[-1] > 0 else tout[-1:]
+    at = np.searchsorted(ends, tout)
     h = np.diff(ends)
     start, mid, before, after = (np.vstack(profile.values(tt)) for tt in
                                  (ends[:-1], ends[:-1] + h / 2, np.nextafter(ends[1:], -np.inf), ends[1:]))
