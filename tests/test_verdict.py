@@ -51,3 +51,22 @@ def test_noise_beyond_the_rest_segment_is_unexplained(tmp_path: Path) -> None:
     where = d["assessment"]["where"]
     assert where["bodies"] == ["AB2"] and where["channels"] == ["ab2_x"]
     assert "unexplained mismatch" in r.output and "(above)" in r.output
+
+
+@pytest.mark.parametrize(("bump_m", "kind"), [(1e-4, "nominal"), (5e-4, "unexplained")])
+def test_a_quiet_mocap_calls_no_misfit_below_the_models_floor(tmp_path: Path, bump_m: float, kind: str) -> None:
+    """A 0.1 mm mocap: a smooth 1 s bump in AB1's x, in the coast, is a mismatch where it is
+    beyond the model's accuracy (`locate.POSE_FLOOR`, 0.2 mm) and none where it is below it,
+    although its window mean leaves BAND_Z of the noise's standard errors either way."""
+    cols, meta = synthesize(HopModel(load_problem(NPS)), [], 3, duration_s=6.0, position_noise_m=1e-4,
+                            angle_noise_rad=5e-4)
+    t = cols["t"]
+    cols["ab1_x"] = cols["ab1_x"] + bump_m * np.exp(-0.5 * ((t - 5.0) / 0.25) ** 2)
+    rec = tmp_path / "quiet.csv"
+    write_recording(rec, cols, meta)
+    r = run("diagnose", rec, "--problem", NPS, "--out", tmp_path / "o", "--json", tmp_path / "d.json")
+    assert r.exit_code == 0, r.output
+    d = json.loads((tmp_path / "d.json").read_text())
+    assert d["verdict_kind"] == kind and d["effects"] == [], d["verdict"]
+    if kind == "unexplained":
+        assert "ab1_x" in d["assessment"]["where"]["channels"] and "coast" in d["assessment"]["where"]["phases"]

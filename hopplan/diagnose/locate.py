@@ -2,7 +2,8 @@
 
 Each channel's residual, in units of its noise, is averaged over BAND_WINDOW_S within each
 phase (rest, toss, coast); where that mean leaves the band (BAND_Z of its standard errors for
-poses, JOINT_BAND encoder steps for q4) is the mismatch. Its shape is read off the vehicles'
+poses, or the model's accuracy POSE_FLOOR where that is wider; JOINT_BAND encoder steps for q4)
+is the mismatch. Its shape is read off the vehicles'
 CoMs: a system-CoM drift (a force), a separation gap growing linearly (a velocity step at
 release) or quadratically, the joint leaving its command.
 """
@@ -20,6 +21,13 @@ from hopplan.diagnose.prepare import JOINT, Prepared
 BAND_WINDOW_S = 0.5  # residual smoothing window of the mismatch location
 BAND_Z = 6.0  # a smoothed residual beyond this many of its standard errors leaves the noise band
 JOINT_BAND = 3.0  # q4 leaves its band where it departs from the tracker by 3 encoder steps
+# The model's own accuracy, below which a pose channel's window mean is no mismatch however quiet the
+# mocap: on MuJoCo's nominal flights measured with 0.01 mm and 5e-5 rad of noise, the nominal fit's
+# window means reach 0.08 mm and 0.0006 rad (the replayed joint's encoder steps, the engine's soft
+# weld); these floors are 2.5 times that. Below about 0.3 mm and 0.004 rad of noise they widen the
+# band: without them a 0.1 mm mocap called every nominal MuJoCo flight an unexplained mismatch, and
+# a table tilt that the fit found to 0.1 % was not named.
+POSE_FLOOR = {"position": 2e-4, "angle": 1.5e-3}  # [m], [rad]
 PHASES = ("rest", "toss", "coast")
 
 
@@ -74,8 +82,9 @@ def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndar
                 k = min(w, int(m.sum()))
                 mean[m] = np.convolve(z0[m], np.ones(k) / k, mode="same")
         # q4 is smooth by nature: it leaves its band 3 encoder steps off the tracker; a pose channel
-        # where its window mean is BAND_Z of that mean's standard errors off.
-        out[c] = (z, mean, JOINT_BAND if c == JOINT else BAND_Z / math.sqrt(w))
+        # where its window mean is BAND_Z of that mean's standard errors off, and the model's floor.
+        floor = POSE_FLOOR["angle" if c.endswith("theta") else "position"] / band_sigma(prep, c)
+        out[c] = (z, mean, JOINT_BAND if c == JOINT else max(BAND_Z / math.sqrt(w), floor))
     return out
 
 
