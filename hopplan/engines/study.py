@@ -1,7 +1,7 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI]`
+[--signature LO,HI] [--measure SPEC]`
 flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
 diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
 measures it with random testbed
@@ -27,7 +27,9 @@ With `--signature LO,HI` (the subtle study: 5,20, issue 10's "5-20x the noise") 
 library effect is then sized to a signature drawn uniformly in [LO, HI]: its draw scaled
 toward no effect (`shrink`; a spring made more compliant at the same damping ratio) by the
 factor that lands it there (`Signature.sized`: a few flights), its direction and shape kept;
-other servo gains and the physics outside the library are flown as drawn.
+other servo gains and the physics outside the library are flown as drawn. With `--measure SPEC`
+(`hopplan synth`'s, e.g. rate_hz:30) every recording is measured so instead (the draws of
+effects unchanged): the measurement studies, beyond the drawn ranges.
 """
 
 from __future__ import annotations
@@ -44,7 +46,18 @@ import numpy as np
 from hopplan.commands import default_command
 from hopplan.diagnose.effects import Effect
 from hopplan.diagnose.study import PROBLEM, confusion_table, draw, exactly_right, first_right, outcome
-from hopplan.engines.mujoco import OUTSIDE_LIBRARY, POSES, REST_S, Measurement, exact_columns, fly, synthesize, world_of
+from hopplan.engines.mujoco import (
+    OUTSIDE_LIBRARY,
+    POSES,
+    REST_S,
+    Measurement,
+    exact_columns,
+    fly,
+    parse_measurement,
+    synthesize,
+    world_of,
+)
+from hopplan.errors import InputError
 from hopplan.model import HopModel
 from hopplan.problem import load_problem
 from hopplan.progress import run_timed
@@ -212,16 +225,20 @@ def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement:
     return out, sizes
 
 
-def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None) -> dict:
+def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None,
+            measure: str | None = None) -> dict:
     """Fly one recording of class `name` in MuJoCo (each effect sized to a signature in `band`, or as
-    drawn), diagnose it blind, score it."""
+    drawn), measure it with drawn artefacts (or those of the spec `measure`, `mujoco.parse_measurement`),
+    diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
     model = HopModel(load_problem(PROBLEM))
     rng = np.random.default_rng(seed)
     effects = draw_effects(name, rng, model)
-    measurement = draw_measurement(rng)
+    measurement = draw_measurement(rng)  # drawn all the same: the same effects with or without `measure`
+    if measure is not None:
+        measurement = parse_measurement(measure)
     effects, sizes = sized(effects, rng, model, measurement, duration_s, band)  # the draws above as before
     cols, meta = synthesize(model, effects, seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
@@ -236,7 +253,7 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
-            band: tuple[float, float] | None) -> list[str]:
+            band: tuple[float, float] | None, measure: str | None = None) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -260,7 +277,8 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
              f"- true parameter inside its 95 % interval: {sum(p['inside'] for p in params)}/{len(params)}; "
              f"within 15 %: {sum(abs(e) <= 0.15 for v in err.values() for e in v)}/{len(params)}",
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
-             "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg",
+             "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg" if measure is None
+             else f"- every recording measured as {_measured(parse_measurement(measure))}, the encoder at 0.088 deg",
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, CLASSES), "",
@@ -285,6 +303,12 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
 SIGNATURE_LINE = ("signature: the peak over the pose channels and q4, at the recording's sample instants, of the "
                   "exact recording with the effect less the same flight without it, in units of that channel's "
                   "noise (the drawn mocap sigma; q4: an encoder step / sqrt 12)")
+
+
+def _measured(m: Measurement) -> str:
+    """A fixed measurement, in words."""
+    return (f"{m.rate_hz:g} Hz, stamps jittering up to {m.jitter_s * 1e3:g} ms, {m.drop_fraction:.0%} dropped cells, "
+            f"{m.position_noise_m * 1e3:g} mm and {m.angle_noise_rad:g} rad mocap noise")
 
 
 def _sizes(band: tuple[float, float] | None) -> str:
@@ -340,10 +364,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--signature", type=_band, default=None, metavar="LO,HI",
                     help="size each library effect to a signature drawn uniformly in LO-HI x the noise "
                          "(5,20: subtle ones); default: the diagnosis study's draws as they are")
+    ap.add_argument("--measure", default=None, metavar="SPEC",
+                    help="every recording measured so (hopplan synth's --measure, e.g. rate_hz:30,position_mm:0.1) "
+                         "instead of with drawn artefacts")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
+    if a.measure is not None:
+        try:
+            parse_measurement(a.measure)  # a bad spec stops here, before any flight
+        except InputError as e:
+            ap.error(str(e))
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature) for i, name in enumerate(CLASSES)
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure) for i, name in enumerate(CLASSES)
             for k in range(per_pair if name in PAIRS else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -365,8 +397,9 @@ def main(argv: list[str] | None = None) -> None:
                             f"{(p['estimate'] - p['true']) / p['true']:+.4f}", p["inside"]])
     line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --per-pair {per_pair} "
             f"--duration {a.duration:g} --seed {a.seed}"
-            + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}"))
-    lines = summary(rows, line, a.duration, a.seed, a.signature)
+            + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}")
+            + ("" if a.measure is None else f" --measure {a.measure}"))
+    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
