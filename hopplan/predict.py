@@ -47,9 +47,10 @@ from hopplan.scenario import Physics, Stack, VectorProfile, translate
 COAST_STEP_S = 0.0025  # grid on which the toss turn and AB1's coast spin are integrated
 RK_STEP_S = 0.001  # with a q6 spring, the toss's Runge-Kutta steps: this long on the clock, and to each sample
 COAST_CVODES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}  # AB2's coast with a q6 spring
-CACHE_SIZE = 64  # shapes kept per model: a fit evaluates the same joint path hundreds of times
+CACHE_SIZE = 64  # kept per profile (its memos) and per model (AB2's coast integrators)
+SHAPES_KEPT = 128  # shapes kept, shared by a model's mass variants: a fit evaluates the same joint path hundreds of times
 CLOCK_BLOCK = 200  # a quadrature grid's clock points are taken from a multiple of this many steps (0.5 s)
-GRIDS_CACHE_SIZE = 8  # quadrature grids' shapes kept per model, apart (a fit that moves an end makes many)
+GRIDS_KEPT = 16  # quadrature grids' shapes kept, apart, as SHAPES_KEPT (a fit that moves an end makes many)
 
 
 def rotate(theta: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -76,12 +77,21 @@ class Shape:
 
 def shape(model: HopModel, links: Sequence[str], *joints: np.ndarray | float, cached: bool = True) -> Shape:
     """The chain `links` at the angles of its joints (one array or number each, in chain order:
-    q4, q5, q6 for the stack, q4 for AB1, q6 for AB2); kept on the model (an LRU) if `cached`."""
+    q4, q5, q6 for the stack, q4 for AB1, q6 for AB2); kept (an LRU, `_kept`) if `cached`."""
     links = tuple(links)
     x = np.vstack([np.atleast_1d(a) for a in np.broadcast_arrays(*[np.asarray(j, dtype=float) for j in joints])])
     if not cached:
         return _shape(model, links, x)
-    return model.cached(("predict.shape", links, x.shape, x.tobytes()), lambda: _shape(model, links, x), CACHE_SIZE)
+    return _kept(model, links, ("predict.shape", links, x.shape, x.tobytes()), lambda: _shape(model, links, x),
+                 SHAPES_KEPT)
+
+
+def _kept(model: HopModel, links: tuple[str, ...], key: tuple, make, size: int):
+    """`make()` of the chain `links`, kept in an LRU of `size` shared by the models `with_mass` makes
+    (a fit of a mass error makes one per mass it tries): keyed by those links' masses and inertias,
+    all that `make` reads of the model beside the geometry, so that AB1's shapes serve every AB2 mass."""
+    inertial = tuple((model.mass[n], model.inertia[n]) for n in links)
+    return model.cached((*key, inertial), make, size, geometry=True)
 
 
 def _shape(model: HopModel, links: tuple[str, ...], x: np.ndarray) -> Shape:
@@ -146,8 +156,8 @@ def _on_grid(model: HopModel, profile: VectorProfile, links: tuple[str, ...], gr
         return np.concatenate([qd_ends[:1], qd_clock[inside], qd_ends[1:]]), _mapped(
             lambda *v: np.concatenate(v), *parts)
 
-    return model.cached(("predict.grid", profile, links, joints, float(grid[0]), float(grid[-1])), make,
-                        GRIDS_CACHE_SIZE)
+    return _kept(model, links, ("predict.grid", profile, links, joints, float(grid[0]), float(grid[-1])), make,
+                 GRIDS_KEPT)
 
 
 def _mapped(f: Callable[..., np.ndarray], *shapes: Shape) -> Shape:
