@@ -48,7 +48,7 @@ COAST_STEP_S = 0.0025  # grid on which the toss turn and AB1's coast spin are in
 RK_STEP_S = 0.001  # with a q6 spring, the toss's Runge-Kutta steps: this long on the clock, and to each sample
 COAST_CVODES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}  # AB2's coast with a q6 spring
 CACHE_SIZE = 64  # kept per profile (its memos) and per model (AB2's coast integrators)
-SHAPES_KEPT = 128  # shapes kept, shared by a model's mass variants: a fit evaluates the same joint path hundreds of times
+SHAPES_KEPT = 128  # shapes kept, shared by a model's mass variants (a fit evaluates a joint path hundreds of times)
 CLOCK_BLOCK = 200  # a quadrature grid's clock points are taken from a multiple of this many steps (0.5 s)
 GRIDS_KEPT = 16  # quadrature grids' shapes kept, apart, as SHAPES_KEPT (a fit that moves an end makes many)
 

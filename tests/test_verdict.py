@@ -56,7 +56,7 @@ def test_noise_beyond_the_rest_segment_is_unexplained(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("bump_m", "kind"), [(1e-4, "nominal"), (5e-4, "unexplained")])
 def test_a_quiet_mocap_calls_no_misfit_below_the_models_floor(tmp_path: Path, bump_m: float, kind: str) -> None:
     """A 0.1 mm mocap: a smooth 1 s bump in AB1's x, in the coast, is a mismatch where it is
-    beyond the model's accuracy (`locate.POSE_FLOOR`, 0.2 mm) and none where it is below it,
+    beyond the model's accuracy (`locate.MODEL_WINDOW`, 0.2 mm) and none where it is below it,
     although its window mean leaves BAND_Z of the noise's standard errors either way."""
     cols, meta = synthesize(HopModel(load_problem(NPS)), [], 3, duration_s=6.0, position_noise_m=1e-4,
                             angle_noise_rad=5e-4)

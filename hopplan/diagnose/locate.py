@@ -2,7 +2,7 @@
 
 Each channel's residual, in units of its noise, is averaged over BAND_WINDOW_S within each
 phase (rest, toss, coast); where that mean leaves the band (BAND_Z of its standard errors for
-poses, or the model's accuracy POSE_FLOOR where that is wider; JOINT_BAND encoder steps for q4)
+poses, or the model's accuracy MODEL_WINDOW where that is wider; JOINT_BAND encoder steps for q4)
 is the mismatch. Its shape is read off the vehicles'
 CoMs: a system-CoM drift (a force), a separation gap growing linearly (a velocity step at
 release) or quadratically, the joint leaving its command.
@@ -21,13 +21,16 @@ from hopplan.diagnose.prepare import JOINT, Prepared
 BAND_WINDOW_S = 0.5  # residual smoothing window of the mismatch location
 BAND_Z = 6.0  # a smoothed residual beyond this many of its standard errors leaves the noise band
 JOINT_BAND = 3.0  # q4 leaves its band where it departs from the tracker by 3 encoder steps
-# The model's own accuracy, below which a pose channel's window mean is no mismatch however quiet the
-# mocap: on MuJoCo's nominal flights measured with 0.01 mm and 5e-5 rad of noise, the nominal fit's
-# window means reach 0.08 mm and 0.0006 rad (the replayed joint's encoder steps, the engine's soft
-# weld); these floors are 2.5 times that. Below about 0.3 mm and 0.004 rad of noise they widen the
-# band: without them a 0.1 mm mocap called every nominal MuJoCo flight an unexplained mismatch, and
-# a table tilt that the fit found to 0.1 % was not named.
-POSE_FLOOR = {"position": 2e-4, "angle": 1.5e-3}  # [m], [rad]
+# The model's own accuracy, measured against the independent engine: on MuJoCo's nominal flights
+# measured with 0.01 mm and 5e-5 rad of noise, the nominal fit's residual has an RMS of up to
+# 0.04 mm and 0.0004 rad and window means of up to 0.08 mm and 0.0006 rad (the replayed joint's
+# encoder steps, the engine's soft weld). A pose channel's band unit adds MODEL_RMS to its noise (in
+# quadrature), and its window means leave the band only beyond MODEL_WINDOW (2.5x the largest seen):
+# without them a 0.1 mm mocap called every nominal MuJoCo flight an unexplained mismatch, and a
+# table tilt that the fit found to 0.1 % was not named. At 0.5 mm and 0.003 rad of noise they add
+# 0.5 % and 1.4 % to the unit and leave the band as it was.
+MODEL_RMS = {"position": 5e-5, "angle": 5e-4}  # [m], [rad]
+MODEL_WINDOW = {"position": 2e-4, "angle": 1.5e-3}  # [m], [rad]
 PHASES = ("rest", "toss", "coast")
 
 
@@ -57,11 +60,17 @@ def phase_of(prep: Prepared, t: np.ndarray) -> np.ndarray:
     return np.where(t < prep.toss_start_s, "rest", np.where(t <= prep.release_time_s, "toss", "coast"))
 
 
+def accuracy(c: str, of: dict[str, float]) -> float:
+    """A pose channel's entry of MODEL_RMS or MODEL_WINDOW."""
+    return of["angle" if c.endswith("theta") else "position"]
+
+
 def band_sigma(prep: Prepared, c: str) -> float:
-    """The noise band's unit: the channel's noise; for q4 at least one encoder step (a real servo
-    tracks its command well but not perfectly, within about a step of the fitted tracker)."""
+    """The noise band's unit: the channel's noise with the model's accuracy (MODEL_RMS); for q4 at
+    least one encoder step (a real servo tracks its command well but not perfectly, within about a
+    step of the fitted tracker)."""
     if c != JOINT:
-        return prep.sigma[c]
+        return math.hypot(prep.sigma[c], accuracy(c, MODEL_RMS))
     return max(prep.sigma[c], math.radians(prep.problem.servo.encoder_resolution_deg))
 
 
@@ -82,9 +91,9 @@ def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndar
                 k = min(w, int(m.sum()))
                 mean[m] = np.convolve(z0[m], np.ones(k) / k, mode="same")
         # q4 is smooth by nature: it leaves its band 3 encoder steps off the tracker; a pose channel
-        # where its window mean is BAND_Z of that mean's standard errors off, and the model's floor.
-        floor = POSE_FLOOR["angle" if c.endswith("theta") else "position"] / band_sigma(prep, c)
-        out[c] = (z, mean, JOINT_BAND if c == JOINT else max(BAND_Z / math.sqrt(w), floor))
+        # where its window mean is BAND_Z of that mean's standard errors off, or the model's MODEL_WINDOW.
+        out[c] = (z, mean, JOINT_BAND if c == JOINT else
+                  max(BAND_Z / math.sqrt(w), accuracy(c, MODEL_WINDOW) / band_sigma(prep, c)))
     return out
 
 

@@ -28,8 +28,8 @@ from threadpoolctl import threadpool_limits
 
 from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, profiled, starts_of
-from hopplan.diagnose.locate import Mismatch, locate, rms
-from hopplan.diagnose.prepare import Prepared, prepare
+from hopplan.diagnose.locate import MODEL_WINDOW, Mismatch, accuracy, locate, rms
+from hopplan.diagnose.prepare import JOINT, Prepared, prepare
 from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
 from hopplan.diagnose.workers import Fitter, Job, available_cores
 from hopplan.io.recording import Recording
@@ -192,21 +192,40 @@ def significant(better: Fit, base: Fit) -> bool:
     return better.bic - base.bic < -margin and base.chi2 - better.chi2 > SIGNIFICANT_FRACTION * excess
 
 
-def distinct(f: Fit, effect: Effect, sample_s: float) -> bool:
+def distinct(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bool:
     """The fit tells `effect` apart from its absence: some parameter's 95 % interval excludes
-    the parameter's null value, by at least its resolution floor (times: a share of a sample).
-    Effects whose absence is no finite value (a spring's stiffness) pass on significance alone."""
+    the parameter's null value, by at least its resolution floor (times: a share of a sample),
+    and the effect moves some pose by more than the model's own accuracy (`visible`). Effects
+    whose absence is no finite value (a spring's stiffness) pass on significance alone."""
     checkable = [p for p in effect.params if p.null is not None]
     if not checkable:
         return True
+    sample_s = float(np.median(np.diff(prep.t)))
     ci, values = f.ci95.get(effect.label, {}), f.values.get(effect.label, {})
     for p in checkable:
         lo, hi = ci.get(p.name, (math.nan, math.nan))
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo <= p.null <= hi:
             continue
         if abs(values[p.name] - p.null) >= p.floor_samples * sample_s:
-            return True
+            return visible(prep, f, effect, effects)
     return False
+
+
+def visible(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bool:
+    """Whether fit f's `effect` moves some pose channel, at the recording's samples, by more than
+    the model's accuracy (`locate.MODEL_WINDOW`: what it is shown to resolve against an independent
+    engine) against the same fit with that effect's parameters at their null values. Below it the
+    effect cannot be told from the model's own error: with a 0.1 mm mocap a release impulse of
+    1e-4 N s was named beside a table tilt, taking up the 0.08 mm the model leaves on MuJoCo."""
+    hyp = Hypothesis(_effects_of(f, effects))
+    x = np.array(f.x, dtype=float)
+    null = x.copy()
+    for i, (e, p) in enumerate(hyp.params):
+        if e.label == effect.label:
+            null[i] = p.null
+    shown, without = (predict(prep, hyp.scenario(v)) for v in (x, null))
+    return any(np.nanmax(np.abs(shown[c] - without[c])) > accuracy(c, MODEL_WINDOW)
+               for c in prep.channels if c != JOINT)
 
 
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
@@ -221,10 +240,9 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     the best few fits of the last size, each with every other effect that lowers BIC alone.
     `combos` collects the fits of two or more effects (their labels -> fit), so that a second
     search refits none; each size's fits run as one batch on `fitter`."""
-    sample_s = float(np.median(np.diff(prep.t)))
     best = _best(singles)
     first = next(e for e in effects if e.label == best.label)
-    if not (significant(best, nominal) and distinct(best, first, sample_s)):
+    if not (significant(best, nominal) and distinct(prep, best, first, effects)):
         return nominal
     by_label = {e.label: e for e in effects}
     chosen = best
@@ -232,8 +250,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     while level:
         top = _best(level)
         if significant(top, chosen):
-            top = _without_indistinct(prep, top, singles, effects, combos, fitter, sample_s)
-        if not (significant(top, chosen) and all(distinct(top, by_label[lbl], sample_s) for lbl in top.effects)):
+            top = _without_indistinct(prep, top, singles, effects, combos, fitter)
+        if not (significant(top, chosen) and all(distinct(prep, top, by_label[lbl], effects) for lbl in top.effects)):
             break
         chosen = top
         if noise_test(prep, _prediction(prep, chosen, effects)).consistent:
@@ -243,13 +261,13 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
 
 
 def _without_indistinct(prep: Prepared, top: Fit, singles: tuple[Fit, ...], effects: list[Effect],
-                        combos: dict[frozenset[str], Fit], fitter: Fitter, sample_s: float) -> Fit:
+                        combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
     """`top`, or where some of its effects are not told apart from their absence (`distinct`) and
     two or more are, the fit of those others: an effect that the fit does without may have stood in
     for the search's way there (a tilt, the best single beside a heavier AB1 and a release impulse
     that is too small alone to be tried in pairs), not for the recording."""
     by_label = {e.label: e for e in effects}
-    kept = [lbl for lbl in top.effects if distinct(top, by_label[lbl], sample_s)]
+    kept = [lbl for lbl in top.effects if distinct(prep, top, by_label[lbl], effects)]
     if len(kept) == len(top.effects) or len(kept) < 2:
         return top
     base = combos.get(frozenset(kept[:-1])) or next((f for f in singles if (f.label,) == tuple(kept[:-1])), None)

@@ -2,8 +2,9 @@
 misses when it does not.
 
 **Noise test.** Per channel, the reduced chi-square R = chi2 / n of the model's residual in units
-of the channel's noise (for the joint q4, its band's unit: a tolerance of at least one encoder
-step, `locate.band_sigma`). The noise is measured on the rest segment, about a quadratic, so its
+of the channel's band unit (`locate.band_sigma`: a pose's noise with the model's own accuracy,
+`locate.MODEL_RMS`, in quadrature; for the joint q4 a tolerance of at least one encoder step).
+The noise is measured on the rest segment, about a quadratic, so its
 variance has nu = (finite samples before the toss) - 3 degrees of freedom; where the residual is
 that noise alone, R follows the F distribution F(n, nu) (for q4's fixed tolerance, chi2(n) / n).
 A channel is consistent with its noise where R is below the F quantile at ALPHA / (number of
@@ -294,7 +295,8 @@ class Verdict:
 
     def to_json(self) -> dict:
         return {"kind": self.kind, "noise_test": {
-                    "test": "per channel reduced chi2 (noise from the rest segment; q4 in its band's unit) "
+                    "test": "per channel reduced chi2 (noise from the rest segment with the model's "
+                            "accuracy; q4 in its band's unit) "
                             "against the F(n, nu) quantile at alpha / channels, and no window mean out of the band",
                     "alpha": ALPHA, "nominal": self.nominal_test.to_json(),
                     "best": {"model": self.tested, **self.chosen_test.to_json()}},
