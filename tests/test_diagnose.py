@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from hopplan.cli import build_app
 from hopplan.diagnose import Diagnosis, diagnose
-from hopplan.diagnose.effects import parse
+from hopplan.diagnose.effects import LIBRARY, parse
 from hopplan.diagnose.study import run_one
 from hopplan.diagnose.synth import REST_S, synthesize
 from hopplan.io.recording import POSE_COLUMNS, read_recording, write_recording
@@ -343,10 +343,8 @@ def test_a_named_parameter_interval_holds_it_in_an_alternative_that_shares_it() 
     assert widened["release_impulse"] == named.ci95["release_impulse"]
 
 
-def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
-    """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
-    to the last digit: a 25 ms release delay, whose search fits pairs, the ends of its profile
-    intervals, and the finite differences of the fit made alone (the spring, its look-alike)."""
+def _counting(monkeypatch) -> list[str]:
+    """The names of the functions submitted to the fit workers from now on."""
     from concurrent.futures import ProcessPoolExecutor
 
     from hopplan.diagnose import workers
@@ -359,13 +357,47 @@ def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, mo
             return super().submit(fn, *args, **kwargs)
 
     monkeypatch.setattr(workers, "ProcessPoolExecutor", Counting)
+    return submitted
+
+
+def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
+    """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
+    to the last digit: a 25 ms release delay, whose search fits pairs, the ends of its profile
+    intervals, and the spring (its look-alike) fitted beside its pair with the delay, made ahead."""
+    submitted = _counting(monkeypatch)
     rec = read_recording(_recording(tmp_path / "delay.csv", ("release_delay=dt:0.025",), 31, 6.0))
     model = HopModel(load_problem(PROBLEM))
     alone = diagnose(rec, model, workers=1)
     assert not submitted
     forked = diagnose(rec, model, workers=2)
-    slow = sum(f.label == "coupling_compliance" for f in forked.singles)  # a batch of one runs in this process
-    assert {f.label for f in forked.combos} and submitted.count("_fit") >= len(forked.singles) - slow
-    assert slow and "_residuals" in submitted  # ... its finite differences on the workers
+    assert {f.label for f in forked.combos} >= {"release_delay + coupling_compliance"}
+    assert submitted.count("_fit") == len(forked.singles) + len(forked.combos)  # each fit once, none alone
     assert forked.chosen.confounded and submitted.count("_profile_end") == 2 * len(forked.chosen.confounded)
     assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())
+
+
+def test_a_fit_made_ahead_or_alone_on_the_workers_is_the_fit_of_one_process(tmp_path: Path, monkeypatch) -> None:
+    """`Fitter.fits`: a job fitted ahead (beside a batch) is kept and given, not fitted again, when
+    it is asked for; a fit alone has its finite differences on the workers; both are the fits made
+    here."""
+    from hopplan.diagnose.fit import Hypothesis, fit
+    from hopplan.diagnose.prepare import prepare
+    from hopplan.diagnose.search import _bar, applicable_effects
+    from hopplan.diagnose.workers import Fitter
+
+    rec = read_recording(_recording(tmp_path / "tilt.csv", ("table_tilt=ax:0.002,ay:-0.001",), 5, 4.0))
+    prep = prepare(rec, HopModel(load_problem(PROBLEM)))
+    every = {e.label: e for e in applicable_effects(prep, LIBRARY)[0]}
+    tilt, drag = (Hypothesis((every["table_tilt"],)), None), (Hypothesis((every["drag"],)), None)
+    nominal = fit(prep, Hypothesis(()))
+    here = [fit(prep, h, s, (_bar(nominal),)) for h, s in (tilt, drag)]
+    submitted = _counting(monkeypatch)
+    with Fitter(prep, list(every.values()), 2, nominal, _bar) as fitter:
+        alone = fitter.fits([tilt], ahead=[drag])
+        assert submitted.count("_fit") == 2
+        later = fitter.fits([drag])
+        assert submitted.count("_fit") == 2 and not fitter.kept
+        again = fitter.fits([tilt])
+        assert "_residuals" in submitted and submitted.count("_fit") == 2
+    for a, b in ((alone[0], here[0]), (later[0], here[1]), (again[0], here[0])):
+        assert json.dumps(a.to_json()) == json.dumps(b.to_json())

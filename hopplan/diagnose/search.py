@@ -141,7 +141,8 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
         chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         # A slow effect is fitted only where the search so far leaves its channel out of its band, or
         # chooses one of its look-alikes.
-        left = locate(prep, _prediction(prep, chosen, effects))
+        so_far = _prediction(prep, chosen, effects)
+        left = locate(prep, so_far)
         named = {e.name for e in _effects_of(chosen, effects)}
         asked = [e for e in every if e.on_demand is not None
                  and (left.outside(e.on_demand.channel) or set(e.on_demand.look_alikes) & named)]
@@ -153,7 +154,11 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             for e in asked:
                 fitter.scanned(e)
             effects += asked
-            singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked]))
+            # The search that follows asks for each slow effect beside the fits on the way to the
+            # chosen one: fitted now, beside the slow singles (on idle workers; see Fitter.fits).
+            path = _path(chosen, singles, combos, noise_test(prep, so_far, left).consistent)
+            ahead = [_job(prep, one, e, effects) for one in path for e in asked]
+            singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         pred1 = _prediction(prep, chosen, effects)
         alternatives = _alternatives((*singles, *combos.values()), chosen)
@@ -284,14 +289,29 @@ def _combined(prep: Prepared, combos: dict[frozenset[str], Fit], candidates: lis
     for one, e in candidates:
         key = frozenset((*one.effects, e.label))
         if key not in combos and key not in jobs:
-            lead = _effects_of(one, effects)
-            n = sum(len(x.params) for x in lead)
-            jobs[key] = (Hypothesis((*lead, e)), np.concatenate([one.x[:n], starts_of(prep, Hypothesis((e,)))[0]]))
+            jobs[key] = _job(prep, one, e, effects)
     combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
     # Each fit once: a pair reached from both its effects (tilt + AB1's mass, AB1's mass + tilt) would
     # otherwise fill both of the next size's GROW_PARENTS places.
     keys = dict.fromkeys(frozenset((*one.effects, e.label)) for one, e in candidates)
     return [combos[k] for k in keys]
+
+
+def _job(prep: Prepared, one: Fit, e: Effect, effects: list[Effect]) -> Job:
+    """The fit of `one`'s effects and e, started where `one` ended and at e's own start."""
+    lead = _effects_of(one, effects)
+    n = sum(len(x.params) for x in lead)
+    return Hypothesis((*lead, e)), np.concatenate([one.x[:n], starts_of(prep, Hypothesis((e,)))[0]])
+
+
+def _path(chosen: Fit, singles: tuple[Fit, ...], combos: dict[frozenset[str], Fit], stopped: bool) -> list[Fit]:
+    """The fits a forward search as the one that chose `chosen` grows again (`_forward`): its
+    first effect's single (whose pairs it always tries), then each fit with one more of its effects
+    that it went beyond, and `chosen` unless the search `stopped` there, within the noise."""
+    found = [next((f for f in singles if f.effects == chosen.effects[:1]), None) if chosen.effects else None]
+    last = len(chosen.effects) - (1 if stopped else 0)
+    found += [combos.get(frozenset(chosen.effects[:k])) for k in range(2, last + 1)]
+    return [f for f in found if f is not None]
 
 
 def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best: Fit) -> list[tuple[Fit, Effect]]:

@@ -5,8 +5,9 @@ pairs) is independent once the recording is prepared, so on two cores it takes a
 predictor's caches; a worker reads the prepared recording and the effects from what it inherited
 (only labels, starts and the scans' results travel), so each fit is the one `fit.fit` makes here;
 a slow effect's scan grid is split over them too (`scanned`), and so are the ends of the profile-likelihood
-intervals (`profile_ends`) and a fit made alone's finite differences (`residuals`: a slow effect's fit is
-often a batch of one, the workers idle otherwise).
+intervals (`profile_ends`) and a fit made alone's finite differences (`residuals`). A slow effect's fits
+would often be batches of one, one after another (its single, then beside each fit on the search's
+way): those that the search will ask for are fitted ahead, beside its single (`fits`' `ahead`).
 Where fork is not available, this process already runs threads, or one worker is asked for, the
 fits run here, in order: the same fits.
 """
@@ -46,6 +47,7 @@ class Fitter:
         self.pool: ProcessPoolExecutor | None = None
         self.bar = bar
         self.bars = [bar(nominal)]  # the fits made so far, as a slow fit's `bars`
+        self.kept: dict[tuple, Fit] = {}  # the fits made ahead (`fits`), not yet asked for
 
     def __enter__(self) -> Fitter:
         if self.workers > 1 and "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
@@ -71,20 +73,33 @@ class Fitter:
                  for c in chunk]
         self.prep.scans[effect.label] = scan_start(self.prep, effect, costs)
 
-    def fits(self, jobs: Sequence[Job]) -> list[Fit]:
+    def fits(self, jobs: Sequence[Job], ahead: Sequence[Job] = ()) -> list[Fit]:
         """The jobs' fits, in order (a scan one of them made is kept on the prepared recording); a slow
-        fit's bars are the BICs of the fits made before the batch."""
+        fit's bars are the BICs of the fits made before the batch. With workers, the `ahead` jobs
+        (those likely asked for next) are fitted in the same batch and kept: a later call asking for
+        the same job (hypothesis and start) gets that fit, made with the bars of its own batch (a
+        slow fit that would otherwise be a batch of one, after another, runs beside it)."""
+        out: list[Fit | None] = [self.kept.pop(_key(job), None) for job in jobs]
+        todo = [job for job, f in zip(jobs, out, strict=True) if f is None]
+        extra = [job for job in ahead if self.pool is not None and _key(job) not in self.kept
+                 and all(_key(job) != _key(t) for t in todo)]
+        made = iter(self._fitted([*todo, *extra]))
+        out = [f if f is not None else next(made) for f in out]
+        self.kept.update((_key(job), next(made)) for job in extra)
+        self.bars += [self.bar(f) for f in out]
+        return out
+
+    def _fitted(self, jobs: Sequence[Job]) -> list[Fit]:
+        """`fit.fit` of each job, from the bars of the fits made so far."""
         bars = tuple(self.bars)
         if self.pool is None or len(jobs) < 2:  # a fit alone: its finite differences on the workers
             columns = self.residuals if self.pool is not None else None
-            out = [fit(self.prep, hyp, start, bars, columns) for hyp, start in jobs]
-        else:
-            out = []
-            for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start,
-                                                     dict(self.prep.scans), bars)) for hyp, start in jobs]):
-                self.prep.scans.update(scans)
-                out.append(f)
-        self.bars += [self.bar(f) for f in out]
+            return [fit(self.prep, hyp, start, bars, columns) for hyp, start in jobs]
+        out = []
+        for f, scans in self._submitted([(_fit, (tuple(e.label for e in hyp.effects), start,
+                                                 dict(self.prep.scans), bars)) for hyp, start in jobs]):
+            self.prep.scans.update(scans)
+            out.append(f)
         return out
 
     def residuals(self, hyp: Hypothesis, points: list[np.ndarray]) -> list[np.ndarray]:
@@ -110,6 +125,12 @@ class Fitter:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
         return [future.result() for future in futures]
+
+
+def _key(job: Job) -> tuple:
+    """What makes a job's fit: its effects and its start."""
+    hyp, start = job
+    return tuple(e.label for e in hyp.effects), None if start is None else np.asarray(start, dtype=float).tobytes()
 
 
 def _hypothesis(labels: tuple[str, ...]) -> Hypothesis:
