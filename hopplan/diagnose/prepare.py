@@ -21,6 +21,7 @@ from scipy.optimize import least_squares
 from hopplan.commands import JointCommand, make_command
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import Uncertainty
+from hopplan.diagnose.glitches import without_glitches
 from hopplan.diagnose.replay import Replay, tracking_basis
 from hopplan.diagnose.smoothing import gcv_spline
 from hopplan.errors import HopplanError, InputError
@@ -117,12 +118,13 @@ class Prepared:
 
 
 def prepare(recording: Recording, model: HopModel) -> Prepared:
-    """Toss start, rest-segment stack and noise, release time, and the joint to replay."""
-    rec, t = recording, recording.t
-    notes: list[str] = []
+    """Toss start, rest-segment stack and noise, release time, and the joint to replay (the poses'
+    motion-capture glitches left out first: `glitches`)."""
+    rec, notes = without_glitches(recording)
+    t = rec.t
     res = math.radians(model.problem.servo.encoder_resolution_deg)
     if not (rec.has("q4") or rec.has("q4_cmd")):
-        return _from_poses(rec, model)
+        return _from_poses(rec, model, notes)
     command, t0 = _command_and_start(rec, res)
     observed = {c: rec.columns[c] for c in CHANNELS}
     if rec.has("q4"):
@@ -146,7 +148,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
                     tracking, rec.release_angle_rad, max(rate_prior, 1e-4), tuple(notes), rest_t=rest_t)
 
 
-def _from_poses(rec: Recording, model: HopModel) -> Prepared:
+def _from_poses(rec: Recording, model: HopModel, notes: list[str]) -> Prepared:
     """A recording with poses only (a motion-capture lab): q4 reconstructed from the bodies' relative
     pose while both grip the handrail, so up to the release only (the header's release time says
     where that ends).
@@ -158,8 +160,8 @@ def _from_poses(rec: Recording, model: HopModel) -> Prepared:
     does with a recorded q4_cmd). After the release AB1's arm is not observed: it is taken to brake
     as commanded through the servo model where that model's q4 is within POSE_MISFIT_Z noise levels
     of the heading difference over the toss; else AB1's channels are left out of the fit from the
-    release on (AB2, free of the arm, is fitted throughout)."""
-    t, t_rel, notes = rec.t, rec.release_time_s, []
+    release on (AB2, free of the arm, is fitted throughout). `notes`: those so far, added to."""
+    t, t_rel = rec.t, rec.release_time_s
     if t_rel is None:
         raise InputError(f"{rec.label}: neither q4 nor q4_cmd is recorded, and without the header's release_time "
                          "the bodies' headings (q4 while both grip) cannot be told from their coast")
