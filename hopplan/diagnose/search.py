@@ -226,7 +226,7 @@ def visible(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bo
     x = np.array(f.x, dtype=float)
     null = x.copy()
     for i, (e, p) in enumerate(hyp.params):
-        if e.label == effect.label:
+        if e.label == effect.label and p.null is not None:
             null[i] = p.null
     shown, without = (predict(prep, hyp.scenario(v)) for v in (x, null))
     return any(np.nanmax(np.abs(shown[c] - without[c])) > accuracy(c, MODEL_WINDOW)
