@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
@@ -44,6 +45,7 @@ from hopplan.model import HopModel
 from hopplan.native import Native
 from hopplan.scenario import Physics, Stack, VectorProfile, translate
 
+T = TypeVar("T")
 COAST_STEP_S = 0.0025  # grid on which the toss turn and AB1's coast spin are integrated
 RK_STEP_S = 0.001  # with a q6 spring, the toss's Runge-Kutta steps: this long on the clock, and to each sample
 COAST_CVODES = {"reltol": 1e-7, "abstol": 1e-9, "max_num_steps": 100000}  # AB2's coast with a q6 spring
@@ -86,7 +88,7 @@ def shape(model: HopModel, links: Sequence[str], *joints: np.ndarray | float, ca
                  SHAPES_KEPT)
 
 
-def _kept(model: HopModel, links: tuple[str, ...], key: tuple, make, size: int):
+def _kept(model: HopModel, links: tuple[str, ...], key: tuple, make: Callable[[], T], size: int) -> T:
     """`make()` of the chain `links`, kept in an LRU of `size` shared by the models `with_mass` makes
     (a fit of a mass error makes one per mass it tries): keyed by those links' masses and inertias,
     all that `make` reads of the model beside the geometry, so that AB1's shapes serve every AB2 mass."""

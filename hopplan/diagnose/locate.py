@@ -3,9 +3,9 @@
 Each channel's residual, in units of its noise, is averaged over BAND_WINDOW_S within each
 phase (rest, toss, coast); where that mean leaves the band (BAND_Z of its standard errors for
 poses, or the model's accuracy MODEL_WINDOW where that is wider; JOINT_BAND encoder steps for q4)
-is the mismatch. Its shape is read off the vehicles'
-CoMs: a system-CoM drift (a force), a separation gap growing linearly (a velocity step at
-release) or quadratically, the joint leaving its command.
+is the mismatch. Its shape is read off the vehicles' CoMs: a system-CoM drift (a force), a
+separation gap growing linearly (a velocity step at release) or quadratically, the joint leaving
+its command.
 """
 
 from __future__ import annotations
