@@ -140,3 +140,23 @@ def test_an_unwrapped_heading_of_a_long_coast_is_read_as_radians(tmp_path):
 def test_headings_in_degrees_are_refused_naming_the_column(tmp_path):
     with pytest.raises(InputError, match=r"column ab\d_theta: \S+ looks like degrees"):
         read_recording(_spun(tmp_path, math.degrees(1.0)))
+
+
+def test_a_clock_far_from_zero_keeps_its_resolution(tmp_path):
+    """A lab's clock in seconds since an epoch (1.77e9 s): written and read back to 0.1 us, and
+    diagnosed as the same recording on a clock from zero (the toss start shifted by the offset)."""
+    model = HopModel(load_problem(NPS))
+    cols, meta = synthesize(model, [], 4, duration_s=4.0)
+    write_recording(tmp_path / "zero.csv", cols, meta)
+    offset = 1.766580e9
+    write_recording(tmp_path / "epoch.csv", {**cols, "t": cols["t"] + offset},
+                    {**meta, "release_time": float(meta["release_time"]) + offset})
+    rec = read_recording(tmp_path / "epoch.csv")
+    assert np.max(np.abs(rec.t - (cols["t"] + offset))) < 1e-7
+    for name, out in (("zero", "a"), ("epoch", "b")):
+        r = run("diagnose", tmp_path / f"{name}.csv", "--problem", NPS, "--out", tmp_path / out,
+                "--json", tmp_path / f"{out}.json")
+        assert r.exit_code == 0, r.output
+    a, b = (json.loads((tmp_path / f"{x}.json").read_text()) for x in "ab")
+    assert a["verdict_kind"] == b["verdict_kind"] == "nominal"
+    assert b["estimated"]["toss_start_s"] - a["estimated"]["toss_start_s"] == pytest.approx(offset, abs=1e-6)
