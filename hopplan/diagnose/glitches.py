@@ -6,9 +6,9 @@ before it and one of the three after it, read at its time: a smooth motion (a li
 curve over seven samples) is followed, and a glitch among the neighbours moves only the lines
 through it, not their median. A sample is a glitch where it is off that median by more than
 GLITCH_Z times the local spread (1.4826 times the median such distance over the SPREAD_WINDOW
-samples around it, at least half the channel's and a noise-free channel's floor). A q6 ringing near the sampling rate
-makes its own spread large and is kept; Gaussian noise passes the test with odds below 1e-20 a
-sample, so a clean recording loses nothing. One glitch, or two in a row, is found; three or more
+samples around it, at least half the channel's and a noise-free channel's floor). A q6 ringing
+near the sampling rate makes its own spread large and is kept; Gaussian noise passes the test
+with odds below 1e-20 a sample, so a clean recording loses nothing. One glitch, or two in a row, is found; three or more
 in a row move most of the lines and stay in. The first and last three samples are never taken out.
 """
 
