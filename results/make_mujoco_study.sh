@@ -5,8 +5,8 @@
 # hopplan/engines/study.py) in results/diagnose/mujoco/subtle/; single effects (3 each) and pairs (2 each): 46
 # recordings a study. Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
-# 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Needs the validation extra
-# (mujoco).
+# 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
+# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/). Needs the validation extra (mujoco).
 #
 #   bash results/make_mujoco_study.sh     (about 18 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
@@ -21,3 +21,6 @@ for spec in 30hz:rate_hz:30,jitter_ms:0.5,drop:0.02,position_mm:1,angle_rad:0.00
   python -m hopplan.engines.study "results/diagnose/mujoco/measure/${spec%%:*}" --per-effect 1 --per-pair 0 --duration 10 \
     --seed 9000 --measure "${spec#*:}"
 done
+# The paper's other configuration (Ames): one recording of each single and outside-library class, its own draws.
+python -m hopplan.engines.study results/diagnose/mujoco/ames --per-effect 1 --per-pair 0 --duration 10 --seed 9000 \
+  --problem problems/ames_irg_s3.toml

@@ -1,7 +1,7 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI] [--measure SPEC]`
+[--signature LO,HI] [--measure SPEC] [--problem FILE]`
 flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
 diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
 measures it with random testbed
@@ -29,7 +29,8 @@ toward no effect (`shrink`; a spring made more compliant at the same damping rat
 factor that lands it there (`Signature.sized`: a few flights), its direction and shape kept;
 other servo gains and the physics outside the library are flown as drawn. With `--measure SPEC`
 (`hopplan synth`'s, e.g. rate_hz:30) every recording is measured so instead (the draws of
-effects unchanged): the measurement studies, beyond the drawn ranges.
+effects unchanged): the measurement studies, beyond the drawn ranges. With `--problem FILE`
+another configuration's vehicles are flown (the paper's Ames one: its own bounds for the draws).
 """
 
 from __future__ import annotations
@@ -226,14 +227,14 @@ def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement:
 
 
 def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None,
-            measure: str | None = None) -> dict:
-    """Fly one recording of class `name` in MuJoCo (each effect sized to a signature in `band`, or as
-    drawn), measure it with drawn artefacts (or those of the spec `measure`, `mujoco.parse_measurement`),
-    diagnose it blind, score it."""
+            measure: str | None = None, problem: Path = PROBLEM) -> dict:
+    """Fly one recording of class `name` of `problem`'s vehicles in MuJoCo (each effect sized to a
+    signature in `band`, or as drawn), measure it with drawn artefacts (or those of the spec `measure`,
+    `mujoco.parse_measurement`), diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
-    model = HopModel(load_problem(PROBLEM))
+    model = HopModel(load_problem(problem))
     rng = np.random.default_rng(seed)
     effects = draw_effects(name, rng, model)
     measurement = draw_measurement(rng)  # drawn all the same: the same effects with or without `measure`
@@ -253,7 +254,7 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
-            band: tuple[float, float] | None, measure: str | None = None) -> list[str]:
+            band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -265,7 +266,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
         key = p["param"].split("(")[0] + "." + p["param"].split(".")[-1] if "(" in p["param"] else p["param"]
         err.setdefault(key, []).append(p["estimate"] / p["true"] - 1.0)  # > 0: too large in magnitude
     lines = [f"# Diagnosis study on the MuJoCo engine: {len(rows)} recordings ({duration_s:g} s after a 1 s rest, "
-             f"nps_fss_s3, seeds from {seed}, {_sizes(band)})", "",
+             f"{problem}, seeds from {seed}, {_sizes(band)})", "",
              f"- exactly right (the true effect, nothing more): {exact}/{len(rows)}; first named right: "
              f"{right}/{len(rows)}",
              f"- nothing named where nothing was concealed: "
@@ -367,16 +368,22 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--measure", default=None, metavar="SPEC",
                     help="every recording measured so (hopplan synth's --measure, e.g. rate_hz:30,position_mm:0.1) "
                          "instead of with drawn artefacts")
+    ap.add_argument("--problem", type=Path, default=PROBLEM, help="problem file whose vehicles are flown "
+                                                                   "(default: problems/nps_fss_s3.toml)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
+    try:
+        load_problem(a.problem)  # a bad file stops here, before any flight
+    except InputError as e:
+        ap.error(str(e))
     if a.measure is not None:
         try:
             parse_measurement(a.measure)  # a bad spec stops here, before any flight
         except InputError as e:
             ap.error(str(e))
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure) for i, name in enumerate(CLASSES)
-            for k in range(per_pair if name in PAIRS else a.per_effect)]
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem)
+            for i, name in enumerate(CLASSES) for k in range(per_pair if name in PAIRS else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
     named = sorted({r["named"] for r in rows} | {"nothing"})
@@ -398,8 +405,9 @@ def main(argv: list[str] | None = None) -> None:
     line = (f"python -m hopplan.engines.study {a.out} --per-effect {a.per_effect} --per-pair {per_pair} "
             f"--duration {a.duration:g} --seed {a.seed}"
             + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}")
-            + ("" if a.measure is None else f" --measure {a.measure}"))
-    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure)
+            + ("" if a.measure is None else f" --measure {a.measure}")
+            + ("" if a.problem == PROBLEM else f" --problem {a.problem}"))
+    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
