@@ -325,6 +325,27 @@ def test_study_measurements_in_range() -> None:
         assert 50.0 <= m.rate_hz <= 120.0 and 0.5e-3 <= m.position_noise_m <= 2e-3
 
 
+def test_a_fixed_measurement_and_another_problem_reach_the_study_run(monkeypatch) -> None:
+    """`engines.study --measure SPEC --problem FILE`: every recording measured so and flown with that
+    problem's vehicles, the effects drawn as without them; a bad spec or file is one usage error."""
+    from hopplan.engines import study
+
+    seen = []
+    monkeypatch.setattr(study, "synthesize", lambda model, effects, seed, **kw: seen.append(
+        (model.problem.name, kw["measurement"], effects)) or (_ for _ in ()).throw(RuntimeError("stop")))
+    ames = Path(__file__).resolve().parents[1] / "problems" / "ames_irg_s3.toml"
+    for measure, problem in ((None, study.PROBLEM), ("rate_hz:30,position_mm:0.1", ames)):
+        with pytest.raises(RuntimeError, match="stop"):
+            study.run_one("table_tilt", 9200, 10.0, None, measure, problem)
+    (name0, m0, e0), (name1, m1, e1) = seen
+    assert m1.rate_hz == 30.0 and m1.position_noise_m == pytest.approx(1e-4) and 50.0 <= m0.rate_hz <= 120.0
+    assert name1 != name0 and [v for _, v in e1] and e0[0][0].name == e1[0][0].name == "table_tilt"
+    for argv in (["--measure", "rate_hz:abc"], ["--problem", "no/such.toml"]):
+        with pytest.raises(SystemExit) as exit_:
+            study.main(["/tmp/never-written", *argv])
+        assert exit_.value.code == 2
+
+
 def test_study_signature_is_linear_in_a_tilt_and_sized_to_its_target(nps) -> None:
     """A uniform field moves every body by a t^2 / 2 from the nominal flight: over the 1 s rest and 3 s
     more, 1e-3 m/s^2 along x is 8 mm, 8 x a 1 mm noise; half the tilt, half the signature; sized to
