@@ -6,7 +6,8 @@
 # recordings a study. Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
-# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/). Needs the validation extra (mujoco).
+# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), and 20 s and 40 s long
+# (results/diagnose/mujoco/20s/, 40s/). Needs the validation extra (mujoco).
 #
 #   bash results/make_mujoco_study.sh     (about 18 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
@@ -24,3 +25,8 @@ done
 # The paper's other configuration (Ames): one recording of each single and outside-library class, its own draws.
 python -m hopplan.engines.study results/diagnose/mujoco/ames --per-effect 1 --per-pair 0 --duration 10 --seed 9000 \
   --problem problems/ames_irg_s3.toml
+# Longer recordings: the same 12 classes, 20 s and 40 s after the rest (the other studies' are 10 s).
+for duration in 20 40; do
+  python -m hopplan.engines.study "results/diagnose/mujoco/${duration}s" --per-effect 1 --per-pair 0 \
+    --duration "$duration" --seed 9000
+done
