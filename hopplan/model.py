@@ -295,8 +295,8 @@ class HopModel:
     def cached(self, key: Hashable, make: Callable[[], T], size: int | None = None, geometry: bool = False) -> T:
         """`make()`, kept on this model under `key` (what hangs on a model: symbolic functions,
         solvers, shapes). With `size`, the keys sharing key[0] form an LRU of that many. With
-        `geometry` (what depends on the links' lengths and anchors only, not on masses), it is
-        shared with the models `with_mass` makes from this one."""
+        `geometry` (what depends on the links' lengths and anchors only, or whose key holds the
+        masses it reads), it is shared with the models `with_mass` makes from this one."""
         store = self._geometry_cache if geometry else self._cache
         if size is not None:
             return lru(store.setdefault(("lru", key[0]), OrderedDict()), key, make, size)

@@ -10,6 +10,7 @@ import pytest
 
 from hopplan.diagnose.effects import parse
 from hopplan.diagnose.glitches import without_glitches
+from hopplan.diagnose.prepare import NOISE_FLOOR
 from hopplan.diagnose.synth import synthesize
 from hopplan.io.recording import POSE_COLUMNS, Recording, write_recording
 from hopplan.model import HopModel
@@ -41,7 +42,7 @@ def test_a_clean_recording_loses_no_sample(specs: tuple[str, ...]) -> None:
     """Nominal, a tilt, a kick at the release, and a stiff q6 spring ringing at about 90 Hz (above
     the 50 Hz the 100 Hz mocap resolves): nothing is taken out."""
     rec = _recording(specs, 3)
-    cleaned, notes = without_glitches(rec)
+    cleaned, notes = without_glitches(rec, NOISE_FLOOR)
     assert notes == []
     for c in POSE_COLUMNS:
         assert np.array_equal(np.isnan(cleaned.columns[c]), np.isnan(rec.columns[c]))
@@ -49,7 +50,7 @@ def test_a_clean_recording_loses_no_sample(specs: tuple[str, ...]) -> None:
 
 def test_glitches_are_found_and_nothing_else() -> None:
     rec, where = _spiked(_recording(("table_tilt=ax:0.002,ay:-0.001",), 4), 4)
-    cleaned, notes = without_glitches(rec)
+    cleaned, notes = without_glitches(rec, NOISE_FLOOR)
     assert len(notes) == len(POSE_COLUMNS) and all("3 sample(s) left out" in n for n in notes)
     for c in POSE_COLUMNS:
         assert np.array_equal(np.flatnonzero(np.isnan(cleaned.columns[c])), where[c]), c

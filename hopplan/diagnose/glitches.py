@@ -6,10 +6,11 @@ before it and one of the three after it, read at its time: a smooth motion (a li
 curve over seven samples) is followed, and a glitch among the neighbours moves only the lines
 through it, not their median. A sample is a glitch where it is off that median by more than
 GLITCH_Z times the local spread (1.4826 times the median such distance over the SPREAD_WINDOW
-samples around it, at least half the channel's and a noise-free channel's floor). A q6 ringing
-near the sampling rate makes its own spread large and is kept; Gaussian noise passes the test
-with odds below 1e-20 a sample, so a clean recording loses nothing. One glitch, or two in a row, is found; three or more
-in a row move most of the lines and stay in. The first and last three samples are never taken out.
+samples around it, at least half the channel's and the floor a noise-free channel's noise is
+taken at). A q6 ringing near the sampling rate makes its own spread large and is kept; Gaussian
+noise passes the test with odds below 1e-20 a sample, so a clean recording loses nothing. One
+glitch, or two in a row, is found; three or more in a row move most of the lines and stay in. The
+first and last three samples are never taken out.
 """
 
 from __future__ import annotations
@@ -26,12 +27,11 @@ SPREAD_WINDOW = 25  # samples: the local spread
 GLITCH_Z = 10.0  # spreads off that median: a glitch
 LOCAL_LEAST = 0.5  # a local spread is taken as at least this share of the channel's (a mocap's noise is
 #                   not white everywhere: on MuJoCo a few samples in a row can lie on a line)
-SPREAD_FLOOR = {"m": 2e-5, "rad": 2e-4}  # the least spread taken (a noise-free channel's)
 
 
-def without_glitches(recording: Recording) -> tuple[Recording, list[str]]:
+def without_glitches(recording: Recording, floor: dict[str, float]) -> tuple[Recording, list[str]]:
     """The recording with each pose channel's glitches dropped (NaN), and a note per channel that
-    had any (how many, the largest, and when)."""
+    had any (how many, the largest, and when); `floor`: the least spread taken, by unit ("m", "rad")."""
     columns, notes = dict(recording.columns), []
     for c in POSE_COLUMNS:
         x = recording.columns[c]
@@ -42,7 +42,7 @@ def without_glitches(recording: Recording) -> tuple[Recording, list[str]]:
         unit = "rad" if c.endswith("theta") else "m"
         size = 1.4826 * np.abs(off)
         spread = np.maximum(_running_median(size, SPREAD_WINDOW),
-                            max(LOCAL_LEAST * float(np.nanmedian(size)), SPREAD_FLOOR[unit]))
+                            max(LOCAL_LEAST * float(np.nanmedian(size)), floor[unit]))
         bad = np.abs(np.nan_to_num(off)) > GLITCH_Z * spread
         if not np.any(bad):
             continue

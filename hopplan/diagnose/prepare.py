@@ -120,7 +120,7 @@ class Prepared:
 def prepare(recording: Recording, model: HopModel) -> Prepared:
     """Toss start, rest-segment stack and noise, release time, and the joint to replay (the poses'
     motion-capture glitches left out first: `glitches`)."""
-    rec, notes = without_glitches(recording)
+    rec, notes = without_glitches(recording, NOISE_FLOOR)
     t = rec.t
     res = math.radians(model.problem.servo.encoder_resolution_deg)
     if not (rec.has("q4") or rec.has("q4_cmd")):

@@ -81,8 +81,8 @@ class Fitter:
         slow fit that would otherwise be a batch of one, after another, runs beside it)."""
         out: list[Fit | None] = [self.kept.pop(_key(job), None) for job in jobs]
         todo = [job for job, f in zip(jobs, out, strict=True) if f is None]
-        extra = [job for job in ahead if self.pool is not None and _key(job) not in self.kept
-                 and all(_key(job) != _key(t) for t in todo)]
+        asked = {_key(job) for job in todo} | set(self.kept)
+        extra = [job for job in ahead if self.pool is not None and _key(job) not in asked]
         made = iter(self._fitted([*todo, *extra]))
         out = [f if f is not None else next(made) for f in out]
         self.kept.update((_key(job), next(made)) for job in extra)

@@ -300,7 +300,7 @@ def write_recording(path: str | Path, columns: dict[str, np.ndarray], meta: dict
         # 9 digits; the clock enough more to keep 0.1 us where it counts from far off (an epoch's seconds)
         span = float(np.nanmax(np.abs(data[:, 0]), initial=1.0))
         digits = [max(9, 7 + math.ceil(math.log10(max(span, 1.0))))] + [9] * (len(names) - 1)
-        row_format = ",".join(f"%.{d}g" for d in digits) + "\n"  # the text of f"{x:.9g}", a row at a time
+        row_format = ",".join(f"%.{d}g" for d in digits) + "\n"  # the text of f"{x:.{d}g}", a row at a time
         finite = np.isfinite(data).all(axis=1)
         for row, whole in zip(data.tolist(), finite.tolist()):
             fh.write(row_format % tuple(row) if whole else
