@@ -293,6 +293,15 @@ def test_a_well_damped_q6_spring_is_named_not_its_look_alike(tmp_path: Path) -> 
     assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
 
 
+def test_a_tilt_with_drag_is_named_without_the_mass_error_that_led_the_search(tmp_path: Path) -> None:
+    """AB1's mass alone fits better than either effect alone; the forward search took it first, added
+    drag and the tilt, and kept it (1.003 x nominal, its interval just off it). The fit without it is
+    as good, so it goes (`search._pruned`)."""
+    d = _diagnose(tmp_path, "table_tilt=ax:-0.000379,ay:-0.00112", "drag=c:0.0389", seed=9930, duration_s=10.0,
+                  measure="rate_hz:87.4,jitter_ms:0.026,drop:0.017,position_mm:1.23,angle_rad:0.0043")
+    assert sorted(e["name"] for e in d["effects"]) == ["drag", "table_tilt"], d["verdict"]
+
+
 TILT = (0.001, -0.0007)  # [m/s^2]
 
 

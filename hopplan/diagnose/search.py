@@ -243,8 +243,9 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     each of them alone. Beyond a pair (`_grown`), and only while the chosen model still misses
     the recording beyond its noise (within it, nothing is left for another effect to explain):
     the best few fits of the last size, each with every other effect that lowers BIC alone.
-    `combos` collects the fits of two or more effects (their labels -> fit), so that a second
-    search refits none; each size's fits run as one batch on `fitter`."""
+    Last, what it chose less any effect it does not need (`_pruned`). `combos` collects the fits
+    of two or more effects (their labels -> fit), so that a second search refits none; each size's
+    fits run as one batch on `fitter`."""
     best = _best(singles)
     first = next(e for e in effects if e.label == best.label)
     if not (significant(best, nominal) and distinct(prep, best, first, effects)):
@@ -262,7 +263,44 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
         if noise_test(prep, _prediction(prep, chosen, effects)).consistent:
             break
         level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
+    return _pruned(prep, chosen, singles, effects, combos, fitter)
+
+
+def _pruned(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list[Effect],
+            combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
+    """`chosen` less the effects it does not need: while the fit without one of them is not clearly
+    worse (`significant`), the best such fit (`_best`). The forward search weighs each effect it adds
+    against the fit so far, never the first against those that came after: a wrong best single can
+    stay beside the effects it stood in for (MuJoCo, a tilt with drag, seed 9930: a heavier AB1 led,
+    drag alone was below the pairs' shortlist, and AB1's mass stayed beside drag and the tilt, whose
+    pair, never tried, has the triple's BIC within 1)."""
+    while len(chosen.effects) >= 2:
+        weaker = [f for f in _fewer(prep, chosen, singles, effects, combos, fitter) if not significant(chosen, f)]
+        if not weaker:
+            break
+        chosen = _best(weaker)
     return chosen
+
+
+def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effect],
+           combos: dict[frozenset[str], Fit], fitter: Fitter) -> list[Fit]:
+    """The fits of f's effects but one, each in turn: the singles and `combos` where fitted before,
+    the others in one batch, started where f ended (and kept in `combos`)."""
+    lead = _effects_of(f, effects)
+    found: dict[frozenset[str], Fit | None] = {}
+    jobs: dict[frozenset[str], Job] = {}
+    for drop in lead:
+        rest = tuple(e for e in lead if e is not drop)
+        key = frozenset(e.label for e in rest)
+        found[key] = (next(s for s in singles if s.label == rest[0].label) if len(rest) == 1
+                      else combos.get(key))
+        if found[key] is None:
+            x = np.array(f.x, dtype=float)
+            ends = np.cumsum([0, *(len(e.params) for e in lead)])
+            start = np.concatenate([x[a:b] for e, a, b in zip(lead, ends[:-1], ends[1:], strict=True) if e is not drop])
+            jobs[key] = (Hypothesis(rest), start)
+    combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
+    return [found[k] or combos[k] for k in found]
 
 
 def _without_indistinct(prep: Prepared, top: Fit, singles: tuple[Fit, ...], effects: list[Effect],
