@@ -6,10 +6,11 @@
 # recordings a study. Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
-# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), and 20 s and 40 s long
-# (results/diagnose/mujoco/20s/, 40s/). Needs the validation extra (mujoco).
+# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 20 s and 40 s long
+# (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/). Needs the
+# validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 18 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   bash results/make_mujoco_study.sh     (about 20 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,3 +31,7 @@ for duration in 20 40; do
   python -m hopplan.engines.study "results/diagnose/mujoco/${duration}s" --per-effect 1 --per-pair 0 \
     --duration "$duration" --seed 9000
 done
+# Another engine's choice: the welds (grasp, q6 hold) at MuJoCo's default time constant, 0.02 s (a grasp that
+# gives, where the other studies' weld is as stiff as the step allows): the same 12 classes.
+python -m hopplan.engines.study results/diagnose/mujoco/soft_grasp --per-effect 1 --per-pair 0 --duration 10 \
+  --seed 9000 --engine soft_weld=time_constant_s:0.02

@@ -184,6 +184,28 @@ def test_mass_and_compliance_change_the_engine(nps) -> None:
     assert np.ptp(soft.qpos[:, 7]) > 1e-3 and np.ptp(rigid.qpos[:, 7]) < 1e-4  # rings; held (softly: 7e-6)
 
 
+def test_a_soft_weld_lets_the_grasp_give(nps) -> None:
+    """soft_weld=time_constant_s:0.02 (MuJoCo's default): the welds give under the toss's load, hundreds
+    of times as far as the stiff ones let them; the momenta stay conserved."""
+    model, command = nps
+    gap = {}
+    for tc in (None, 0.02):
+        world = engine.World() if tc is None else _effect(model, f"soft_weld=time_constant_s:{tc}")
+        flight = engine.fly(model, command, world, rest_s=0.0, duration_s=2.5)
+        m, d = engine.build(model, world, command.start_rad)
+        before = flight.t < flight.separation_time_s
+        gap[tc] = max(_weld_gap(m, d, q, v) for q, v in zip(flight.qpos[before], flight.qvel[before], strict=True))
+        np.testing.assert_allclose(flight.momentum()[-1, :2], 0.0, atol=1e-9)
+    assert gap[0.02] > 300.0 * gap[None] and gap[0.02] > 1e-4  # 5.6e-4 against 7e-7
+
+
+def _weld_gap(m, d, qpos: np.ndarray, qvel: np.ndarray) -> float:
+    """How far the welds (grasp, q6 hold) are from holding: their largest constraint violation."""
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(m, d)
+    return float(np.max(np.abs(d.efc_pos[d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY]))) if d.nefc else 0.0
+
+
 def test_a_q6_spring_leaves_the_momenta_the_reference_simulator_gives(nps) -> None:
     """The weld is as stiff as MuJoCo allows at the engine's step: a softer one is a compliance in
     series with the q6 spring, which gives its state back to the vehicles at separation (with the
@@ -334,9 +356,10 @@ def test_study_measurements_in_range() -> None:
         assert 50.0 <= m.rate_hz <= 120.0 and 0.5e-3 <= m.position_noise_m <= 2e-3
 
 
-def test_a_fixed_measurement_and_another_problem_reach_the_study_run(monkeypatch) -> None:
-    """`engines.study --measure SPEC --problem FILE`: every recording measured so and flown with that
-    problem's vehicles, the effects drawn as without them; a bad spec or file is one usage error."""
+def test_a_fixed_measurement_another_problem_and_an_engine_effect_reach_the_study_run(monkeypatch) -> None:
+    """`engines.study --measure SPEC --problem FILE --engine SPEC`: every recording measured so and flown
+    with that problem's vehicles and the engine's effect, the effects drawn as without them; a bad spec
+    or file is one usage error."""
     from hopplan.engines import study
 
     seen = []
@@ -346,10 +369,14 @@ def test_a_fixed_measurement_and_another_problem_reach_the_study_run(monkeypatch
     for measure, problem in ((None, study.PROBLEM), ("rate_hz:30,position_mm:0.1", ames)):
         with pytest.raises(RuntimeError, match="stop"):
             study.run_one("table_tilt", 9200, 10.0, None, measure, problem)
-    (name0, m0, e0), (name1, m1, e1) = seen
+    with pytest.raises(RuntimeError, match="stop"):
+        study.run_one("table_tilt", 9200, 10.0, None, engine="soft_weld=time_constant_s:0.02")
+    (name0, m0, e0), (name1, m1, e1), (_, m2, e2) = seen
     assert m1.rate_hz == 30.0 and m1.position_noise_m == pytest.approx(1e-4) and 50.0 <= m0.rate_hz <= 120.0
     assert name1 != name0 and [v for _, v in e1] and e0[0][0].name == e1[0][0].name == "table_tilt"
-    for argv in (["--measure", "rate_hz:abc"], ["--problem", "no/such.toml"]):
+    assert e2 == [("soft_weld", {"time_constant_s": 0.02}), *e0] and m2 == m0
+    for argv in (["--measure", "rate_hz:abc"], ["--problem", "no/such.toml"], ["--engine", "drag=c:0.1"],
+                 ["--engine", "soft_weld=time_constant_s:2"]):
         with pytest.raises(SystemExit) as exit_:
             study.main(["/tmp/never-written", *argv])
         assert exit_.value.code == 2

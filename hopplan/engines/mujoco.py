@@ -75,11 +75,12 @@ ENGINE_EFFECTS = {
     "bowl": {"radius_m": (1.0, 1e7), "cx_m": (-10.0, 10.0), "cy_m": (-10.0, 10.0)},
     "stiction": {"speed_m_s": (0.0, 1.0), "accel_m_s2": (0.0, 1.0)},
     "frame_offset": {"dx_m": (-0.5, 0.5), "dy_m": (-0.5, 0.5)},
+    "soft_weld": {"time_constant_s": (0.0, 1.0)},
 }
 ENGINE_DEFAULTS = {"cx_m": 0.0, "cy_m": 0.0, "dx_m": 0.0, "dy_m": 0.0}
 OUTSIDE_LIBRARY = ("bowl", "stiction", "frame_offset")  # physics the diagnosis's library does not have
 NOT_HERE = {"servo_slowdown": "its servo is a PD loop; give other gains with servo_gains=kp:..,kd:..",
-            "grasp_compliance": "its grasp is MuJoCo's (soft) weld"}
+            "grasp_compliance": "its grasp is a weld: soften it with soft_weld=time_constant_s:.."}
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,7 @@ class World:
     bowl: tuple[float, float, float] | None = None  # (radius [m], centre x, y [m] from the stack's CoM at rest)
     stiction: tuple[float, float] | None = None  # (speed [m/s] below which it grips, its most decel. [m/s^2])
     frame_offsets_m: tuple[tuple[str, float, float], ...] = ()  # (vehicle, dx, dy): tracked frame from the CoM
+    weld_s: float | None = None  # the welds' (grasp, q6 hold) time constant [s]; None: two steps, as stiff as can be
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ def _change(world: World, name: str, v: dict[str, float], vehicle: str | None) -
         "bowl": lambda: {"bowl": (v["radius_m"], v["cx_m"], v["cy_m"])},
         "stiction": lambda: {"stiction": (v["speed_m_s"], v["accel_m_s2"])},
         "frame_offset": lambda: {"frame_offsets_m": (*world.frame_offsets_m, (vehicle, v["dx_m"], v["dy_m"]))},
+        "soft_weld": lambda: {"weld_s": v["time_constant_s"]},
     }[name]()
 
 
@@ -181,7 +184,7 @@ def world_of(effects: list) -> World:
 def parse_effect(spec: str, model: HopModel) -> tuple:
     """An --effect spec for this engine: the library's (effects.parse) or one of the engine's own,
     e.g. 'servo_gains=kp:120,kd:6', 'bowl=radius_m:2000', 'stiction=speed_m_s:0.03,accel_m_s2:0.01',
-    'frame_offset=vehicle:AB1,dx_m:0.01'."""
+    'frame_offset=vehicle:AB1,dx_m:0.01', 'soft_weld=time_constant_s:0.02'."""
     name, _, body = spec.partition("=")
     name = name.strip()
     if name not in ENGINE_EFFECTS:
@@ -274,9 +277,10 @@ def build(model: HopModel, world: World, start_rad: float,
     steps; the exported file's 2 ms is that for its 1 ms step): a softer weld is a compliance in
     series with a q6 spring that its ringing works through and that gives its state back to the
     vehicles at separation (with the file's 2 ms at 0.25 ms steps a k = 36 N m/rad, c = 0.23 N m s/rad
-    spring left AB2 spinning 1.5e-3 faster than the reference simulator; now 6e-4)."""
+    spring left AB2 spinning 1.5e-3 faster than the reference simulator; now 6e-4). The world's
+    `weld_s` softens them (soft_weld: MuJoCo's default is 0.02 s, a grasp that gives)."""
     m = mujoco.MjModel.from_xml_string(mjcf_xml(model, start_rad))
-    m.eq_solref[:, 0] = 2.0 * timestep_s
+    m.eq_solref[:, 0] = 2.0 * timestep_s if world.weld_s is None else world.weld_s
     ax, ay = world.tilt_m_s2
     m.opt.gravity[:] = (ax, ay, -math.sqrt(max(GRAVITY_M_S2**2 - ax * ax - ay * ay, 0.0)))
     for link, kg in world.masses_kg:

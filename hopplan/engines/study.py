@@ -1,7 +1,7 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI] [--measure SPEC] [--problem FILE]`
+[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC]`
 flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
 diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
 measures it with random testbed
@@ -31,6 +31,8 @@ other servo gains and the physics outside the library are flown as drawn. With `
 (`hopplan synth`'s, e.g. rate_hz:30) every recording is measured so instead (the draws of
 effects unchanged): the measurement studies, beyond the drawn ranges. With `--problem FILE`
 another configuration's vehicles are flown (the paper's Ames one: its own bounds for the draws).
+With `--engine SPEC` every flight has one of the engine's own effects too, not scored: another
+engine's choices (soft_weld=time_constant_s:0.02, MuJoCo's default weld: a grasp that gives).
 """
 
 from __future__ import annotations
@@ -48,12 +50,14 @@ from hopplan.commands import default_command
 from hopplan.diagnose.effects import Effect
 from hopplan.diagnose.study import PROBLEM, confusion_table, draw, exactly_right, first_right, outcome
 from hopplan.engines.mujoco import (
+    ENGINE_EFFECTS,
     OUTSIDE_LIBRARY,
     POSES,
     REST_S,
     Measurement,
     exact_columns,
     fly,
+    parse_effect,
     parse_measurement,
     synthesize,
     world_of,
@@ -135,15 +139,15 @@ class Signature:
     noise (`noise_sigmas`). Both are flown in MuJoCo with the same command from the same rest, and
     read as a perfect instrument would (`mujoco.exact_columns`)."""
 
-    def __init__(self, model: HopModel, measurement: Measurement, duration_s: float) -> None:
-        self.model, self.duration_s = model, duration_s
+    def __init__(self, model: HopModel, measurement: Measurement, duration_s: float, engine: tuple = ()) -> None:
+        self.model, self.duration_s, self.engine = model, duration_s, engine
         self.command = default_command(model.problem)
         self.sigma = noise_sigmas(model, measurement)
         self.instants = np.arange(0.0, REST_S + duration_s + 1e-9, 1.0 / measurement.rate_hz)
         self.nominal = self._columns([])
 
     def _columns(self, effects: list) -> dict[str, np.ndarray]:
-        world = world_of(effects)
+        world = world_of([*self.engine, *effects])
         flight = fly(self.model, self.command, world, duration_s=self.duration_s)
         return exact_columns(self.command, flight, world, self.instants)
 
@@ -209,12 +213,13 @@ def _shrink_range(effect: Effect, values: dict[str, float]) -> tuple[float, floa
 
 
 def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement: Measurement, duration_s: float,
-          band: tuple[float, float] | None) -> tuple[list, list[tuple[str, float, str]]]:
+          band: tuple[float, float] | None, engine: tuple = ()) -> tuple[list, list[tuple[str, float, str]]]:
     """The effects and each one's signature: (effects, [(label, signature, channel)]). With `band`
     (lo, hi), each library effect is sized alone to a signature drawn uniformly in that band (a
     pair's two each to their own); other servo gains and the physics outside the library are
-    flown as drawn (their signature is measured all the same)."""
-    sig = Signature(model, measurement, duration_s)
+    flown as drawn (their signature is measured all the same). `engine`: the engine's own effects
+    every flight has (the nominal's too)."""
+    sig = Signature(model, measurement, duration_s, engine)
     out, sizes = [], []
     for effect, values in effects:
         if band is None or isinstance(effect, str):
@@ -227,10 +232,11 @@ def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement:
 
 
 def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None,
-            measure: str | None = None, problem: Path = PROBLEM) -> dict:
+            measure: str | None = None, problem: Path = PROBLEM, engine: str | None = None) -> dict:
     """Fly one recording of class `name` of `problem`'s vehicles in MuJoCo (each effect sized to a
-    signature in `band`, or as drawn), measure it with drawn artefacts (or those of the spec `measure`,
-    `mujoco.parse_measurement`), diagnose it blind, score it."""
+    signature in `band`, or as drawn; the engine's own effect `engine`, a spec such as
+    soft_weld=time_constant_s:0.02, in every flight, not scored), measure it with drawn artefacts
+    (or those of the spec `measure`, `mujoco.parse_measurement`), diagnose it blind, score it."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
@@ -240,8 +246,9 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
     measurement = draw_measurement(rng)  # drawn all the same: the same effects with or without `measure`
     if measure is not None:
         measurement = parse_measurement(measure)
-    effects, sizes = sized(effects, rng, model, measurement, duration_s, band)  # the draws above as before
-    cols, meta = synthesize(model, effects, seed, duration_s=duration_s, measurement=measurement)
+    base = () if engine is None else (parse_effect(engine, model),)
+    effects, sizes = sized(effects, rng, model, measurement, duration_s, band, base)  # the draws above as before
+    cols, meta = synthesize(model, [*base, *effects], seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
@@ -254,7 +261,8 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
-            band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem) -> list[str]:
+            band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem,
+            engine: str | None = None) -> list[str]:
     """summary.md's lines: the counts, the confusion table, the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -280,6 +288,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
              "- each recording measured with drawn artefacts: 50-120 Hz, stamps jittering up to 1 ms, up to 3 % "
              "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg" if measure is None
              else f"- every recording measured as {_measured(parse_measurement(measure))}, the encoder at 0.088 deg",
+             *([] if engine is None else [f"- every flight (its effects' signatures' too) with the engine's {engine}"]),
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, CLASSES), "",
@@ -370,6 +379,9 @@ def main(argv: list[str] | None = None) -> None:
                          "instead of with drawn artefacts")
     ap.add_argument("--problem", type=Path, default=PROBLEM, help="problem file whose vehicles are flown "
                                                                    "(default: problems/nps_fss_s3.toml)")
+    ap.add_argument("--engine", default=None, metavar="SPEC",
+                    help="an engine effect in every flight, not scored (e.g. soft_weld=time_constant_s:0.02: "
+                         "MuJoCo's default weld, a grasp that gives)")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     try:
@@ -381,8 +393,14 @@ def main(argv: list[str] | None = None) -> None:
             parse_measurement(a.measure)  # a bad spec stops here, before any flight
         except InputError as e:
             ap.error(str(e))
+    if a.engine is not None:
+        try:
+            if parse_effect(a.engine, HopModel(load_problem(a.problem)))[0] not in ENGINE_EFFECTS:
+                ap.error(f"--engine {a.engine}: give one of the engine's own effects ({', '.join(ENGINE_EFFECTS)})")
+        except InputError as e:
+            ap.error(str(e))
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem)
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine)
             for i, name in enumerate(CLASSES) for k in range(per_pair if name in PAIRS else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -406,8 +424,9 @@ def main(argv: list[str] | None = None) -> None:
             f"--duration {a.duration:g} --seed {a.seed}"
             + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}")
             + ("" if a.measure is None else f" --measure {a.measure}")
-            + ("" if a.problem == PROBLEM else f" --problem {a.problem}"))
-    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem)
+            + ("" if a.problem == PROBLEM else f" --problem {a.problem}")
+            + ("" if a.engine is None else f" --engine {a.engine}"))
+    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
