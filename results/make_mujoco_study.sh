@@ -3,19 +3,24 @@
 # testbed artefacts, diagnosed blind by hopplan diagnose: large effects (the diagnosis study's draws) in
 # results/diagnose/mujoco/, subtle ones (each sized to a signature drawn in 5-20 x the recording's noise:
 # hopplan/engines/study.py) in results/diagnose/mujoco/subtle/; single effects (3 each) and pairs (2 each): 46
-# recordings a study. Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
+# recordings a study; and held-out draws of both (results/diagnose/mujoco/heldout/ and heldout/subtle/, 34
+# recordings each). Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
 # flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 20 s and 40 s long
 # (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/). Needs the
 # validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 20 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   bash results/make_mujoco_study.sh     (about 35 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python -m hopplan.engines.study results/diagnose/mujoco --per-effect 3 --per-pair 2 --duration 10 --seed 7000
 python -m hopplan.engines.study results/diagnose/mujoco/subtle --per-effect 3 --per-pair 2 --duration 10 --seed 6000 --signature 5,20
+# Held-out draws: the same two studies at seeds the diagnosis was never run on while it was being changed
+# (first run at 95df23b; 2 of each class).
+python -m hopplan.engines.study results/diagnose/mujoco/heldout --per-effect 2 --duration 10 --seed 11000
+python -m hopplan.engines.study results/diagnose/mujoco/heldout/subtle --per-effect 2 --duration 10 --seed 13000 --signature 5,20
 for spec in 30hz:rate_hz:30,jitter_ms:0.5,drop:0.02,position_mm:1,angle_rad:0.005 \
             200hz:rate_hz:200,jitter_ms:0.5,drop:0.01,position_mm:1,angle_rad:0.005 \
             noisy:rate_hz:100,jitter_ms:1,drop:0.05,position_mm:4,angle_rad:0.02 \
