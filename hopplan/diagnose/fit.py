@@ -24,7 +24,7 @@ from scipy.optimize import OptimizeResult, least_squares
 
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
-from hopplan.diagnose.prepare import JOINT, Prepared
+from hopplan.diagnose.prepare import CHANNELS, JOINT, Prepared
 from hopplan.scenario import Physics, Stack, translate
 
 MISFIT_MEMORY_S = 0.5  # the sandwich's window: a model's misfit is taken as correlated up to this long
@@ -42,6 +42,15 @@ SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0
 # made before it (`_Hopeless`).
 HOPELESS_PACE = 100.0
 PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
+# The stack where its rest begins (AB1's x, y and heading, q5, q6) is fitted to a rest of a second or
+# so: at 1.4 mm and 0.008 rad of mocap noise it came out 1.5 mrad off in heading and 3-5 mrad in q5 and
+# q6 (MuJoCo, held-out subtle seeds 13801 and 14201), which moved AB2 by up to 1 mm through the toss
+# and the coast and left a time offset and a tilt with drag unexplained (with the stack at its
+# noise-free fit both were named). Every fit refines it from the whole recording: a linear correction
+# (the poses' sensitivities to these fields under the nominal model, `stack_sensitivity`) profiled
+# out of the residuals by least squares (variable projection: the solver has no more variables).
+STACK_FIELDS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")
+STACK_STEP = 1e-4  # [m] or [rad]: the sensitivities' central differences
 PROFILE_BISECTIONS = 5
 
 
@@ -83,8 +92,10 @@ class Hypothesis:
         return s
 
 
-def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Pose channels (and q4 where it is a channel) at recording times t [s] under a scenario."""
+def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None,
+            stack: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+    """Pose channels (and q4 where it is a channel) at recording times t [s] under a scenario, the
+    stack as prepared (plus `stack`'s offsets of its fields; the fits' correction: `predicted`)."""
     t = prep.t if t is None else t
     origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
     slowdown = (SlowdownProfile(scenario.slowdown, prep.release_angle_rad, *prep.command_grid)
@@ -92,7 +103,7 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> 
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    stack = _at_rest_start(prep, scenario, max(origin - float(prep.t[0]), 0.0))
+    stack = _at_rest_start(prep, scenario, max(origin - float(prep.t[0]), 0.0), stack or {})
     out = simulators.poses(prep.model_for(scenario.masses_kg), stack, profile, t - origin,
                            prep.release_time_s - origin, scenario)
     if prep.has_joint_channel:  # q4 from its command: the fitted linear tracker, or the slowed servo's motion
@@ -101,17 +112,63 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> 
     return out
 
 
-def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float) -> Stack:
+def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float, offset: dict[str, float]) -> Stack:
     """The stack still at the recording's first sample, `rest_s` before the toss: the rest segment's
-    mean pose less the scenario's field's mean slide over the rest samples (none without a field:
-    the mean, the least noisy estimate; with one, unbiased)."""
+    mean pose (its fields moved by `offset`) less the scenario's field's mean slide over the rest
+    samples (none without a field: the mean, the least noisy estimate; with one, unbiased)."""
     physics = Physics.of(prep.problem).plus(scenario.physics)
     tau = prep.rest_t - float(prep.t[0])
+    stack = dataclasses.replace(prep.stack, rest_s=rest_s,
+                                **{name: getattr(prep.stack, name) + v for name, v in offset.items()})
     if not tau.size or not np.any(physics.accel_m_s2):
-        return dataclasses.replace(prep.stack, rest_s=rest_s)
+        return stack
     slide = np.mean(translate(np.zeros(2), np.zeros(2), tau, physics, "stack")[0], axis=0)
-    return dataclasses.replace(prep.stack, x_m=prep.stack.x_m - float(slide[0]), y_m=prep.stack.y_m - float(slide[1]),
-                               rest_s=rest_s)
+    return dataclasses.replace(stack, x_m=stack.x_m - float(slide[0]), y_m=stack.y_m - float(slide[1]))
+
+
+def stack_sensitivity(prep: Prepared) -> np.ndarray:
+    """The pose channels' sensitivities to the stack's STACK_FIELDS under the nominal model, at the
+    recording's times: (channels, samples, fields); q4's (a channel of its own) are zero. Kept on
+    the prepared recording."""
+    if "sensitivity" not in prep.stack_terms:
+        out = np.zeros((len(prep.channels), prep.t.size, len(STACK_FIELDS)))
+        for j, name in enumerate(STACK_FIELDS):
+            up, down = (predict(prep, Scenario(), stack={name: sign * STACK_STEP}) for sign in (1.0, -1.0))
+            for i, c in enumerate(prep.channels):
+                if c in CHANNELS:
+                    out[i, :, j] = (up[c] - down[c]) / (2.0 * STACK_STEP)
+        prep.stack_terms["sensitivity"] = out
+    return prep.stack_terms["sensitivity"]
+
+
+def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The stack correction's columns at the weighted residual's rows for the first n samples (each
+    channel's recorded ones), and their pseudo-inverse: the correction that fits a residual best."""
+    if n not in prep.stack_terms:
+        sens = stack_sensitivity(prep)
+        a = np.vstack([sens[i, :n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c]
+                       for i, c in enumerate(prep.channels)])
+        prep.stack_terms[n] = (a, np.linalg.pinv(a))
+    return prep.stack_terms[n]
+
+
+def _weighted(prep: Prepared, pred: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """Every channel's recorded samples among the first n, less the prediction, in units of its noise."""
+    parts = []
+    for c in prep.channels:
+        y = prep.observed[c][:n]
+        ok = np.isfinite(y)
+        parts.append((y[ok] - pred[c][:n][ok]) / prep.sigma[c])
+    return np.concatenate(parts)
+
+
+def predicted(prep: Prepared, hyp: Hypothesis, x: np.ndarray) -> dict[str, np.ndarray]:
+    """The channels at the recording's times as fit variables x give them: the scenario's prediction
+    with the stack correction that fits the recording best (`residuals`)."""
+    pred = predict(prep, hyp.scenario(x))
+    pinv = _stack_design(prep, prep.t.size)[1]
+    fix = stack_sensitivity(prep) @ (pinv @ _weighted(prep, pred, prep.t.size))
+    return {c: pred[c] + fix[i] for i, c in enumerate(prep.channels)}
 
 
 def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
@@ -120,18 +177,14 @@ def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
 
 
 def residuals(prep: Prepared, hyp: Hypothesis, x: np.ndarray, until_s: float | None = None) -> np.ndarray:
-    """Weighted residuals of every channel (up to `until_s` [s] where given), then the nuisances'
-    priors; x: the hypothesis's parameters, then its nuisances."""
+    """Weighted residuals of every channel (up to `until_s` [s] where given) with the stack
+    correction that fits them best taken out (STACK_FIELDS), then the nuisances' priors; x: the
+    hypothesis's parameters, then its nuisances."""
     t = prep.t if until_s is None else prep.t[prep.t <= until_s]
     k = len(hyp.params)
-    pred = predict(prep, hyp.scenario(x), t)
-    parts = []
-    for c in prep.channels:
-        y = prep.observed[c][: t.size]
-        ok = np.isfinite(y)
-        parts.append((y[ok] - pred[c][ok]) / prep.sigma[c])
-    parts.append(x[k:] / _priors(prep, hyp))
-    return np.concatenate(parts)
+    r = _weighted(prep, predict(prep, hyp.scenario(x), t), t.size)
+    a, pinv = _stack_design(prep, t.size)
+    return np.concatenate([r - a @ (pinv @ r), x[k:] / _priors(prep, hyp)])
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from hopplan.diagnose.effects import LIBRARY, Effect
-from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, profiled, starts_of
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predicted, profiled, starts_of
 from hopplan.diagnose.locate import MODEL_WINDOW, Mismatch, accuracy, locate, rms
 from hopplan.diagnose.prepare import JOINT, Prepared, prepare
 from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
@@ -131,7 +131,7 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
 def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...], workers: int) -> Diagnosis:
     prep = prepare(recording, model)
     nominal = fit(prep, Hypothesis(()))
-    pred0 = predict(prep, Hypothesis(()).scenario(np.array(nominal.x)))
+    pred0 = predicted(prep, Hypothesis(()), np.array(nominal.x))
     mismatch = locate(prep, pred0)
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
@@ -228,7 +228,7 @@ def visible(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bo
     for i, (e, p) in enumerate(hyp.params):
         if e.label == effect.label and p.null is not None:
             null[i] = p.null
-    shown, without = (predict(prep, hyp.scenario(v)) for v in (x, null))
+    shown, without = (predicted(prep, hyp, v) for v in (x, null))
     return any(np.nanmax(np.abs(shown[c] - without[c])) > accuracy(c, MODEL_WINDOW)
                for c in prep.channels if c != JOINT)
 
@@ -466,7 +466,7 @@ def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:
 
 def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
     """The model's columns with a fit's parameters and nuisances."""
-    return predict(prep, Hypothesis(_effects_of(f, effects)).scenario(np.array(f.x)))
+    return predicted(prep, Hypothesis(_effects_of(f, effects)), np.array(f.x))
 
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
