@@ -27,7 +27,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from hopplan.diagnose.effects import LIBRARY, Effect
-from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predicted, profiled, starts_of
+from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, predicted, profiled, starts_of
 from hopplan.diagnose.locate import MODEL_WINDOW, Mismatch, accuracy, locate, rms
 from hopplan.diagnose.prepare import JOINT, Prepared, prepare
 from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
@@ -132,7 +132,9 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
     prep = prepare(recording, model)
     nominal = fit(prep, Hypothesis(()))
     pred0 = predicted(prep, Hypothesis(()), np.array(nominal.x))
-    mismatch = locate(prep, pred0)
+    # Where the nominal model leaves the recording: with the stack as its rest shows it (the fit's
+    # correction of the stack would spread a coast's misfit into the rest).
+    mismatch = locate(prep, predict(prep, Hypothesis(()).scenario(np.array(nominal.x))))
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
     combos: dict[frozenset[str], Fit] = {}
