@@ -131,10 +131,11 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
 def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...], workers: int) -> Diagnosis:
     prep = prepare(recording, model)
     nominal = fit(prep, Hypothesis(()))
-    pred0 = predicted(prep, Hypothesis(()), np.array(nominal.x))
-    # Where the nominal model leaves the recording: with the stack as its rest shows it (the fit's
-    # correction of the stack would spread a coast's misfit into the rest).
-    mismatch = locate(prep, predict(prep, Hypothesis(()).scenario(np.array(nominal.x))))
+    # The nominal model with the stack as its rest shows it: where it leaves the recording, and its
+    # noise test (the fits' correction of the stack, `fit.predicted`, would spread a coast's misfit
+    # into the rest).
+    pred0 = predict(prep, Hypothesis(()).scenario(np.array(nominal.x)))
+    mismatch = locate(prep, pred0)
     every, not_fitted = applicable_effects(prep, library)
     effects = [e for e in every if e.on_demand is None]
     combos: dict[frozenset[str], Fit] = {}
