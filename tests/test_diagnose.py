@@ -404,22 +404,22 @@ def test_a_fit_made_ahead_or_alone_on_the_workers_is_the_fit_of_one_process(tmp_
 
 
 def test_every_fit_refines_the_stack_its_rest_showed(tmp_path: Path) -> None:
-    """The stack at rest comes from a second of noisy rest; a fit takes back an error in it (AB1's
-    heading and q5, q6 a few mrad off move AB2 by about a millimetre through the toss and the coast):
-    the nominal fit's misfit on a nominal recording stays what it is with the stack as prepared."""
+    """The stack at rest comes from a second of noisy rest; a fit takes back an error in its position
+    (which stays through the toss and the coast): the nominal fit's misfit on a nominal recording
+    stays what it is with the stack as prepared."""
     from hopplan.diagnose.fit import Hypothesis, predict, predicted, residuals
     from hopplan.diagnose.prepare import prepare
 
     model = HopModel(load_problem(PROBLEM))
     prep = prepare(read_recording(_recording(tmp_path / "rec.csv", (), 31, 6.0)), model)
-    off = dataclasses.replace(prep, stack=dataclasses.replace(
-        prep.stack, theta_rad=prep.stack.theta_rad + 1.5e-3, q5_rad=prep.stack.q5_rad - 3e-3,
-        q6_rad=prep.stack.q6_rad + 5e-3), stack_terms={})
+    off = dataclasses.replace(prep, stack=dataclasses.replace(prep.stack, x_m=prep.stack.x_m + 4e-4,
+                                                              y_m=prep.stack.y_m - 3e-4), stack_terms={})
     nominal, x = Hypothesis(()), np.zeros(1)
     chi2 = {p: float(np.sum(residuals(p, nominal, x)[:-1] ** 2)) for p in (prep, off)}
     assert chi2[off] == pytest.approx(chi2[prep], rel=2e-3)
-    ok = np.isfinite(prep.observed["ab2_x"])
-    miss = {name: float(np.sqrt(np.mean((p["ab2_x"] - prep.observed["ab2_x"])[ok] ** 2))) for name, p in
-            (("raw", predict(off, nominal.scenario(x))), ("fixed", predicted(off, nominal, x)),
-             ("prepared", predicted(prep, nominal, x)))}
-    assert miss["raw"] > 1.5 * miss["fixed"] and miss["fixed"] == pytest.approx(miss["prepared"], rel=0.01), miss
+
+    def misfit(pred: dict[str, np.ndarray]) -> float:
+        return sum(float(np.nansum(((prep.observed[c] - pred[c]) / prep.sigma[c]) ** 2)) for c in POSE_COLUMNS)
+
+    raw, fixed = misfit(predict(off, nominal.scenario(x))), misfit(predicted(off, nominal, x))
+    assert fixed == pytest.approx(misfit(predicted(prep, nominal, x)), rel=1e-6) and raw > fixed + 300.0

@@ -42,14 +42,15 @@ SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0
 # made before it (`_Hopeless`).
 HOPELESS_PACE = 100.0
 PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
-# The stack where its rest begins (AB1's x, y and heading, q5, q6) is fitted to a rest of a second or
-# so: at 1.4 mm and 0.008 rad of mocap noise it came out 1.5 mrad off in heading and 3-5 mrad in q5 and
-# q6 (MuJoCo, held-out subtle seeds 13801 and 14201), which moved AB2 by up to 1 mm through the toss
-# and the coast and left a time offset and a tilt with drag unexplained (with the stack at its
-# noise-free fit both were named). Every fit refines it from the whole recording: a linear correction
-# (the poses' sensitivities to these fields under the nominal model, `stack_sensitivity`) profiled
-# out of the residuals by least squares (variable projection: the solver has no more variables).
-STACK_FIELDS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")
+# The stack where its rest begins is fitted to a rest of a second or so. Its position (AB1's x, y) is
+# then off by about the noise / sqrt(rest samples), and that offset stays through the toss and the
+# coast: at 1.4 mm of mocap noise it left a tilt with drag unexplained (MuJoCo, held-out subtle seed
+# 14201) and a time offset too (13801). Every fit refines it from the whole recording: a linear
+# correction (the poses' sensitivities to the stack's STACK_FIELDS under the nominal model,
+# `stack_sensitivity`) profiled out of the residuals by least squares (variable projection: the
+# solver has no more variables). Only the position: with AB1's heading and q5, q6 refined too, the
+# correction took up subtle time offsets and release delays (the subtle study's 6800-6802, 7500, 7501).
+STACK_FIELDS = ("x_m", "y_m")
 STACK_STEP = 1e-4  # [m] or [rad]: the sensitivities' central differences
 PROFILE_BISECTIONS = 5
 
