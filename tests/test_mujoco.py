@@ -324,6 +324,16 @@ def test_a_tilt_with_drag_is_named_without_the_mass_error_that_led_the_search(tm
     assert sorted(e["name"] for e in d["effects"]) == ["drag", "table_tilt"], d["verdict"]
 
 
+def test_a_tilt_with_a_spring_is_named_not_the_tilt_with_the_springs_look_alike(tmp_path: Path) -> None:
+    """The spring is fitted because the search chose its look-alike (a release impulse) beside the
+    tilt; its single ranks below AB2's mass alone, with which the search pairs it, so the tilt with
+    the spring is fitted in the impulse's place (`search._swapped`) and named."""
+    d = _diagnose(tmp_path, "table_tilt=ax:-0.000115846,ay:-0.000174315", "coupling_compliance=k:47.05,c:0.2404",
+                  seed=14600, duration_s=10.0,
+                  measure="rate_hz:70.85,jitter_ms:0.237,drop:0.0147,position_mm:1.437,angle_rad:0.00415")
+    assert sorted(e["name"] for e in d["effects"]) == ["coupling_compliance", "table_tilt"], d["verdict"]
+
+
 TILT = (0.001, -0.0007)  # [m/s^2]
 
 

@@ -163,6 +163,7 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             ahead = [_job(prep, one, e, effects) for one in path for e in asked]
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
+            chosen = _swapped(prep, chosen, asked, singles, effects, combos, fitter)
         pred1 = _prediction(prep, chosen, effects)
         alternatives = _alternatives((*singles, *combos.values()), chosen)
         judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
@@ -283,6 +284,27 @@ def _pruned(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list
             break
         chosen = _best(weaker)
     return chosen
+
+
+def _swapped(prep: Prepared, chosen: Fit, asked: list[Effect], singles: tuple[Fit, ...], effects: list[Effect],
+             combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
+    """`chosen`, or where it has a look-alike of a slow effect fitted on demand beside other effects
+    (a release impulse, of a q6 spring), the same with the slow effect in its place where that is
+    significant against the fit of the others and fits the recording better (`_best`). The search
+    pairs a slow effect with the best single only: a tilt with a spring (held-out subtle MuJoCo seed
+    14600) was named a tilt and an impulse, the spring's single ranking below AB2's mass alone,
+    with which it was paired."""
+    lead = _effects_of(chosen, effects)
+    swaps = [(e, slow) for slow in asked for e in lead
+             if e.name in slow.on_demand.look_alikes and slow not in lead] if len(lead) >= 2 else []
+    if not swaps:
+        return chosen
+    without = dict(zip(lead, _fewer(prep, chosen, singles, effects, combos, fitter), strict=True))
+    fits = _combined(prep, combos, [(without[e], slow) for e, slow in swaps], effects, fitter)
+    by_label = {e.label: e for e in effects}
+    better = [f for f, (e, _) in zip(fits, swaps, strict=True) if significant(f, without[e])
+              and all(distinct(prep, f, by_label[label], effects) for label in f.effects)]
+    return _best([chosen, *better])
 
 
 def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effect],
