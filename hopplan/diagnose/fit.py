@@ -2,7 +2,8 @@
 
 Least squares (scipy, bounded, scaled variables) over the effects' parameters and the
 nuisances (`effects.Nuisance`: the joint rate at separation in every fit, and what the
-effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too.
+effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too,
+and the stack's position at rest, profiled out of the residuals (`STACK_FIELDS`).
 The 95 % intervals come from the Jacobian with the misfit's own size and correlation (a
 Newey-West sandwich: what a model leaves unexplained is not white noise, and an engine's
 misfit is correlated over a fraction of a second), never narrower than the noise alone
@@ -42,6 +43,7 @@ SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0
 # made before it (`_Hopeless`).
 HOPELESS_PACE = 100.0
 PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
+PROFILE_BISECTIONS = 5
 # The stack where its rest begins is fitted to a rest of a second or so. Its position (AB1's x, y) is
 # then off by about the noise / sqrt(rest samples), and that offset stays through the toss and the
 # coast: at 1.4 mm of mocap noise it left a tilt with drag unexplained (MuJoCo, held-out subtle seed
@@ -51,8 +53,7 @@ PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
 # solver has no more variables). Only the position: with AB1's heading and q5, q6 refined too, the
 # correction took up subtle time offsets and release delays (the subtle study's 6800-6802, 7500, 7501).
 STACK_FIELDS = ("x_m", "y_m")
-STACK_STEP = 1e-4  # [m] or [rad]: the sensitivities' central differences
-PROFILE_BISECTIONS = 5
+STACK_STEP = 1e-4  # [m]: the sensitivities' central differences
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,12 +146,13 @@ def stack_sensitivity(prep: Prepared) -> np.ndarray:
 def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The stack correction's columns at the weighted residual's rows for the first n samples (each
     channel's recorded ones), and their pseudo-inverse: the correction that fits a residual best."""
-    if n not in prep.stack_terms:
+    key = ("design", n)
+    if key not in prep.stack_terms:
         sens = stack_sensitivity(prep)
         a = np.vstack([sens[i, :n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c]
                        for i, c in enumerate(prep.channels)])
-        prep.stack_terms[n] = (a, np.linalg.pinv(a))
-    return prep.stack_terms[n]
+        prep.stack_terms[key] = (a, np.linalg.pinv(a))
+    return prep.stack_terms[key]
 
 
 def _weighted(prep: Prepared, pred: dict[str, np.ndarray], n: int) -> np.ndarray:
