@@ -405,21 +405,27 @@ def test_a_fit_made_ahead_or_alone_on_the_workers_is_the_fit_of_one_process(tmp_
 
 def test_every_fit_refines_the_stack_its_rest_showed(tmp_path: Path) -> None:
     """The stack at rest comes from a second of noisy rest; a fit takes back an error in its position
-    (which stays through the toss and the coast): the nominal fit's misfit on a nominal recording
-    stays what it is with the stack as prepared."""
-    from hopplan.diagnose.fit import Hypothesis, predict, predicted, residuals
+    (which stays through the toss and the coast) within a few of the rest mean's standard errors:
+    the nominal fit's misfit on a nominal recording stays what it is with the stack as prepared; an
+    offset beyond that is taken back only as far as the bound."""
+    from hopplan.diagnose.fit import Hypothesis, predict, predicted, residuals, stack_bound
     from hopplan.diagnose.prepare import prepare
 
     model = HopModel(load_problem(PROBLEM))
     prep = prepare(read_recording(_recording(tmp_path / "rec.csv", (), 31, 6.0)), model)
-    off = dataclasses.replace(prep, stack=dataclasses.replace(prep.stack, x_m=prep.stack.x_m + 4e-4,
-                                                              y_m=prep.stack.y_m - 3e-4), stack_terms={})
     nominal, x = Hypothesis(()), np.zeros(1)
-    chi2 = {p: float(np.sum(residuals(p, nominal, x)[:-1] ** 2)) for p in (prep, off)}
-    assert chi2[off] == pytest.approx(chi2[prep], rel=2e-3)
 
     def misfit(pred: dict[str, np.ndarray]) -> float:
         return sum(float(np.nansum(((prep.observed[c] - pred[c]) / prep.sigma[c]) ** 2)) for c in POSE_COLUMNS)
 
+    def moved(dx: float, dy: float):
+        return dataclasses.replace(prep, stack=dataclasses.replace(prep.stack, x_m=prep.stack.x_m + dx,
+                                                                   y_m=prep.stack.y_m + dy), stack_terms={})
+
+    bound = stack_bound(prep)
+    off, far = moved(0.6 * bound[0], -0.5 * bound[1]), moved(5e-3, 0.0)
+    chi2 = {p: float(np.sum(residuals(p, nominal, x)[:-1] ** 2)) for p in (prep, off, far)}
+    assert chi2[off] == pytest.approx(chi2[prep], rel=1e-3)
     raw, fixed = misfit(predict(off, nominal.scenario(x))), misfit(predicted(off, nominal, x))
-    assert fixed == pytest.approx(misfit(predicted(prep, nominal, x)), rel=1e-6) and raw > fixed + 300.0
+    assert fixed == pytest.approx(misfit(predicted(prep, nominal, x)), rel=1e-3) and raw > fixed
+    assert chi2[far] > 10.0 * chi2[prep]  # 5 mm is far beyond what the rest allows: mostly left

@@ -52,8 +52,14 @@ PROFILE_BISECTIONS = 5
 # `stack_sensitivity`) profiled out of the residuals by least squares (variable projection: the
 # solver has no more variables). Only the position: with AB1's heading and q5, q6 refined too, the
 # correction took up subtle time offsets and release delays (the subtle study's 6800-6802, 7500, 7501).
+# It stays within STACK_BOUND times what the rest segment says of it (its mean's standard error;
+# each component clipped): unbounded, a translation of 16 cm took up part of 20 s of a 1.8e-3 m/s^2
+# tilt's drift beside the wrong single, and a three-effect recording (bench_diagnose's) was left
+# unexplained. A Gaussian prior of that size does not hold it: the misfit's thousands of samples,
+# correlated, outweigh it.
 STACK_FIELDS = ("x_m", "y_m")
 STACK_STEP = 1e-4  # [m]: the sensitivities' central differences
+STACK_BOUND = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +161,24 @@ def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
     return prep.stack_terms[key]
 
 
+def stack_bound(prep: Prepared) -> np.ndarray:
+    """How far [m] the correction may move the stack along x and y: STACK_BOUND times the standard
+    error of the rest segment's mean of both vehicles' x (and y) together."""
+    n = max(prep.rest_t.size, 1)
+    return np.array([STACK_BOUND / math.sqrt(sum(n / prep.sigma[f"{v}_{axis}"] ** 2 for v in ("ab1", "ab2")))
+                     for axis in ("x", "y")])
+
+
+def _stack_fix(prep: Prepared, r: np.ndarray, n: int) -> np.ndarray:
+    """The weighted residual r (the first n samples) less the stack correction that fits it best
+    within `stack_bound`; and that correction [m]."""
+    a, pinv = _stack_design(prep, n)
+    if "bound" not in prep.stack_terms:
+        prep.stack_terms["bound"] = stack_bound(prep)
+    d = np.clip(pinv @ r, -prep.stack_terms["bound"], prep.stack_terms["bound"])
+    return r - a @ d, d
+
+
 def _weighted(prep: Prepared, pred: dict[str, np.ndarray], n: int) -> np.ndarray:
     """Every channel's recorded samples among the first n, less the prediction, in units of its noise."""
     parts = []
@@ -169,8 +193,7 @@ def predicted(prep: Prepared, hyp: Hypothesis, x: np.ndarray) -> dict[str, np.nd
     """The channels at the recording's times as fit variables x give them: the scenario's prediction
     with the stack correction that fits the recording best (`residuals`)."""
     pred = predict(prep, hyp.scenario(x))
-    pinv = _stack_design(prep, prep.t.size)[1]
-    fix = stack_sensitivity(prep) @ (pinv @ _weighted(prep, pred, prep.t.size))
+    fix = stack_sensitivity(prep) @ _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
     return {c: pred[c] + fix[i] for i, c in enumerate(prep.channels)}
 
 
@@ -181,13 +204,12 @@ def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
 
 def residuals(prep: Prepared, hyp: Hypothesis, x: np.ndarray, until_s: float | None = None) -> np.ndarray:
     """Weighted residuals of every channel (up to `until_s` [s] where given) with the stack
-    correction that fits them best taken out (STACK_FIELDS), then the nuisances' priors; x: the
-    hypothesis's parameters, then its nuisances."""
+    correction that fits them best taken out (STACK_FIELDS, within `stack_bound`), then the
+    nuisances' priors; x: the hypothesis's parameters, then its nuisances."""
     t = prep.t if until_s is None else prep.t[prep.t <= until_s]
     k = len(hyp.params)
-    r = _weighted(prep, predict(prep, hyp.scenario(x), t), t.size)
-    a, pinv = _stack_design(prep, t.size)
-    return np.concatenate([r - a @ (pinv @ r), x[k:] / _priors(prep, hyp)])
+    r = _stack_fix(prep, _weighted(prep, predict(prep, hyp.scenario(x), t), t.size), t.size)[0]
+    return np.concatenate([r, x[k:] / _priors(prep, hyp)])
 
 
 @dataclass(frozen=True)
