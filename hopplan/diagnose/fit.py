@@ -3,7 +3,7 @@
 Least squares (scipy, bounded, scaled variables) over the effects' parameters and the
 nuisances (`effects.Nuisance`: the joint rate at separation in every fit, and what the
 effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too,
-and the stack's position at rest, profiled out of the residuals (`STACK_FIELDS`).
+and the stack's position at rest, profiled out of the residuals (`STACK_BOUND`).
 The 95 % intervals come from the Jacobian with the misfit's own size and correlation (a
 Newey-West sandwich: what a model leaves unexplained is not white noise, and an engine's
 misfit is correlated over a fraction of a second), never narrower than the noise alone
@@ -25,7 +25,7 @@ from scipy.optimize import OptimizeResult, least_squares
 
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
-from hopplan.diagnose.prepare import CHANNELS, JOINT, Prepared
+from hopplan.diagnose.prepare import JOINT, Prepared
 from hopplan.scenario import Physics, Stack, translate
 
 MISFIT_MEMORY_S = 0.5  # the sandwich's window: a model's misfit is taken as correlated up to this long
@@ -47,18 +47,16 @@ PROFILE_BISECTIONS = 5
 # The stack where its rest begins is fitted to a rest of a second or so. Its position (AB1's x, y) is
 # then off by about the noise / sqrt(rest samples), and that offset stays through the toss and the
 # coast: at 1.4 mm of mocap noise it left a tilt with drag unexplained (MuJoCo, held-out subtle seed
-# 14201) and a time offset too (13801). Every fit refines it from the whole recording: a linear
-# correction (the poses' sensitivities to the stack's STACK_FIELDS under the nominal model,
-# `stack_sensitivity`) profiled out of the residuals by least squares (variable projection: the
-# solver has no more variables). Only the position: with AB1's heading and q5, q6 refined too, the
+# 14201) and a time offset too (13801). Every fit refines it from the whole recording: a translation
+# of both vehicles' x and y (the model is the same anywhere on the table: a uniform field, drag on the
+# velocities), profiled out of the residuals by least squares (variable projection: the solver has no
+# more variables). Only the position: with AB1's heading and q5, q6 refined too (linearised), the
 # correction took up subtle time offsets and release delays (the subtle study's 6800-6802, 7500, 7501).
 # It stays within STACK_BOUND times what the rest segment says of it (its mean's standard error;
 # each component clipped): unbounded, a translation of 16 cm took up part of 20 s of a 1.8e-3 m/s^2
 # tilt's drift beside the wrong single, and a three-effect recording (bench_diagnose's) was left
 # unexplained. A Gaussian prior of that size does not hold it: the misfit's thousands of samples,
 # correlated, outweigh it.
-STACK_FIELDS = ("x_m", "y_m")
-STACK_STEP = 1e-4  # [m]: the sensitivities' central differences
 STACK_BOUND = 3.0
 
 
@@ -100,10 +98,9 @@ class Hypothesis:
         return s
 
 
-def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None,
-            stack: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Pose channels (and q4 where it is a channel) at recording times t [s] under a scenario, the
-    stack as prepared (plus `stack`'s offsets of its fields; the fits' correction: `predicted`)."""
+    stack as prepared (with the fits' correction of its position: `predicted`)."""
     t = prep.t if t is None else t
     origin = prep.toss_start_s - scenario.joint_delay_s  # toss start on the mocap clock (t0: joint clock)
     slowdown = (SlowdownProfile(scenario.slowdown, prep.release_angle_rad, *prep.command_grid)
@@ -111,7 +108,7 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None,
     profile = prep.replay  # q4 at toss time tau: the joint column at tau + t0
     if slowdown is not None and prep.joint_source == "q4_cmd":
         profile = slowdown
-    stack = _at_rest_start(prep, scenario, max(origin - float(prep.t[0]), 0.0), stack or {})
+    stack = _at_rest_start(prep, scenario, max(origin - float(prep.t[0]), 0.0))
     out = simulators.poses(prep.model_for(scenario.masses_kg), stack, profile, t - origin,
                            prep.release_time_s - origin, scenario)
     if prep.has_joint_channel:  # q4 from its command: the fitted linear tracker, or the slowed servo's motion
@@ -120,45 +117,33 @@ def predict(prep: Prepared, scenario: Scenario, t: np.ndarray | None = None,
     return out
 
 
-def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float, offset: dict[str, float]) -> Stack:
+def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float) -> Stack:
     """The stack still at the recording's first sample, `rest_s` before the toss: the rest segment's
-    mean pose (its fields moved by `offset`) less the scenario's field's mean slide over the rest
-    samples (none without a field: the mean, the least noisy estimate; with one, unbiased)."""
+    mean pose less the scenario's field's mean slide over the rest samples (none without a field:
+    the mean, the least noisy estimate; with one, unbiased)."""
     physics = Physics.of(prep.problem).plus(scenario.physics)
     tau = prep.rest_t - float(prep.t[0])
-    stack = dataclasses.replace(prep.stack, rest_s=rest_s,
-                                **{name: getattr(prep.stack, name) + v for name, v in offset.items()})
     if not tau.size or not np.any(physics.accel_m_s2):
-        return stack
+        return dataclasses.replace(prep.stack, rest_s=rest_s)
     slide = np.mean(translate(np.zeros(2), np.zeros(2), tau, physics, "stack")[0], axis=0)
-    return dataclasses.replace(stack, x_m=stack.x_m - float(slide[0]), y_m=stack.y_m - float(slide[1]))
+    return dataclasses.replace(prep.stack, x_m=prep.stack.x_m - float(slide[0]), y_m=prep.stack.y_m - float(slide[1]),
+                               rest_s=rest_s)
 
 
-def stack_sensitivity(prep: Prepared) -> np.ndarray:
-    """The pose channels' sensitivities to the stack's STACK_FIELDS under the nominal model, at the
-    recording's times: (channels, samples, fields); q4's (a channel of its own) are zero. Kept on
-    the prepared recording."""
-    if "sensitivity" not in prep.stack_terms:
-        out = np.zeros((len(prep.channels), prep.t.size, len(STACK_FIELDS)))
-        for j, name in enumerate(STACK_FIELDS):
-            up, down = (predict(prep, Scenario(), stack={name: sign * STACK_STEP}) for sign in (1.0, -1.0))
-            for i, c in enumerate(prep.channels):
-                if c in CHANNELS:
-                    out[i, :, j] = (up[c] - down[c]) / (2.0 * STACK_STEP)
-        prep.stack_terms["sensitivity"] = out
-    return prep.stack_terms["sensitivity"]
+def _moved(c: str) -> np.ndarray:
+    """How channel c moves with the stack's translation (x, y): a position channel by one along its axis."""
+    return np.array([float(c in (f"ab1_{axis}", f"ab2_{axis}")) for axis in ("x", "y")])
 
 
-def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """The stack correction's columns at the weighted residual's rows for the first n samples (each
-    channel's recorded ones), and their pseudo-inverse: the correction that fits a residual best."""
-    key = ("design", n)
-    if key not in prep.stack_terms:
-        sens = stack_sensitivity(prep)
-        a = np.vstack([sens[i, :n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c]
-                       for i, c in enumerate(prep.channels)])
-        prep.stack_terms[key] = (a, np.linalg.pinv(a))
-    return prep.stack_terms[key]
+def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stack translation's columns at the weighted residual's rows for the first n samples
+    (each channel's recorded ones), their pseudo-inverse (the translation that fits a residual
+    best) and its bound (`stack_bound`); kept on the prepared recording."""
+    if n not in prep.stack_terms:
+        a = np.vstack([np.tile(_moved(c) / prep.sigma[c], (int(np.isfinite(prep.observed[c][:n]).sum()), 1))
+                       for c in prep.channels])
+        prep.stack_terms[n] = (a, np.linalg.pinv(a), stack_bound(prep))
+    return prep.stack_terms[n]
 
 
 def stack_bound(prep: Prepared) -> np.ndarray:
@@ -169,13 +154,11 @@ def stack_bound(prep: Prepared) -> np.ndarray:
                      for axis in ("x", "y")])
 
 
-def _stack_fix(prep: Prepared, r: np.ndarray, n: int) -> np.ndarray:
+def _stack_fix(prep: Prepared, r: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The weighted residual r (the first n samples) less the stack correction that fits it best
     within `stack_bound`; and that correction [m]."""
-    a, pinv = _stack_design(prep, n)
-    if "bound" not in prep.stack_terms:
-        prep.stack_terms["bound"] = stack_bound(prep)
-    d = np.clip(pinv @ r, -prep.stack_terms["bound"], prep.stack_terms["bound"])
+    a, pinv, bound = _stack_design(prep, n)
+    d = np.clip(pinv @ r, -bound, bound)
     return r - a @ d, d
 
 
@@ -193,8 +176,8 @@ def predicted(prep: Prepared, hyp: Hypothesis, x: np.ndarray) -> dict[str, np.nd
     """The channels at the recording's times as fit variables x give them: the scenario's prediction
     with the stack correction that fits the recording best (`residuals`)."""
     pred = predict(prep, hyp.scenario(x))
-    fix = stack_sensitivity(prep) @ _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
-    return {c: pred[c] + fix[i] for i, c in enumerate(prep.channels)}
+    d = _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
+    return {c: pred[c] + _moved(c) @ d for c in prep.channels}
 
 
 def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
@@ -204,7 +187,7 @@ def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
 
 def residuals(prep: Prepared, hyp: Hypothesis, x: np.ndarray, until_s: float | None = None) -> np.ndarray:
     """Weighted residuals of every channel (up to `until_s` [s] where given) with the stack
-    correction that fits them best taken out (STACK_FIELDS, within `stack_bound`), then the
+    translation that fits them best taken out (within `stack_bound`), then the
     nuisances' priors; x: the hypothesis's parameters, then its nuisances."""
     t = prep.t if until_s is None else prep.t[prep.t <= until_s]
     k = len(hyp.params)

@@ -70,7 +70,7 @@ class Prepared:
     models: OrderedDict = field(default_factory=OrderedDict, repr=False)  # masses -> HopModel (MASS_MODELS kept)
     rest_t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # the rest samples' times [s]
     scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
-    stack_terms: dict = field(default_factory=dict, repr=False)  # fit's: the stack correction's sensitivities
+    stack_terms: dict = field(default_factory=dict, repr=False)  # fit's: samples -> the stack correction's design
 
     @property
     def problem(self) -> Problem:
