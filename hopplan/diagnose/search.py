@@ -312,7 +312,6 @@ def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effec
     """The fits of f's effects but one, each in turn: the singles and `combos` where fitted before,
     the others in one batch, started where f ended (and kept in `combos`)."""
     lead = _effects_of(f, effects)
-    x, ends = np.array(f.x, dtype=float), np.cumsum([0, *(len(e.params) for e in lead)])
     found: dict[frozenset[str], Fit | None] = {}
     jobs: dict[frozenset[str], Job] = {}
     for drop in lead:
@@ -321,8 +320,7 @@ def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effec
         found[key] = (next(s for s in singles if s.label == rest[0].label) if len(rest) == 1
                       else combos.get(key))
         if found[key] is None:
-            start = np.concatenate([x[a:b] for e, a, b in zip(lead, ends[:-1], ends[1:], strict=True) if e is not drop])
-            jobs[key] = (Hypothesis(rest), start)
+            jobs[key] = (Hypothesis(rest), np.array([f.values[e.label][p.name] for e in rest for p in e.params]))
     combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
     return [found[k] or combos[k] for k in found]
 

@@ -385,7 +385,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     try:
-        load_problem(a.problem)  # a bad file stops here, before any flight
+        problem = load_problem(a.problem)  # a bad file stops here, before any flight
     except InputError as e:
         ap.error(str(e))
     if a.measure is not None:
@@ -395,7 +395,7 @@ def main(argv: list[str] | None = None) -> None:
             ap.error(str(e))
     if a.engine is not None:
         try:
-            if parse_effect(a.engine, HopModel(load_problem(a.problem)))[0] not in ENGINE_EFFECTS:
+            if parse_effect(a.engine, HopModel(problem))[0] not in ENGINE_EFFECTS:
                 ap.error(f"--engine {a.engine}: give one of the engine's own effects ({', '.join(ENGINE_EFFECTS)})")
         except InputError as e:
             ap.error(str(e))
