@@ -16,7 +16,7 @@ mujoco = pytest.importorskip("mujoco", reason="MuJoCo is not installed (pip inst
 from hopplan.cli import build_app  # noqa: E402
 from hopplan.commands import default_command  # noqa: E402
 from hopplan.engines import mujoco as engine  # noqa: E402
-from hopplan.io.recording import read_recording  # noqa: E402
+from hopplan.io.recording import read_recording, write_recording  # noqa: E402
 from hopplan.model import LINKS, HopModel, configuration, link_poses  # noqa: E402
 from hopplan.problem import load_problem  # noqa: E402
 from hopplan.scenario import Physics  # noqa: E402
@@ -227,7 +227,6 @@ def test_the_replay_follows_a_q6_springs_ringing_of_the_joint(nps, tmp_path: Pat
     (measured 2e-3). One smoothing spline across the separation, where the unloaded arm's fast
     transient is not resolved, took that transient for noise and replayed the ringing as a line."""
     from hopplan.diagnose.prepare import prepare
-    from hopplan.io.recording import write_recording
 
     model, command = nps
     world = _effect(model, "coupling_compliance=k:25.9,c:0.477")
@@ -241,6 +240,48 @@ def test_the_replay_follows_a_q6_springs_ringing_of_the_joint(nps, tmp_path: Pat
     t = np.arange(prep.toss_start_s, flight.separation_time_s, 1e-3)
     replayed = prep.replay.values(t - prep.toss_start_s)[0]
     assert np.degrees(np.abs(replayed - flight.column("q4", t)).max()) < 0.01
+
+
+def _quiet_recording(model: HopModel, command, world: engine.World, path: Path) -> engine.Flight:
+    """A 4 s flight at 62.5 Hz, poses almost noise-free (0.02 mm, 2e-4 rad), the encoder quantised."""
+    flight = engine.fly(model, command, world, duration_s=4.0)
+    quiet = engine.Measurement(rate_hz=62.5, position_noise_m=2e-5, angle_noise_rad=2e-4)
+    d = model.problem.defaults.simulate
+    write_recording(path, engine.measure(model, command, flight, world, quiet, seed=1),
+                    {"problem": model.problem.name, "start_angle_deg": f"{d.start_angle_deg:g}",
+                     "release_angle_deg": f"{d.release_angle_deg:g}", "release_time": f"{flight.release_time_s:.4f}"})
+    return flight
+
+
+def test_a_still_joint_is_replayed_where_its_servo_holds_it_not_at_its_encoder_level(nps, tmp_path: Path) -> None:
+    """At rest the encoder reads one level, 0.42 mrad off the 90 deg the servo holds (a step is 1.54
+    mrad). Replayed as read, the joint kept that offset into the toss's slow first 0.1 s, a lag of
+    the joint against the poses (a nominal flight's time offset was fitted at -0.59 ms). Each still
+    reading is taken where the command's tracker puts it inside its cell: the rest within 0.1 mrad."""
+    from hopplan.diagnose.prepare import prepare
+
+    model, command = nps
+    flight = _quiet_recording(model, command, engine.World(), tmp_path / "nominal.csv")
+    rec = read_recording(tmp_path / "nominal.csv")
+    prep = prepare(rec, model)
+    rest = rec.t < prep.toss_start_s
+    assert np.abs(rec.columns["q4"][rest] - flight.column("q4", rec.t[rest])).min() > 3e-4  # read off
+    replayed = prep.replay.values(rec.t[rest] - prep.toss_start_s)[0]
+    assert np.abs(replayed - flight.column("q4", rec.t[rest])).max() < 1e-4
+
+
+def test_a_time_offset_is_fitted_within_3_percent_on_quiet_poses(nps, tmp_path: Path) -> None:
+    """The joint columns 12 ms late, the poses almost noise-free: the offset is fitted within 3 %
+    (measured -1.7 %; -7 % while the encoder's rest level was replayed as read)."""
+    from hopplan.diagnose.effects import TIME_OFFSET
+    from hopplan.diagnose.fit import Hypothesis, fit
+    from hopplan.diagnose.prepare import prepare
+
+    model, command = nps
+    _quiet_recording(model, command, _effect(model, "time_offset=dt:0.012"), tmp_path / "late.csv")
+    prep = prepare(read_recording(tmp_path / "late.csv"), model)
+    f = fit(prep, Hypothesis((TIME_OFFSET.bounded(model),)))
+    assert f.values["time_offset"]["dt"] == pytest.approx(0.012, rel=0.03)
 
 
 def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:

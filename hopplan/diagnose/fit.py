@@ -29,8 +29,11 @@ from hopplan.diagnose.prepare import JOINT, Prepared
 from hopplan.scenario import Physics, Stack, translate
 
 MISFIT_MEMORY_S = 0.5  # the sandwich's window: a model's misfit is taken as correlated up to this long
-MODEL_REL_ERROR = 0.04  # what the replayed joint's own error adds, relative to the value (a bias the
-#                        residuals cannot show: the own study's release delays come out ~4 % short)
+MODEL_REL_ERROR = 0.03  # what the replayed joint's own error adds, relative to the value (a bias the
+#                        residuals cannot show). The own study, where the physics is exact, shows it:
+#                        its release delays, time offsets and impulses come out within 1.7, 2.9 and
+#                        1.8 % (delays -2 % on average, up to -3.6 %, while the encoder's still
+#                        readings were replayed as read: 4 % then)
 CORRELATED = 0.95  # |correlation| above which two parameters cannot be told apart
 SCAN_WINDOWS_S = (1.0, 2.0, 4.0, 8.0, 16.0)  # from the toss start: a scan sees the first, the fits
 #                                              that follow it each next one

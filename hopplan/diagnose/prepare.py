@@ -134,7 +134,8 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     t_rel, rel_source = _release(rec, command, t0)
     if rec.has("q4"):
         parting = t_rel + model.problem.gripper.latency_s  # the vehicles part (a release delay aside)
-        joint, tracking = _measured_joint(t, rec.columns["q4"], command, parting)
+        held = _held(t, rec.columns["q4"], command, rec.start_angle_rad, t0, res)
+        joint, tracking = _measured_joint(t, held, command, parting)
         stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
         source = "q4"
@@ -340,6 +341,32 @@ def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, 
     return t_rel, source
 
 
+def _held(t: np.ndarray, q4: np.ndarray, command: Replay | None, start_rad: float, t0: float,
+          encoder_rad: float) -> np.ndarray:
+    """The encoder's q4 with each still reading (one equal to a neighbour's) taken where the joint is
+    expected, as far as the reading's quantisation cell (+-half a step) allows: with a command, the
+    linear tracker fitted to the moving samples; without one, the header's start angle in the rest.
+
+    A joint that moves less than a step between samples reads one level for a while: the reading is
+    off the joint by a fixed amount of up to half a step, not by noise that averages out. Replayed
+    as read, the joint starts the toss up to half a step away and keeps that offset over the first
+    tenth of a second, where it moves slowest: a lag of the joint against the poses. On a MuJoCo
+    nominal run (62.5 Hz, mocap noise 0.02 mm) the rest read 0.42 mrad off and a time offset was
+    fitted at -0.59 ms (0 with q4 exact); the subtle studies' 12 ms time offsets came out 0.3-3.7 ms
+    short, 9 of 10 the same way."""
+    ok = np.flatnonzero(np.isfinite(q4))
+    same = np.diff(q4[ok]) == 0.0
+    still = np.zeros(q4.size, dtype=bool)
+    still[ok] = np.r_[same, False] | np.r_[False, same]
+    if command is not None:
+        expected = _tracker(t, q4, command, np.isfinite(q4), offset=False)(t)
+    else:
+        expected = np.where(t < t0, start_rad, q4)
+    out = q4.copy()
+    out[still] = np.clip(expected[still], q4[still] - 0.5 * encoder_rad, q4[still] + 0.5 * encoder_rad)
+    return out
+
+
 def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None,
                     parting_s: float) -> tuple[Replay, np.ndarray | None]:
     """The measured joint to replay, and its nominal prediction from the command (None without one);
@@ -464,18 +491,29 @@ def _track(t: np.ndarray, q4: np.ndarray, command: Replay, parting_s: float) -> 
     side of the separation at `parting_s` (`_parted`); returns the replay and the tracker's q4 (the
     joint channel's nominal prediction)."""
 
+    tracker = _tracker(t, q4, command, np.isfinite(q4))
+    tracked = tracker(t)
+    return _parted(t, q4 - tracked, parting_s, tracker), tracked
+
+
+def _tracker(t: np.ndarray, q4: np.ndarray, command: Replay, use: np.ndarray,
+             offset: bool = True) -> Callable[[np.ndarray], np.ndarray]:
+    """q4 as the command through a linear tracker fitted to the samples `use`: a function of time
+    (with offset=False, less the fitted constant)."""
+
     def cmd(x: np.ndarray) -> np.ndarray:
         return command.values(x)[0]
 
-    ok = np.isfinite(q4)
-    coef, *_ = np.linalg.lstsq(tracking_basis(cmd, t[ok], TRACKING_LAGS, TRACKING_STEP_S), (q4 - cmd(t))[ok],
-                               rcond=None)
+    coef, *_ = np.linalg.lstsq(tracking_basis(cmd, t[use], TRACKING_LAGS, TRACKING_STEP_S),
+                               (q4 - cmd(t))[use], rcond=None)
+
+    if not offset:
+        coef[-1] = 0.0
 
     def tracker(x: np.ndarray) -> np.ndarray:
         return cmd(x) + tracking_basis(cmd, x, TRACKING_LAGS, TRACKING_STEP_S) @ coef
 
-    tracked = tracker(t)
-    return _parted(t, q4 - tracked, parting_s, tracker), tracked
+    return tracker
 
 
 def _crossing(joint: Replay, t: np.ndarray, t0: float, angle: float, start: float) -> float:
