@@ -344,16 +344,18 @@ def _release(rec: Recording, command: Replay | None, t0: float) -> tuple[float, 
 def _held(t: np.ndarray, q4: np.ndarray, command: Replay | None, start_rad: float, t0: float,
           encoder_rad: float) -> np.ndarray:
     """The encoder's q4 with each still reading (one equal to a neighbour's) taken where the joint is
-    expected, as far as the reading's quantisation cell (+-half a step) allows: with a command, the
-    linear tracker fitted to the moving samples; without one, the header's start angle in the rest.
+    expected, as far as the reading's quantisation cell (+-half a step) allows: with a command, at
+    the command through the linear tracker less the tracker's constant (which the long still
+    stretches' levels set; fitted to the moving samples alone, it takes up the servo's misfit and
+    put a MuJoCo rest 0.5 mrad off); without one, in the rest at the header's start angle.
 
     A joint that moves less than a step between samples reads one level for a while: the reading is
     off the joint by a fixed amount of up to half a step, not by noise that averages out. Replayed
     as read, the joint starts the toss up to half a step away and keeps that offset over the first
     tenth of a second, where it moves slowest: a lag of the joint against the poses. On a MuJoCo
     nominal run (62.5 Hz, mocap noise 0.02 mm) the rest read 0.42 mrad off and a time offset was
-    fitted at -0.59 ms (0 with q4 exact); the subtle studies' 12 ms time offsets came out 0.3-3.7 ms
-    short, 9 of 10 the same way."""
+    fitted at -0.59 ms (0 with q4 exact); the MuJoCo studies' ten time offsets (12-97 ms) came out
+    0.3-3.7 ms below the truth, 9 of 10."""
     ok = np.flatnonzero(np.isfinite(q4))
     same = np.diff(q4[ok]) == 0.0
     still = np.zeros(q4.size, dtype=bool)
