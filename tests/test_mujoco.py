@@ -272,7 +272,7 @@ def test_a_still_joint_is_replayed_where_its_servo_holds_it_not_at_its_encoder_l
 
 def test_a_time_offset_is_fitted_within_3_percent_on_quiet_poses(nps, tmp_path: Path) -> None:
     """The joint columns 12 ms late, the poses almost noise-free: the offset is fitted within 3 %
-    (measured -1.7 %; -7 % while the encoder's rest level was replayed as read)."""
+    (measured +0.8 %; -5.5 % while the encoder's still readings were replayed as read)."""
     from hopplan.diagnose.effects import TIME_OFFSET
     from hopplan.diagnose.fit import Hypothesis, fit
     from hopplan.diagnose.prepare import prepare
