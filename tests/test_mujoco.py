@@ -232,10 +232,8 @@ def test_the_replay_follows_a_q6_springs_ringing_of_the_joint(nps, tmp_path: Pat
     world = _effect(model, "coupling_compliance=k:25.9,c:0.477")
     flight = engine.fly(model, command, world, duration_s=4.0)
     instants = np.arange(0.0, flight.t[-1], 1.0 / 52.4)
-    d = model.problem.defaults.simulate
     write_recording(tmp_path / "spring.csv", {"t": instants, **engine.exact_columns(command, flight, world, instants)},
-                    {"problem": model.problem.name, "start_angle_deg": f"{d.start_angle_deg:g}",
-                     "release_angle_deg": f"{d.release_angle_deg:g}", "release_time": f"{flight.release_time_s:.4f}"})
+                    engine.header(model, flight))
     prep = prepare(read_recording(tmp_path / "spring.csv"), model)
     t = np.arange(prep.toss_start_s, flight.separation_time_s, 1e-3)
     replayed = prep.replay.values(t - prep.toss_start_s)[0]
@@ -246,10 +244,7 @@ def _quiet_recording(model: HopModel, command, world: engine.World, path: Path) 
     """A 4 s flight at 62.5 Hz, poses almost noise-free (0.02 mm, 2e-4 rad), the encoder quantised."""
     flight = engine.fly(model, command, world, duration_s=4.0)
     quiet = engine.Measurement(rate_hz=62.5, position_noise_m=2e-5, angle_noise_rad=2e-4)
-    d = model.problem.defaults.simulate
-    write_recording(path, engine.measure(model, command, flight, world, quiet, seed=1),
-                    {"problem": model.problem.name, "start_angle_deg": f"{d.start_angle_deg:g}",
-                     "release_angle_deg": f"{d.release_angle_deg:g}", "release_time": f"{flight.release_time_s:.4f}"})
+    write_recording(path, engine.measure(model, command, flight, world, quiet, seed=1), engine.header(model, flight))
     return flight
 
 

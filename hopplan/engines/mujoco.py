@@ -481,7 +481,6 @@ def measure(model: HopModel, command: JointCommand, flight: Flight, world: World
 def synthesize(model: HopModel, effects: list, seed: int, *, duration_s: float | None = None,
                measurement: Measurement = Measurement(), rest_s: float = REST_S) -> tuple[dict, dict]:
     """Recording columns and header of one run in MuJoCo with `effects` (see `world_of`)."""
-    d = model.problem.defaults.simulate
     command = default_command(model.problem)
     world = world_of(effects)
     measurement.check()
@@ -495,11 +494,11 @@ def synthesize(model: HopModel, effects: list, seed: int, *, duration_s: float |
         raise InputError(f"duration: the recording would end before the release ({flight.release_time_s:.3f} s); "
                          "give a longer --duration")
     cols = measure(model, command, flight, world, measurement, seed)
-    meta = {
-        "problem": model.problem.name,
-        "start_angle_deg": f"{d.start_angle_deg:g}",
-        "release_angle_deg": f"{d.release_angle_deg:g}",
-        "release_time": f"{flight.release_time_s:.4f}",
-        "source": f"hopplan synth --engine mujoco (seed {seed})",
-    }
-    return cols, meta
+    return cols, {**header(model, flight), "source": f"hopplan synth --engine mujoco (seed {seed})"}
+
+
+def header(model: HopModel, flight: Flight) -> dict[str, str]:
+    """A recording's header for a flight of the problem's default command (RECORDINGS.md)."""
+    d = model.problem.defaults.simulate
+    return {"problem": model.problem.name, "start_angle_deg": f"{d.start_angle_deg:g}",
+            "release_angle_deg": f"{d.release_angle_deg:g}", "release_time": f"{flight.release_time_s:.4f}"}
