@@ -239,35 +239,55 @@ def visible(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bo
 
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
              combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
-    """The stepwise forward search: the best single where it improves clearly and is told apart
-    from its absence (nominal: nothing), then, while the best fit with one more effect does the
-    same again against the one chosen so far, that fit. Pairs (`_paired`): the best single and its
-    variants (the other vehicle's mass) with each of the next few, and the next few singles in
-    pairs among themselves, since where two effects are both present one wrong single can beat
-    each of them alone. Beyond a pair (`_grown`), and only while the chosen model still misses
-    the recording beyond its noise (within it, nothing is left for another effect to explain):
-    the best few fits of the last size, each with every other effect that lowers BIC alone.
-    Last, what it chose less any effect it does not need (`_pruned`). `combos` collects the fits
-    of two or more effects (their labels -> fit), so that a second search refits none; each size's
-    fits run as one batch on `fitter`."""
+    """The stepwise forward search: the best single where it improves clearly, then, while the best
+    fit with one more effect does the same again against the one chosen so far and is told apart
+    from its absence (`_step`), that fit. Pairs (`_paired`): the best single and its variants (the
+    other vehicle's mass) with each of the next few, and the next few singles in pairs among
+    themselves, since where two effects are both present one wrong single can beat each of them
+    alone. Beyond a pair (`_grown`), and only while the chosen model still misses the recording
+    beyond its noise (within it, nothing is left for another effect to explain): the best few fits
+    of the last size, each with every other effect that lowers BIC alone. Where none of a size's
+    fits is a step and the chosen model still misses, the chosen fit with every other effect that
+    lowers BIC alone is tried as well: a shortlist by BIC alone can leave out the partner (drag with
+    a heavier AB2, whose single ranked 12th of 15). Last, what it chose less any effect it does not
+    need (`_pruned`), and nothing unless each of its effects is told apart from its absence (a
+    single beside an effect it cannot fit can leave the misfit so large that its interval is too:
+    a release delay's, beside a table tilt). `combos` collects the fits of two or more effects
+    (their labels -> fit), so that a second search refits none; each size's fits run as one batch
+    on `fitter`."""
     best = _best(singles)
-    first = next(e for e in effects if e.label == best.label)
-    if not (significant(best, nominal) and distinct(prep, best, first, effects)):
+    if not significant(best, nominal):
         return nominal
     by_label = {e.label: e for e in effects}
     chosen = best
     level = _combined(prep, combos, _paired(nominal, singles, effects, best), effects, fitter)
     while level:
-        top = _best(level)
-        if significant(top, chosen):
-            top = _without_indistinct(prep, top, singles, effects, combos, fitter)
-        if not (significant(top, chosen) and all(distinct(prep, top, by_label[lbl], effects) for lbl in top.effects)):
+        top = _step(prep, chosen, level, singles, effects, combos, fitter)
+        if top is None and not noise_test(prep, _prediction(prep, chosen, effects)).consistent:
+            wider = _combined(prep, combos, _grown(nominal, singles, effects, [chosen]), effects, fitter)
+            if {f.label for f in wider} - {f.label for f in level}:
+                top = _step(prep, chosen, [*level, *wider], singles, effects, combos, fitter)
+        if top is None:
             break
         chosen = top
         if noise_test(prep, _prediction(prep, chosen, effects)).consistent:
             break
         level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
-    return _pruned(prep, chosen, singles, effects, combos, fitter)
+    chosen = _pruned(prep, chosen, singles, effects, combos, fitter)
+    return chosen if all(distinct(prep, chosen, by_label[lbl], effects) for lbl in chosen.effects) else nominal
+
+
+def _step(prep: Prepared, chosen: Fit, level: list[Fit], singles: tuple[Fit, ...], effects: list[Effect],
+          combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit | None:
+    """The best fit of `level` (less any effect it does not tell apart: `_without_indistinct`) where it
+    is significant against `chosen` and tells each of its effects apart from its absence, else None."""
+    by_label = {e.label: e for e in effects}
+    top = _best(level)
+    if significant(top, chosen):
+        top = _without_indistinct(prep, top, singles, effects, combos, fitter)
+    if significant(top, chosen) and all(distinct(prep, top, by_label[lbl], effects) for lbl in top.effects):
+        return top
+    return None
 
 
 def _pruned(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list[Effect],
@@ -382,7 +402,11 @@ def _paired(nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect], best:
     (the first's variants among them) that are significant alone in pairs among themselves."""
     by_label = {e.label: e for e in effects}
     first = by_label[best.label]
-    ranked = sorted((f for f in singles if by_label[f.label].name != first.name), key=lambda f: f.bic)
+    # The effects fitted on demand join below, so they take no place: with their singles fitted, the
+    # second search's shortlist holds the first's (a spring ranked above a tilt pushed out the tilt
+    # beside a release delay: the pair the first search had chosen, not tried again).
+    ranked = sorted((f for f in singles if by_label[f.label].name != first.name
+                     and by_label[f.label].on_demand is None), key=lambda f: f.bic)
     shortlist = {f.label for f in ranked[:SLOW_SHORTLIST if first.on_demand is not None else PAIR_SHORTLIST]}
     # A shortlisted effect's variants too: one vehicle's mass error splits the momentum much as the
     # other's of the opposite sign does, so beside another effect the wrong one can rank above it alone.
