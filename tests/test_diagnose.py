@@ -247,6 +247,27 @@ def test_three_effects_are_named_together_on_the_right_vehicle(tmp_path: Path) -
             assert lo <= true <= hi, (label, name, lo, hi)
 
 
+@pytest.mark.parametrize(("specs", "why"), [
+    (("table_tilt=ax:-0.0019,ay:0.00055", "release_delay=dt:0.144"),
+     "the delay alone leaves so large a misfit that its interval holds 0, and the spring's single pushed the tilt "
+     "off the second search's shortlist"),
+    (("drag=c:0.061", "mass_error=vehicle:AB2,mass_kg:11.29"),
+     "the heavier AB2 alone ranks 12th of 15 singles, below the pairs' shortlist, and drag with each of those "
+     "leaves the model far outside its noise"),
+], ids=["tilt+delay", "drag+mass"])
+def test_a_pair_is_named_where_its_partner_is_weak_alone(tmp_path: Path, specs: tuple[str, ...], why: str) -> None:
+    """Pairs the studies do not draw, on hopplan's own engine (exact physics), were an unexplained mismatch
+    because the search never tried them (`why`); both effects are named, each value inside its interval."""
+    d = _diagnosed(tmp_path, *specs, seed=1, duration_s=10.0)
+    assert d.judged.kind == "named" and len(d.named) == 2, d.verdict
+    model = HopModel(load_problem(PROBLEM))
+    for effect, values in (parse(x, model) for x in specs):
+        assert effect.label in d.named, (d.named, why)
+        for name, true in values.items():
+            lo, hi = d.chosen.ci95[effect.label][name]
+            assert lo <= true <= hi, (effect.label, name, lo, hi)
+
+
 def test_an_effect_explained_as_well_by_another_is_reported(tmp_path: Path) -> None:
     """A 40 ms release delay looks much like a release impulse: whichever is named, the other is
     reported as an alternative, in the JSON and the verdict."""
