@@ -1,10 +1,10 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC]`
-flies each class (single effects and PAIRS of them) in MuJoCo (engines/mujoco.py) with the
-diagnosis study's own random draws (diagnose study `draw`: each effect clearly present),
-measures it with random testbed
+[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC] [--every-pair]`
+flies each class (single effects and PAIRS of them; with `--every-pair`, instead every pair of
+the single effects) in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
+(diagnose study `draw`: each effect clearly present), measures it with random testbed
 artefacts (50-120 Hz, stamps jittering up to 1 ms, up to 3 % dropped cells, mocap noise
 0.5-2 mm and 0.003-0.01 rad, the quantised encoder), diagnoses it as `hopplan diagnose`
 does, and writes confusion.csv, params.csv and summary.md. Two classes must name nothing:
@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import cmath
 import csv
+import itertools
 import math
 import tempfile
 from pathlib import Path
@@ -76,6 +77,9 @@ PAIRS = ("table_tilt+drag", "table_tilt+mass_error", "release_impulse+mass_error
          "table_tilt+coupling_compliance")
 CLASSES = (*SINGLES, *OUTSIDE, *PAIRS)
 NOTHING = ("nominal", "servo_gains")
+# `--every-pair`: every pair of the library's single classes, those a testbed is not known to show
+# together too (the search's shortlist is tried on partners it would rank low).
+EVERY_PAIR = tuple(f"{a}+{b}" for a, b in itertools.combinations([x for x in SINGLES if x not in NOTHING], 2))
 
 
 def expected(name: str) -> str:
@@ -262,8 +266,8 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
             band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem,
-            engine: str | None = None) -> list[str]:
-    """summary.md's lines: the counts, the confusion table, the parameter errors."""
+            engine: str | None = None, classes: tuple[str, ...] = CLASSES) -> list[str]:
+    """summary.md's lines: the counts, the confusion table (of `classes`), the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
     nothing = [r for r in rows if r["true"] in NOTHING]
@@ -291,7 +295,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
              *([] if engine is None else [f"- every flight (its effects' signatures' too) with the engine's {engine}"]),
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
-             "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, CLASSES), "",
+             "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, classes), "",
              "| parameter | relative errors (estimate / true - 1) |", "|---|---|"]
     lines += [f"| {k} | {', '.join(f'{e:+.1%}' for e in v)} |" for k, v in sorted(err.items())]
     lines += ["", "| vector | magnitude (estimate / true - 1) | direction error [deg] |", "|---|---|---|"]
@@ -382,6 +386,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--engine", default=None, metavar="SPEC",
                     help="an engine effect in every flight, not scored (e.g. soft_weld=time_constant_s:0.02: "
                          "MuJoCo's default weld, a grasp that gives)")
+    ap.add_argument("--every-pair", action="store_true",
+                    help="every pair of the single effects (--per-pair recordings each) instead of the classes")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args(argv)
     try:
@@ -400,15 +406,16 @@ def main(argv: list[str] | None = None) -> None:
         except InputError as e:
             ap.error(str(e))
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
+    classes = EVERY_PAIR if a.every_pair else CLASSES
     jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine)
-            for i, name in enumerate(CLASSES) for k in range(per_pair if name in PAIRS else a.per_effect)]
+            for i, name in enumerate(classes) for k in range(per_pair if "+" in name else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
     named = sorted({r["named"] for r in rows} | {"nothing"})
     with (a.out / "confusion.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["true \\ named", *named])
-        for name in CLASSES:
+        for name in classes:
             w.writerow([name, *(sum(r["true"] == name and r["named"] == n for r in rows) for n in named)])
     with (a.out / "params.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -425,8 +432,8 @@ def main(argv: list[str] | None = None) -> None:
             + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}")
             + ("" if a.measure is None else f" --measure {a.measure}")
             + ("" if a.problem == PROBLEM else f" --problem {a.problem}")
-            + ("" if a.engine is None else f" --engine {a.engine}"))
-    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine)
+            + ("" if a.engine is None else f" --engine {a.engine}") + (" --every-pair" if a.every_pair else ""))
+    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine, classes)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
