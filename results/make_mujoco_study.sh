@@ -40,3 +40,9 @@ done
 # gives, where the other studies' weld is as stiff as the step allows): the same 12 classes.
 python -m hopplan.engines.study results/diagnose/mujoco/soft_grasp --per-effect 1 --per-pair 0 --duration 10 \
   --seed 9000 --engine soft_weld=time_constant_s:0.02
+# Every pair of the seven single effects (21), one recording each, large and subtle: the five pairs above are
+# those a testbed is known to show; these try the search on partners it would rank low (first run at a131a93;
+# the search before 1d8707b on the same draws: docs/diagnosis.md section 5).
+python -m hopplan.engines.study results/diagnose/mujoco/pairs --every-pair --per-pair 1 --duration 10 --seed 15000
+python -m hopplan.engines.study results/diagnose/mujoco/pairs/subtle --every-pair --per-pair 1 --duration 10 \
+  --seed 16000 --signature 5,20
