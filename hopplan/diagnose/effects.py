@@ -151,6 +151,9 @@ class Effect:
     nuisances: tuple[Nuisance, ...] = ()  # brought into every fit that has this effect
     vehicle: str | None = None  # an effect on one vehicle's body (mass_error)
     for_model: Callable[[Effect, HopModel], Effect] | None = None  # bounds that depend on the model
+    # Effects that leave what this one leaves: where the search chooses this one beside others, each
+    # is fitted in its place (named if better, else an alternative: `search._swapped`).
+    look_alikes: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -215,12 +218,12 @@ RELEASE_IMPULSE = Effect(
     (Param("jx", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's x"),
      Param("jy", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's y")),
     lambda s, p: _physics(s, release_impulse_n_s=(p["jx"], p["jy"])), (0.0, 0.0),
-    lambda rng, e: {"jx": signed(rng, 3e-3, 2e-2), "jy": signed(rng, 3e-3, 2e-2)})
+    lambda rng, e: {"jx": signed(rng, 3e-3, 2e-2), "jy": signed(rng, 3e-3, 2e-2)}, look_alikes=("release_delay",))
 RELEASE_DELAY = Effect(
     "release_delay", "the vehicles separate dt after the recorded release time",
     (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25, meaning="separation after the release time"),),
     lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,),
-    lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),))
+    lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),), look_alikes=("release_impulse",))
 # The spring's ringing in the toss is driven by the replayed joint's acceleration, the replay's least
 # certain number: the encoder's 0.088 deg steps and the stamps' jitter move the fitted damping by
 # about 9 % (RMS; the stiffness by 2 %). Measured on MuJoCo flights of 8 springs (k 5-67 N m/rad,

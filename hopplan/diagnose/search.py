@@ -163,7 +163,6 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             ahead = [_job(prep, one, e, effects) for one in path for e in asked]
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
-            chosen = _swapped(prep, chosen, asked, singles, effects, combos, fitter)
         pred1 = _prediction(prep, chosen, effects)
         alternatives = _alternatives((*singles, *combos.values()), chosen)
         judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
@@ -239,22 +238,23 @@ def visible(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bo
 
 def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: list[Effect],
              combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
-    """The stepwise forward search: the best single where it improves clearly, then, while the best
-    fit with one more effect does the same again against the one chosen so far and is told apart
-    from its absence (`_step`), that fit. Pairs (`_paired`): the best single and its variants (the
-    other vehicle's mass) with each of the next few, and the next few singles in pairs among
-    themselves, since where two effects are both present one wrong single can beat each of them
-    alone. Beyond a pair (`_grown`), and only while the chosen model still misses the recording
-    beyond its noise (within it, nothing is left for another effect to explain): the best few fits
-    of the last size, each with every other effect that lowers BIC alone. Where none of a size's
-    fits is a step and the chosen model still misses, the chosen fit with every other effect that
-    lowers BIC alone is tried as well: a shortlist by BIC alone can leave out the partner (drag with
-    a heavier AB2, whose single ranked 12th of 15). Last, what it chose less any effect it does not
-    need (`_pruned`), and nothing unless each of its effects is told apart from its absence (a
-    single beside an effect it cannot fit can leave the misfit so large that its interval is too:
-    a release delay's, beside a table tilt). `combos` collects the fits of two or more effects
-    (their labels -> fit), so that a second search refits none; each size's fits run as one batch
-    on `fitter`."""
+    """The stepwise forward search: the best single where it improves clearly, then, while the best fit
+    with one more effect does the same again against the one chosen so far and is told apart from
+    its absence (`_step`), that fit. Pairs (`_paired`): the best single and its variants (the other
+    vehicle's mass) with each of the next few, and the next few singles in pairs among themselves,
+    since where two effects are both present one wrong single can beat each of them alone. Beyond a
+    pair (`_grown`), and only while the chosen model still misses the recording beyond its noise
+    (within it, nothing is left for another effect to explain): the best few fits of the last size,
+    each with every other effect that lowers BIC alone. Where none of a size's fits is a step and
+    the chosen model still misses, the chosen fit with every other effect is tried as well: a
+    shortlist by BIC alone can leave out the partner (drag with a heavier AB2, whose single ranked
+    12th of 15; drag beside a time offset, which alone fits at no drag). Last, what it chose less
+    any effect it does not need (`_pruned`), and nothing unless each of its effects is told apart
+    from its absence (a single beside an effect it cannot fit can leave the misfit so large that its
+    interval is too: a release delay's, beside a table tilt); and then, of two or more, with a
+    look-alike in place of an effect where that is better (`_swapped`). `combos` collects the fits of two
+    or more effects (their labels -> fit), so that a second search refits none; each size's fits run
+    as one batch on `fitter`."""
     best = _best(singles)
     if not significant(best, nominal):
         return nominal
@@ -264,7 +264,8 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     while level:
         top = _step(prep, chosen, level, singles, effects, combos, fitter)
         if top is None and not noise_test(prep, _prediction(prep, chosen, effects)).consistent:
-            wider = _combined(prep, combos, _grown(nominal, singles, effects, [chosen]), effects, fitter)
+            names = {e.name for e in _effects_of(chosen, effects)}
+            wider = _combined(prep, combos, [(chosen, e) for e in effects if e.name not in names], effects, fitter)
             if {f.label for f in wider} - {f.label for f in level}:
                 top = _step(prep, chosen, [*level, *wider], singles, effects, combos, fitter)
         if top is None:
@@ -274,7 +275,9 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
             break
         level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
     chosen = _pruned(prep, chosen, singles, effects, combos, fitter)
-    return chosen if all(distinct(prep, chosen, by_label[lbl], effects) for lbl in chosen.effects) else nominal
+    if not all(distinct(prep, chosen, by_label[lbl], effects) for lbl in chosen.effects):
+        return nominal
+    return _swapped(prep, chosen, singles, effects, combos, fitter)
 
 
 def _step(prep: Prepared, chosen: Fit, level: list[Fit], singles: tuple[Fit, ...], effects: list[Effect],
@@ -306,21 +309,25 @@ def _pruned(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list
     return chosen
 
 
-def _swapped(prep: Prepared, chosen: Fit, asked: list[Effect], singles: tuple[Fit, ...], effects: list[Effect],
+def _swapped(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list[Effect],
              combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
-    """`chosen`, or where it has a look-alike of a slow effect fitted on demand beside other effects
-    (a release impulse, of a q6 spring), the same with the slow effect in its place where that is
-    significant against the fit of the others and fits the recording better (`_best`). The search
-    pairs a slow effect with the best single only: a tilt with a spring (held-out subtle MuJoCo seed
-    14600) was named a tilt and an impulse, the spring's single ranking below AB2's mass alone,
-    with which it was paired."""
+    """`chosen`, or where it has beside other effects an effect with a look-alike (`Effect.look_alikes`:
+    a release impulse, a release delay; or one of a slow effect fitted on demand, `OnDemand.look_alikes`)
+    that it does not have, the same with the look-alike in its place where that is significant against
+    the fit of the others and fits the recording better (`_best`); fitted either way, so that a look-alike
+    about as good is reported (`_alternatives`). The pairs' shortlist ranks singles alone: beside a tilt
+    on MuJoCo, a 60 ms release delay ranked fifth, and the tilt with a release impulse was named, the
+    delay neither tried nor reported; and the search pairs a slow effect with the best single only: a
+    tilt with a spring (held-out subtle MuJoCo seed 14600) was named a tilt and an impulse, the spring's
+    single ranking below AB2's mass alone, with which it was paired."""
     lead = _effects_of(chosen, effects)
-    swaps = [(e, slow) for slow in asked for e in lead
-             if e.name in slow.on_demand.look_alikes and slow not in lead] if len(lead) >= 2 else []
+    swaps = [(e, other) for e in lead for other in effects if other not in lead
+             and (other.name in e.look_alikes
+                  or (other.on_demand is not None and e.name in other.on_demand.look_alikes))] if len(lead) >= 2 else []
     if not swaps:
         return chosen
     without = dict(zip(lead, _fewer(prep, chosen, singles, effects, combos, fitter), strict=True))
-    fits = _combined(prep, combos, [(without[e], slow) for e, slow in swaps], effects, fitter)
+    fits = _combined(prep, combos, [(without[e], other) for e, other in swaps], effects, fitter)
     by_label = {e.label: e for e in effects}
     better = [f for f, (e, _) in zip(fits, swaps, strict=True) if significant(f, without[e])
               and all(distinct(prep, f, by_label[label], effects) for label in f.effects)]
