@@ -370,6 +370,25 @@ def test_a_tilt_with_a_spring_is_named_not_the_tilt_with_the_springs_look_alike(
     assert sorted(e["name"] for e in d["effects"]) == ["coupling_compliance", "table_tilt"], d["verdict"]
 
 
+@pytest.mark.parametrize(("effects", "seed", "measure", "alternative"), [
+    (("table_tilt=ax:0.001164,ay:-0.001243", "release_delay=dt:0.03764"), 15200,
+     "rate_hz:113.5,jitter_ms:0.41,drop:0.0093,position_mm:1.086,angle_rad:0.00486", "release_impulse"),
+    (("drag=c:0.05222", "time_offset=dt:-0.08528"), 16000,
+     "rate_hz:54.42,jitter_ms:0.81,drop:0.0239,position_mm:0.682,angle_rad:0.00473", None),
+], ids=["tilt+delay", "drag+time_offset"])
+def test_a_pair_whose_partner_is_weak_alone_is_named(tmp_path: Path, effects: tuple[str, ...], seed: int,
+                                                      measure: str, alternative: str | None) -> None:
+    """Two of the every-pair study's draws (results/diagnose/mujoco/pairs): the delay beside a tilt ranks
+    fifth alone, below the pairs' shortlist, and the tilt with its look-alike, a release impulse, was named
+    with nothing reported; it is now fitted in the impulse's place (`search._swapped`), named, and the
+    impulse reported. Drag beside a time offset fits at no drag alone, so it was never paired and the
+    recording was unexplained; where the shortlist's pairs leave the model missing, every partner is tried."""
+    d = _diagnose(tmp_path, *effects, seed=seed, duration_s=10.0, measure=measure)
+    assert sorted(e["name"] for e in d["effects"]) == sorted(e.split("=")[0] for e in effects), d["verdict"]
+    if alternative:
+        assert any(alternative in a["name"] for a in d["alternatives"]), d["alternatives"]
+
+
 TILT = (0.001, -0.0007)  # [m/s^2]
 
 

@@ -316,7 +316,7 @@ def _swapped(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: lis
     that it does not have, the same with the look-alike in its place where that is significant against
     the fit of the others and fits the recording better (`_best`); fitted either way, so that a look-alike
     about as good is reported (`_alternatives`). The pairs' shortlist ranks singles alone: beside a tilt
-    on MuJoCo, a 60 ms release delay ranked fifth, and the tilt with a release impulse was named, the
+    on MuJoCo, a 38 ms release delay ranked fifth, and the tilt with a release impulse was named, the
     delay neither tried nor reported; and the search pairs a slow effect with the best single only: a
     tilt with a spring (held-out subtle MuJoCo seed 14600) was named a tilt and an impulse, the spring's
     single ranking below AB2's mass alone, with which it was paired."""
