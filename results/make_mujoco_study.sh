@@ -8,10 +8,11 @@
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
 # flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 20 s and 40 s long
-# (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/). Needs the
+# (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/); and every
+# pair of the single effects, large and subtle (results/diagnose/mujoco/pairs/, 21 recordings each). Needs the
 # validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 35 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   bash results/make_mujoco_study.sh     (about 45 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
