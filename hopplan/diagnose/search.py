@@ -252,9 +252,9 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     any effect it does not need (`_pruned`), and nothing unless each of its effects is told apart
     from its absence (a single beside an effect it cannot fit can leave the misfit so large that its
     interval is too: a release delay's, beside a table tilt); and then, of two or more, with a
-    look-alike in place of an effect where that is better (`_swapped`). `combos` collects the fits of two
-    or more effects (their labels -> fit), so that a second search refits none; each size's fits run
-    as one batch on `fitter`."""
+    look-alike in place of an effect where that is better (`_swapped`). `combos` collects the fits
+    of two or more effects (their labels -> fit), so that a second search refits none; each size's
+    fits run as one batch on `fitter`."""
     best = _best(singles)
     if not significant(best, nominal):
         return nominal
