@@ -124,9 +124,6 @@ class OnDemand:
     channel: str  # a pose channel, e.g. "ab2_theta"
     shows: str  # what the channel is, for the report: "AB2's heading"
     sign: str  # what the effect would show there: "a compliant q6"
-    # Effects that leave what this one leaves once its own signature has faded: where the search
-    # chooses one of them, this one is fitted too (named if better, else an alternative).
-    look_alikes: tuple[str, ...] = ()
 
 
 Draw = Callable[[np.random.Generator, "Effect"], dict[str, float]]
@@ -152,7 +149,8 @@ class Effect:
     vehicle: str | None = None  # an effect on one vehicle's body (mass_error)
     for_model: Callable[[Effect, HopModel], Effect] | None = None  # bounds that depend on the model
     # Effects that leave what this one leaves: where the search chooses this one beside others, each
-    # is fitted in its place (named if better, else an alternative: `search._swapped`).
+    # is fitted in its place (named if better, else an alternative: `search._swapped`); a slow one
+    # among them is fitted on demand where the search chooses this one.
     look_alikes: tuple[str, ...] = ()
 
     @property
@@ -218,12 +216,14 @@ RELEASE_IMPULSE = Effect(
     (Param("jx", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's x"),
      Param("jy", "N s", -0.5, 0.5, 0.005, meaning="impulse on AB1 along the table's y")),
     lambda s, p: _physics(s, release_impulse_n_s=(p["jx"], p["jy"])), (0.0, 0.0),
-    lambda rng, e: {"jx": signed(rng, 3e-3, 2e-2), "jy": signed(rng, 3e-3, 2e-2)}, look_alikes=("release_delay",))
+    lambda rng, e: {"jx": signed(rng, 3e-3, 2e-2), "jy": signed(rng, 3e-3, 2e-2)},
+    look_alikes=("release_delay", "coupling_compliance"))
 RELEASE_DELAY = Effect(
     "release_delay", "the vehicles separate dt after the recorded release time",
     (Param("dt", "s", 0.0, 0.5, 0.02, floor_samples=0.25, meaning="separation after the release time"),),
     lambda s, p: _physics(s, release_delay_s=p["dt"]), (0.02,),
-    lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),), look_alikes=("release_impulse",))
+    lambda rng, e: {"dt": rng.uniform(0.03, 0.15)}, more_starts=((0.1,),),
+    look_alikes=("release_impulse", "coupling_compliance"))
 # The spring's ringing in the toss is driven by the replayed joint's acceleration, the replay's least
 # certain number: the encoder's 0.088 deg steps and the stamps' jitter move the fitted damping by
 # about 9 % (RMS; the stiffness by 2 %). Measured on MuJoCo flights of 8 springs (k 5-67 N m/rad,
@@ -243,8 +243,9 @@ COUPLING_COMPLIANCE = Effect(
     scan=tuple((float(k), float(z * math.sqrt(k) * 0.1)) for k in np.geomspace(2.0, 3000.0, 40)
                for z in (0.3, 1.0, 3.0)),
     # A well damped spring rings for a fraction of a second after separation, below the heading's
-    # noise; what lasts is the momentum split it changed: a kick at the release, or a late one.
-    on_demand=OnDemand("ab2_theta", "AB2's heading", "a compliant q6", ("release_impulse", "release_delay")),
+    # noise; what lasts is the momentum split it changed: a kick at the release, or a late one (the
+    # look-alikes of those two).
+    on_demand=OnDemand("ab2_theta", "AB2's heading", "a compliant q6"),
     nuisances=RINGING)
 SERVO_SLOWDOWN = Effect(
     "servo_slowdown", "the joint slows toward the release angle instead of tracking its command",

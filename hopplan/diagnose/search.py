@@ -143,12 +143,12 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
         singles = tuple(fitter.fits([(Hypothesis((e,)), None) for e in effects]))
         chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         # A slow effect is fitted only where the search so far leaves its channel out of its band, or
-        # chooses one of its look-alikes.
+        # chooses an effect it looks like.
         so_far = _prediction(prep, chosen, effects)
         left = locate(prep, so_far)
-        named = {e.name for e in _effects_of(chosen, effects)}
+        alike = {x for e in _effects_of(chosen, effects) for x in e.look_alikes}
         asked = [e for e in every if e.on_demand is not None
-                 and (left.outside(e.on_demand.channel) or set(e.on_demand.look_alikes) & named)]
+                 and (left.outside(e.on_demand.channel) or e.name in alike)]
         for e in every:
             if e.on_demand is not None and e not in asked:
                 not_fitted[e.label] = (f"{e.on_demand.shows} stays in its noise band with {chosen.label}: no sign "
@@ -312,8 +312,8 @@ def _pruned(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list
 def _swapped(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: list[Effect],
              combos: dict[frozenset[str], Fit], fitter: Fitter) -> Fit:
     """`chosen`, or where it has beside other effects an effect with a look-alike (`Effect.look_alikes`:
-    a release impulse, a release delay; or one of a slow effect fitted on demand, `OnDemand.look_alikes`)
-    that it does not have, the same with the look-alike in its place where that is significant against
+    a release impulse and a release delay are each other's, both a q6 spring's once it is fitted on
+    demand) that it does not have, the same with the look-alike in its place where that is significant against
     the fit of the others and fits the recording better (`_best`); fitted either way, so that a look-alike
     about as good is reported (`_alternatives`). The pairs' shortlist ranks singles alone: beside a tilt
     on MuJoCo, a 38 ms release delay ranked fifth, and the tilt with a release impulse was named, the
@@ -321,10 +321,8 @@ def _swapped(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: lis
     tilt with a spring (held-out subtle MuJoCo seed 14600) was named a tilt and an impulse, the spring's
     single ranking below AB2's mass alone, with which it was paired."""
     lead = _effects_of(chosen, effects)
-    swaps = [(e, other) for e in lead for other in effects if other not in lead
-             and (other.name in e.look_alikes
-                  or (other.on_demand is not None and e.name in other.on_demand.look_alikes))] if len(lead) >= 2 else []
-    if not swaps:
+    swaps = [(e, other) for e in lead for other in effects if other not in lead and other.name in e.look_alikes]
+    if len(lead) < 2 or not swaps:
         return chosen
     without = dict(zip(lead, _fewer(prep, chosen, singles, effects, combos, fitter), strict=True))
     fits = _combined(prep, combos, [(without[e], other) for e, other in swaps], effects, fitter)
