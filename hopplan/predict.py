@@ -231,11 +231,13 @@ def predict(
     vehicles part `[gripper] latency_s` plus `physics.release_delay_s` later, as in the reference
     simulator. `rate_offset_rad_s` is added to q4's rate where the
     vehicles' momenta are taken at separation (the encoder's rate is the least certain number of
-    a replay; the diagnosis fits it as a nuisance). With a q6 spring, `ringing_offset` (q6 [rad],
-    q6' [rad/s]) is added to q6's state at separation: its rate to the stack's where the momenta
-    are taken (they follow from it), its angle to AB2's after the split (a jump in the stack's
-    shape would move the poses): the ringing's phase hangs on the last milliseconds of the
-    joint's release transient, which a replayed (smoothed) joint does not give exactly.
+    a replay; the diagnosis fits it as a nuisance), and so is a replay's `parting_correction` at
+    separation (the joint's rate just before a parting later than its break). With a q6 spring,
+    `ringing_offset` (q6 [rad], q6' [rad/s]) is added to q6's state at separation: its rate to the
+    stack's where the momenta are taken (they follow from it), its angle to AB2's after the split
+    (a jump in the stack's shape would move the poses): the ringing's phase hangs on the last
+    milliseconds of the joint's release transient, which a replayed (smoothed) joint does not give
+    exactly.
     """
     physics = Physics.of(model.problem).plus(physics or Physics())  # a run adds to the problem's [physics]
     _refuse(physics)
@@ -273,7 +275,9 @@ def predict(
     if not np.any(coast):
         return out
 
-    sep = _separate(model, path, t_sep, q5, rate_offset_rad_s, ringing_offset[1], physics)
+    correction = getattr(profile, "parting_correction", None)  # a replay's rate just before a late parting
+    rate_offset = rate_offset_rad_s + (correction(t_sep) if correction is not None else 0.0)
+    sep = _separate(model, path, t_sep, q5, rate_offset, ringing_offset[1], physics)
     tc = t[coast]
     x1, th1 = _coast_ab1(model, profile, sep, tc, physics)
     x4, th4 = _coast_ab2(model, sep, tc, q5, stack.q6_rad, physics, ringing_offset[0])

@@ -383,10 +383,11 @@ def _counting(monkeypatch) -> list[str]:
 
 def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, monkeypatch) -> None:
     """The batches of fits forked to workers (diagnose.workers) give the diagnosis one process gives,
-    to the last digit: a 25 ms release delay, whose search fits pairs, the ends of its profile
-    intervals, and the spring (its look-alike) fitted beside its pair with the delay, made ahead."""
+    to the last digit: a 40 ms release delay, whose search fits pairs, the ends of its profile
+    intervals (its delay cannot be told apart from the rate nuisance), and the spring (its look-alike)
+    fitted beside its pair with the delay, made ahead."""
     submitted = _counting(monkeypatch)
-    rec = read_recording(_recording(tmp_path / "delay.csv", ("release_delay=dt:0.025",), 31, 6.0))
+    rec = read_recording(_recording(tmp_path / "delay.csv", ("release_delay=dt:0.04",), 31, 6.0))
     model = HopModel(load_problem(PROBLEM))
     alone = diagnose(rec, model, workers=1)
     assert not submitted

@@ -16,14 +16,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import make_smoothing_spline
 from scipy.optimize import least_squares
 
 from hopplan.commands import JointCommand, make_command
 from hopplan.diagnose import simulators
-from hopplan.diagnose.effects import Uncertainty
+from hopplan.diagnose.effects import RELEASE_DELAY, Uncertainty
 from hopplan.diagnose.glitches import without_glitches
-from hopplan.diagnose.replay import Replay, tracking_basis
-from hopplan.diagnose.smoothing import gcv_spline
+from hopplan.diagnose.replay import PartingRates, Replay, tracking_basis
+from hopplan.diagnose.smoothing import gcv_level, gcv_spline
 from hopplan.errors import HopplanError, InputError
 from hopplan.io.recording import POSE_COLUMNS, Recording, diff_noise, q4_from_poses
 from hopplan.model import HopModel, lru
@@ -44,6 +45,10 @@ POSE_SHIFT_S = 0.05  # the toss start is refitted to the whole relative pose wit
 POSE_RATE_PRIOR_Z = 6.0  # the rate at release of q4 from the poses is uncertain by this many noise levels /s
 MIN_PIECE_SAMPLES = 8  # a replay's piece on one side of the separation has at least this many samples
 PARTING_OVERLAP_S = 0.1  # ... and its spline takes the other side's samples this close to the separation too
+PARTING_RATE_STEP_S = 0.005  # the rate just before a later parting is read every this long after the separation,
+PARTING_RATE_WINDOW_S = 0.3  # ... from the samples this long before it,
+PARTING_RATE_BLEND_S = 0.03  # ... blended in from the replay's own over this long
+TREND_STEP_S = 1e-5  # the trend's rate just before a parting: its backward difference over this
 MASS_MODELS = 8  # models of other masses kept (each a fit's mass value, with its caches: all of them grew to GBs)
 
 
@@ -135,7 +140,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     if rec.has("q4"):
         parting = t_rel + model.problem.gripper.latency_s  # the vehicles part (a release delay aside)
         held = _held(t, rec.columns["q4"], command, rec.start_angle_rad, t0, res)
-        joint, tracking = _measured_joint(t, held, command, parting)
+        joint, tracking = _measured_joint(t, held, command, t0, parting)
         stack = _stack(model, at_start, float(joint.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
         sigma[JOINT] = _motion_noise(t, rec.columns["q4"], joint, t0, sigma[JOINT], notes)
         source = "q4"
@@ -369,13 +374,14 @@ def _held(t: np.ndarray, q4: np.ndarray, command: Replay | None, start_rad: floa
     return out
 
 
-def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None,
+def _measured_joint(t: np.ndarray, q4: np.ndarray, command: Replay | None, start_s: float,
                     parting_s: float) -> tuple[Replay, np.ndarray | None]:
     """The measured joint to replay, and its nominal prediction from the command (None without one);
-    smoothed on each side of the separation at `parting_s` [s] apart (`_parted`)."""
+    smoothed on each side of the separation at `parting_s` [s] apart (`_parted`; the toss starts at
+    `start_s`)."""
     if command is not None:
-        return _track(t, q4, command, parting_s)
-    return _parted(t, q4, parting_s, np.zeros_like), None
+        return _track(t, q4, command, start_s, parting_s)
+    return _parted(t, q4, start_s, parting_s, np.zeros_like), None
 
 
 def _motion_noise(t: np.ndarray, q4: np.ndarray, joint: Replay, t0: float, at_rest: float,
@@ -425,9 +431,11 @@ def _toss_start(t: np.ndarray, q: np.ndarray, threshold: float) -> float:
     return float(t0) if tq[max(k - 1, 0)] - 0.2 <= t0 <= tq[k] else fallback
 
 
-def _parted(t: np.ndarray, x: np.ndarray, parting_s: float, trend: Callable[[np.ndarray], np.ndarray]) -> Replay:
+def _parted(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,
+            trend: Callable[[np.ndarray], np.ndarray]) -> Replay:
     """The samples x (NaN: dropped) smoothed on each side of the separation at `parting_s` [s] apart,
-    plus `trend` (a function of time), as a replay of two pieces that meet there.
+    plus `trend` (a function of time), as a replay of two pieces that meet there, with the rates just
+    before later partings (`_parting_rates`; the toss starts at `start_s`).
 
     At separation AB1's arm loses AB2's load and the servo drives it alone: the joint's rate kinks
     and a fast transient follows, which the samples do not resolve. One smoothing spline across
@@ -439,7 +447,7 @@ def _parted(t: np.ndarray, x: np.ndarray, parting_s: float, trend: Callable[[np.
     the vehicles part later than `parting_s` where the release is late, and free ends at the parting
     put the joint's rate there off (an own-simulator recording's tilt came out 13 % off; with 30 ms of
     overlap a slowing servo's bench recording was left unexplained, with 0.1 s named as before). A side with
-    fewer than MIN_PIECE_SAMPLES samples is not parted off."""
+    fewer than MIN_PIECE_SAMPLES samples is not parted off (nor are later partings read)."""
     ok = np.isfinite(x)
     before, after = t <= parting_s, t > parting_s
     if min(np.sum(ok & before), np.sum(ok & after)) < MIN_PIECE_SAMPLES:
@@ -451,7 +459,33 @@ def _parted(t: np.ndarray, x: np.ndarray, parting_s: float, trend: Callable[[np.
         sp = gcv_spline(t[ok & fitted], x[ok & fitted])
         ts = np.unique(ends)
         pieces.append((ts, trend(ts) + sp(ts)))
-    return Replay.from_pieces(pieces, [parting_s])
+    replay = Replay.from_pieces(pieces, [parting_s])
+    rates = _parting_rates(t[ok], x[ok], start_s, parting_s, trend, replay)
+    return Replay.from_pieces(pieces, [parting_s], rates)
+
+
+def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,
+                   trend: Callable[[np.ndarray], np.ndarray], replay: Replay) -> PartingRates:
+    """The joint's rate just before each parting every PARTING_RATE_STEP_S from `parting_s` to the
+    release delay's bound, as corrections to `replay`'s rate there (`PartingRates`): the samples x
+    within PARTING_RATE_WINDOW_S before it smoothed at the level generalised cross-validation picks
+    for the toss's samples before `parting_s`, its rate at the parting plus the trend's just before;
+    blended in over PARTING_RATE_BLEND_S after `parting_s` (the replay's own rate there is the left
+    piece's, right at the break; the samples' reading at the break is 0.012 rad/s RMS off on MuJoCo's
+    nominal flights, the replay's 0.006)."""
+    toss = (t > start_s) & (t <= parting_s)
+    lam = gcv_level(t[toss], x[toss], np.ones(int(toss.sum())))
+    at = parting_s + np.arange(0.0, RELEASE_DELAY.params[0].hi + PARTING_RATE_STEP_S / 2, PARTING_RATE_STEP_S)
+    correction = np.zeros(at.size)
+    for i, ts in enumerate(at[1:], start=1):
+        near = (t <= ts) & (t > max(start_s, ts - PARTING_RATE_WINDOW_S))
+        if near.sum() < MIN_PIECE_SAMPLES:
+            continue
+        before = float(make_smoothing_spline(t[near], x[near], lam=lam)(ts, 1))
+        drift = float(trend(np.array([ts]))[0] - trend(np.array([ts - TREND_STEP_S]))[0]) / TREND_STEP_S
+        own = float(replay.values(np.array([ts]))[1][0])
+        correction[i] = (before + drift - own) * min(1.0, (ts - parting_s) / PARTING_RATE_BLEND_S)
+    return PartingRates(at, correction)
 
 
 def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:
@@ -488,14 +522,15 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 
-def _track(t: np.ndarray, q4: np.ndarray, command: Replay, parting_s: float) -> tuple[Replay, np.ndarray]:
+def _track(t: np.ndarray, q4: np.ndarray, command: Replay, start_s: float,
+           parting_s: float) -> tuple[Replay, np.ndarray]:
     """The joint as its command through a fitted linear tracker plus the remainder smoothed on each
     side of the separation at `parting_s` (`_parted`); returns the replay and the tracker's q4 (the
     joint channel's nominal prediction)."""
 
     tracker = _tracker(t, q4, command, np.isfinite(q4))
     tracked = tracker(t)
-    return _parted(t, q4 - tracked, parting_s, tracker), tracked
+    return _parted(t, q4 - tracked, start_s, parting_s, tracker), tracked
 
 
 def _tracker(t: np.ndarray, q4: np.ndarray, command: Replay, use: np.ndarray,

@@ -7,7 +7,9 @@ for the whole recording) plus the residual smoothed on each side of the separati
 (`prepare._parted`), so the quantisation averages out over the toss while whatever
 the filter cannot follow still comes from the measurement. Smoothing is a penalised cubic spline
 (scipy's make_smoothing_spline, smoothing chosen by generalised cross-validation: `smoothing.gcv_spline`).
-Outside the samples the joint holds its first or last value.
+Outside the samples the joint holds its first or last value. Where the vehicles part after the
+separation the replay is smoothed apart at, the rate their momenta are taken at is read from the
+samples before that parting (`PartingRates`).
 """
 
 from __future__ import annotations
@@ -50,6 +52,26 @@ def tracking_basis(command: BSpline, t: np.ndarray, lags: int, step_s: float) ->
 
 
 @dataclass(frozen=True, eq=False)
+class PartingRates:
+    """The joint's rate just before the vehicles part, for partings after the replay's break, as
+    corrections to the replay's rate there (the replay's clock, its break at t[0], where the
+    correction is 0), linearly between them.
+
+    Where the vehicles part late (a release delay), the unloaded arm's rate jumps within a few
+    milliseconds (MuJoCo: 0.08 rad/s in 2 ms), after the break: the replay smooths across it, and
+    its rate just before the parting came out 0.011-0.046 rad/s after the engine's on 14 MuJoCo
+    flights (+0.028 on average; the rate nuisance's prior is 0.003): the delays came out 4-11 %
+    short, most of them outside their intervals."""
+
+    t: np.ndarray
+    correction: np.ndarray
+
+    def at(self, t: float) -> float:
+        """The correction [rad/s] for a parting at t [s] (0 before the break, the last one beyond)."""
+        return float(np.interp(t, self.t, self.correction, left=0.0))
+
+
+@dataclass(frozen=True, eq=False)
 class Replay:
     """q4 on a shifted clock: value at time t is the spline at t + shift_s."""
 
@@ -57,6 +79,7 @@ class Replay:
     t_first: float
     t_last: float
     shift_s: float = 0.0
+    parting: PartingRates | None = None
     cache: OrderedDict = field(default_factory=OrderedDict, repr=False)  # hopplan.predict memoises values here
 
     @classmethod
@@ -69,13 +92,20 @@ class Replay:
         return cls(spline, float(t[0]), float(t[-1]), shift_s)
 
     @classmethod
-    def from_pieces(cls, pieces: list[tuple[np.ndarray, np.ndarray]], breaks: list[float]) -> Replay:
+    def from_pieces(cls, pieces: list[tuple[np.ndarray, np.ndarray]], breaks: list[float],
+                    parting: PartingRates | None = None) -> Replay:
         """One Replay from interpolated pieces joined at `breaks` (a kink or a step is kept there)."""
-        return cls(PiecewiseSpline(pieces, breaks), float(pieces[0][0][0]), float(pieces[-1][0][-1]))
+        return cls(PiecewiseSpline(pieces, breaks), float(pieces[0][0][0]), float(pieces[-1][0][-1]),
+                   parting=parting)
 
     def shifted(self, shift_s: float) -> Replay:
         """The same joint read `shift_s` later (value at t is this one's at t + shift_s)."""
-        return Replay(self.spline, self.t_first, self.t_last, self.shift_s + shift_s)
+        return Replay(self.spline, self.t_first, self.t_last, self.shift_s + shift_s, self.parting)
+
+    def parting_correction(self, t: float) -> float:
+        """What to add [rad/s] to the replay's rate for the joint's just before the vehicles part at
+        time t [s] (`PartingRates`; 0 without them)."""
+        return 0.0 if self.parting is None else self.parting.at(t + self.shift_s)
 
     def values(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Angle [rad] and rate [rad/s] at times t [s] (arrays)."""
