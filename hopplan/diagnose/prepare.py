@@ -13,7 +13,7 @@ import functools
 import math
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import make_smoothing_spline
@@ -460,8 +460,7 @@ def _parted(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,
         ts = np.unique(ends)
         pieces.append((ts, trend(ts) + sp(ts)))
     replay = Replay.from_pieces(pieces, [parting_s])
-    rates = _parting_rates(t[ok], x[ok], start_s, parting_s, trend, replay)
-    return Replay.from_pieces(pieces, [parting_s], rates)
+    return replace(replay, parting=_parting_rates(t[ok], x[ok], start_s, parting_s, trend, replay))
 
 
 def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,

@@ -92,11 +92,9 @@ class Replay:
         return cls(spline, float(t[0]), float(t[-1]), shift_s)
 
     @classmethod
-    def from_pieces(cls, pieces: list[tuple[np.ndarray, np.ndarray]], breaks: list[float],
-                    parting: PartingRates | None = None) -> Replay:
+    def from_pieces(cls, pieces: list[tuple[np.ndarray, np.ndarray]], breaks: list[float]) -> Replay:
         """One Replay from interpolated pieces joined at `breaks` (a kink or a step is kept there)."""
-        return cls(PiecewiseSpline(pieces, breaks), float(pieces[0][0][0]), float(pieces[-1][0][-1]),
-                   parting=parting)
+        return cls(PiecewiseSpline(pieces, breaks), float(pieces[0][0][0]), float(pieces[-1][0][-1]))
 
     def shifted(self, shift_s: float) -> Replay:
         """The same joint read `shift_s` later (value at t is this one's at t + shift_s)."""
