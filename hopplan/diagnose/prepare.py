@@ -468,10 +468,10 @@ def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: floa
     """The joint's rate just before each parting every PARTING_RATE_STEP_S from `parting_s` to the
     release delay's bound, as corrections to `replay`'s rate there (`PartingRates`): the samples x
     within PARTING_RATE_WINDOW_S before it smoothed at the level generalised cross-validation picks
-    for the toss's samples before `parting_s`, its rate at the parting plus the trend's just before;
-    blended in over PARTING_RATE_BLEND_S after `parting_s` (the replay's own rate there is the left
-    piece's, right at the break; the samples' reading at the break is 0.012 rad/s RMS off on MuJoCo's
-    nominal flights, the replay's 0.006)."""
+    for the toss's samples before `parting_s`, its rate at the parting plus the trend's just before
+    (0.011 rad/s RMS off the engine's on 14 MuJoCo flights with a delay, +0.001 on average); blended
+    in over PARTING_RATE_BLEND_S after `parting_s`, where the replay's own is the better reading (on
+    three flights without a delay 0.008 rad/s RMS off at the break, the samples before it 0.015)."""
     toss = (t > start_s) & (t <= parting_s)
     lam = gcv_level(t[toss], x[toss], np.ones(int(toss.sum())))
     at = parting_s + np.arange(0.0, RELEASE_DELAY.params[0].hi + PARTING_RATE_STEP_S / 2, PARTING_RATE_STEP_S)

@@ -59,9 +59,8 @@ class PartingRates:
 
     Where the vehicles part late (a release delay), the unloaded arm's rate jumps within a few
     milliseconds (MuJoCo: 0.08 rad/s in 2 ms), after the break: the replay smooths across it, and
-    its rate just before the parting came out 0.011-0.046 rad/s after the engine's on 14 MuJoCo
-    flights (+0.028 on average; the rate nuisance's prior is 0.003): the delays came out 4-11 %
-    short, most of them outside their intervals."""
+    its rate just before the parting was 0.005-0.047 rad/s above the engine's on 14 MuJoCo flights
+    (+0.026 on average; the rate nuisance's prior is 0.003), the delays up to 11 % short."""
 
     t: np.ndarray
     correction: np.ndarray
