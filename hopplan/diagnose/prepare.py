@@ -464,27 +464,34 @@ def _parted(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,
 
 
 def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: float,
-                   trend: Callable[[np.ndarray], np.ndarray], replay: Replay) -> PartingRates:
-    """The joint's rate just before each parting every PARTING_RATE_STEP_S from `parting_s` to the
-    release delay's bound, as corrections to `replay`'s rate there (`PartingRates`): the samples x
-    within PARTING_RATE_WINDOW_S before it smoothed at the level generalised cross-validation picks
-    for the toss's samples before `parting_s`, its rate at the parting plus the trend's just before
-    (0.011 rad/s RMS off the engine's on 14 MuJoCo flights with a delay, +0.001 on average); blended
-    in over PARTING_RATE_BLEND_S after `parting_s`, where the replay's own is the better reading (on
-    three flights without a delay 0.008 rad/s RMS off at the break, the samples before it 0.015)."""
+                   trend: Callable[[np.ndarray], np.ndarray], replay: Replay) -> PartingRates | None:
+    """The joint's rate just before a parting after `parting_s`, up to the release delay's bound, as
+    a correction to `replay`'s rate there (`PartingRates`): every PARTING_RATE_STEP_S, the samples x
+    within PARTING_RATE_WINDOW_S before the parting smoothed at the level generalised
+    cross-validation picks for the toss's samples before `parting_s`, its rate at the parting plus
+    the trend's just before, less the replay's; those corrections smoothed over the parting time
+    (generalised cross-validation), blended in over PARTING_RATE_BLEND_S after `parting_s`, where the
+    replay's own is the better reading (on three MuJoCo flights without a delay 0.008 rad/s RMS off at
+    the break, the samples before it 0.015). Each reading jumps by up to 0.06 rad/s as a sample enters
+    its window (an encoder step over a 57 Hz sample's interval), a comb of local minima to a release
+    delay's fit (a subtle 38 ms delay stuck at 25 ms): hence the smoothing. None where fewer than
+    MIN_PIECE_SAMPLES partings have MIN_PIECE_SAMPLES samples before them (the replay's rate stands)."""
     toss = (t > start_s) & (t <= parting_s)
     lam = gcv_level(t[toss], x[toss], np.ones(int(toss.sum())))
     at = parting_s + np.arange(0.0, RELEASE_DELAY.params[0].hi + PARTING_RATE_STEP_S / 2, PARTING_RATE_STEP_S)
-    correction = np.zeros(at.size)
-    for i, ts in enumerate(at[1:], start=1):
+    keep, correction = [], []
+    for ts in at:
         near = (t <= ts) & (t > max(start_s, ts - PARTING_RATE_WINDOW_S))
         if near.sum() < MIN_PIECE_SAMPLES:
             continue
         before = float(make_smoothing_spline(t[near], x[near], lam=lam)(ts, 1))
         drift = float(trend(np.array([ts]))[0] - trend(np.array([ts - TREND_STEP_S]))[0]) / TREND_STEP_S
-        own = float(replay.values(np.array([ts]))[1][0])
-        correction[i] = (before + drift - own) * min(1.0, (ts - parting_s) / PARTING_RATE_BLEND_S)
-    return PartingRates(at, correction)
+        keep.append(ts)
+        correction.append(before + drift - float(replay.values(np.array([ts]))[1][0]))
+    if len(keep) < MIN_PIECE_SAMPLES:
+        return None
+    keep_t = np.array(keep)
+    return PartingRates(parting_s, float(keep_t[-1]), PARTING_RATE_BLEND_S, gcv_spline(keep_t, np.array(correction)))
 
 
 def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:

@@ -53,21 +53,28 @@ def tracking_basis(command: BSpline, t: np.ndarray, lags: int, step_s: float) ->
 
 @dataclass(frozen=True, eq=False)
 class PartingRates:
-    """The joint's rate just before the vehicles part, for partings after the replay's break, as
-    corrections to the replay's rate there (the replay's clock, its break at t[0], where the
-    correction is 0), linearly between them.
+    """The joint's rate just before the vehicles part, for partings after the replay's break (at
+    `start_s`, the replay's clock), as a correction to the replay's rate there: `spline` of the
+    parting time, up to `end_s` (held beyond), blended in from 0 over `blend_s` after the break
+    (smoothly: a fit's finite differences in the parting see no kink).
 
     Where the vehicles part late (a release delay), the unloaded arm's rate jumps within a few
     milliseconds (MuJoCo: 0.08 rad/s in 2 ms), after the break: the replay smooths across it, and
     its rate just before the parting was 0.005-0.047 rad/s above the engine's on 14 MuJoCo flights
     (+0.026 on average; the rate nuisance's prior is 0.003), the delays up to 11 % short."""
 
-    t: np.ndarray
-    correction: np.ndarray
+    start_s: float
+    end_s: float
+    blend_s: float
+    spline: BSpline
 
     def at(self, t: float) -> float:
-        """The correction [rad/s] for a parting at t [s] (0 before the break, the last one beyond)."""
-        return float(np.interp(t, self.t, self.correction, left=0.0))
+        """The correction [rad/s] for a parting at t [s]."""
+        u = (t - self.start_s) / self.blend_s
+        if u <= 0.0:
+            return 0.0
+        weight = 1.0 if u >= 1.0 else u * u * (3.0 - 2.0 * u)
+        return weight * float(self.spline(min(t, self.end_s)))
 
 
 @dataclass(frozen=True, eq=False)
