@@ -392,8 +392,9 @@ def test_a_pair_whose_partner_is_weak_alone_is_named(tmp_path: Path, effects: tu
 def test_a_late_release_beside_drag_is_fitted_at_its_delay(tmp_path: Path) -> None:
     """The held-out draw 12500 (results/diagnose/mujoco/heldout): the unloaded arm's rate jumps where the
     vehicles part, 101 ms after the release, and the replay smooths across the jump; the momenta taken at
-    the replay's rate there put the delay 7.8 % short and outside its interval. Taken at the rate the
-    samples before the parting give (`replay.PartingRates`), it is within 3 % and inside."""
+    the replay's rate there put the delay 7.8 % short and outside its interval in the study (10 % short at
+    this test's rounded measurement). Taken at the rate the samples before the parting give
+    (`replay.PartingRates`), it is within 3 % and inside."""
     d = _diagnose(tmp_path, "drag=c:0.06278", "release_delay=dt:0.10078", seed=12500, duration_s=10.0,
                   measure="rate_hz:81.01,jitter_ms:0.67,drop:0.0124,position_mm:0.743,angle_rad:0.00303")
     named = {e["name"]: e for e in d["effects"]}
