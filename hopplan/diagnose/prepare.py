@@ -479,19 +479,15 @@ def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: floa
     toss = (t > start_s) & (t <= parting_s)
     lam = gcv_level(t[toss], x[toss], np.ones(int(toss.sum())))
     at = parting_s + np.arange(0.0, RELEASE_DELAY.params[0].hi + PARTING_RATE_STEP_S / 2, PARTING_RATE_STEP_S)
-    keep, correction = [], []
-    for ts in at:
-        near = (t <= ts) & (t > max(start_s, ts - PARTING_RATE_WINDOW_S))
-        if near.sum() < MIN_PIECE_SAMPLES:
-            continue
-        before = float(make_smoothing_spline(t[near], x[near], lam=lam)(ts, 1))
-        drift = float(trend(np.array([ts]))[0] - trend(np.array([ts - TREND_STEP_S]))[0]) / TREND_STEP_S
-        keep.append(ts)
-        correction.append(before + drift - float(replay.values(np.array([ts]))[1][0]))
-    if len(keep) < MIN_PIECE_SAMPLES:
+    spans = [(ts, (t <= ts) & (t > max(start_s, ts - PARTING_RATE_WINDOW_S))) for ts in at]
+    spans = [(ts, near) for ts, near in spans if near.sum() >= MIN_PIECE_SAMPLES]
+    if len(spans) < MIN_PIECE_SAMPLES:
         return None
-    keep_t = np.array(keep)
-    return PartingRates(parting_s, float(keep_t[-1]), PARTING_RATE_BLEND_S, gcv_spline(keep_t, np.array(correction)))
+    ts = np.array([p for p, _ in spans])
+    before = np.array([make_smoothing_spline(t[near], x[near], lam=lam)(p, 1) for p, near in spans])
+    drift = (trend(ts) - trend(ts - TREND_STEP_S)) / TREND_STEP_S
+    return PartingRates(parting_s, float(ts[-1]), PARTING_RATE_BLEND_S,
+                        gcv_spline(ts, before + drift - replay.values(ts)[1]))
 
 
 def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:
