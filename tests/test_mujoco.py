@@ -404,6 +404,21 @@ def test_a_late_release_beside_drag_is_fitted_at_its_delay(tmp_path: Path) -> No
     assert delay["ci95"]["dt"][0] <= 0.10078 <= delay["ci95"]["dt"][1]
 
 
+def test_a_mass_beside_a_time_offset_is_named_past_a_triple_without_intervals(tmp_path: Path) -> None:
+    """The every-pair draw 16900 (results/diagnose/mujoco/pairs): the search reaches AB2's mass with a
+    release delay, then that pair with the time offset, which fits within the noise with the delay at
+    its bound 0; nothing in it has a finite interval (the delay does nothing), and the recording was
+    left unexplained, the pair of the mass and the offset never fitted. The fits of such a triple with
+    one effect fewer are tried (`search._without_indistinct`). The draw to the digits that reproduce it:
+    rounded to three or four, it is named either way."""
+    d = _diagnose(tmp_path, "mass_error=vehicle:AB2,mass_kg:7.176341", "time_offset=dt:0.0617244", seed=16900,
+                  duration_s=10.0, measure="rate_hz:82.938772,jitter_ms:0.5052,drop:0.018251,position_mm:0.97205,"
+                                           "angle_rad:0.0079827")
+    named = {e["name"]: e["params"] for e in d["effects"]}
+    assert sorted(named) == ["mass_error", "time_offset"], d["verdict"]
+    assert named["time_offset"]["dt"] == pytest.approx(0.06172, rel=0.15)
+
+
 TILT = (0.001, -0.0007)  # [m/s^2]
 
 

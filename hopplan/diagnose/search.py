@@ -160,7 +160,8 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             # The search that follows asks for each slow effect beside the fits on the way to the
             # chosen one: fitted now, beside the slow singles (on idle workers; see Fitter.fits).
             path = _path(chosen, singles, combos, noise_test(prep, so_far, left).consistent)
-            ahead = [_job(prep, one, e, effects) for one in path for e in asked]
+            ahead = [*(_job(prep, one, e, effects) for one in path for e in asked),
+                     *_swaps_ahead(prep, chosen, singles, combos, asked, effects)]
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         pred1 = _prediction(prep, chosen, effects)
@@ -332,6 +333,24 @@ def _swapped(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], effects: lis
     return _best([chosen, *better])
 
 
+def _swaps_ahead(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], combos: dict[frozenset[str], Fit],
+                 asked: list[Effect], effects: list[Effect]) -> list[Job]:
+    """The fits `_swapped` will ask for where the search chooses `chosen` again: of two or more, each
+    without an effect that a slow effect asked for looks like, with that slow effect in its place
+    (where the fit without it is made), so that the slow swap (a q6 spring for a release delay beside
+    a tilt and a mass, a batch of one after the slow singles) runs beside them."""
+    lead = _effects_of(chosen, effects)
+    if len(lead) < 2:
+        return []
+    jobs = []
+    for e in lead:
+        rest = tuple(x.label for x in lead if x is not e)
+        base = next((s for s in singles if (s.label,) == rest), None) if len(rest) == 1 else combos.get(frozenset(rest))
+        if base is not None:
+            jobs += [_job(prep, base, other, effects) for other in asked if other.name in e.look_alikes]
+    return jobs
+
+
 def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effect],
            combos: dict[frozenset[str], Fit], fitter: Fitter) -> list[Fit]:
     """The fits of f's effects but one, each in turn: the singles and `combos` where fitted before,
@@ -355,9 +374,17 @@ def _without_indistinct(prep: Prepared, top: Fit, singles: tuple[Fit, ...], effe
     """`top`, or where some of its effects are not told apart from their absence (`distinct`) and
     two or more are, the fit of those others: an effect that the fit does without may have stood in
     for the search's way there (a tilt, the best single beside a heavier AB1 and a release impulse
-    that is too small alone to be tried in pairs), not for the recording."""
+    that is too small alone to be tried in pairs), not for the recording. Where fewer than two of
+    three or more are told apart, the best of its fits with one effect fewer that tells each of its
+    effects apart: an effect that does nothing leaves the fit's covariance singular and every interval
+    infinite (MuJoCo every-pair seed 16900: AB2's mass and a time offset, with a release delay at its
+    bound 0 beside them, the pair of the two never fitted)."""
     by_label = {e.label: e for e in effects}
     kept = [lbl for lbl in top.effects if distinct(prep, top, by_label[lbl], effects)]
+    if len(kept) < 2 and len(top.effects) >= 3:
+        told = [f for f in _fewer(prep, top, singles, effects, combos, fitter)
+                if all(distinct(prep, f, by_label[lbl], effects) for lbl in f.effects)]
+        return _best(told) if told else top
     if len(kept) == len(top.effects) or len(kept) < 2:
         return top
     base = combos.get(frozenset(kept[:-1])) or next((f for f in singles if (f.label,) == tuple(kept[:-1])), None)
