@@ -372,14 +372,14 @@ def _coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_r
     L4's position (N, 2) and angle (N,) at times tc."""
     ab2 = hm.VEHICLES["AB2"]
     if physics.q6_spring:
-        q6, th3 = _compliant_coast_ab2(model, sep, tc, q5, q6_rest, physics, q6_offset)
-        sh = shape(model, ab2, q6, cached=False)
+        q6, th3, rel = _compliant_coast_ab2(model, sep, tc, q5, q6_rest, physics, q6_offset)
     else:
         sh = shape(model, ab2, sep.q6)
         spin = sep.ab2.spin_momentum / float(sh.inertia[0])
         q6, th3 = np.full(tc.shape, sep.q6), sep.theta1 + sep.q4 + q5 + spin * (tc - sep.time_s)
+        rel = sh.rel["L4"]
     cc, _ = translate(sep.ab2.com, sep.ab2.velocity, tc - sep.time_s, physics, "AB2")
-    return cc + rotate(th3, sh.rel["L4"]), th3 + q6
+    return cc + rotate(th3, rel), th3 + q6
 
 
 def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.ndarray,
@@ -528,19 +528,31 @@ def _run(solver: ca.Function, y0: list[float], p: list[float]) -> np.ndarray:
 
 
 def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: float, q6_rest: float,
-                         physics: Physics, q6_offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """AB2 (L3 + L4) after separation with q6 a spring-damper: q6 and L3's angle at times tc (CVODES's
-    BDF: AB2 alone is stiff, its light L3 on the spring rings fast and a damper stops it faster)."""
+                         physics: Physics, q6_offset: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """AB2 (L3 + L4) after separation with q6 a spring-damper: q6, L3's angle and L4's CoM from AB2's
+    (N, 2) at times tc (CVODES's BDF: AB2 alone is stiff, its light L3 on the spring rings fast and a
+    damper stops it faster). Kept per start and spring (an LRU on the model): a fit's finite
+    differences in what leaves AB2's separation as it was (a tilt) ask for the same coast again."""
+    k, c = physics.q6_spring
+    y0 = [sep.q6 + q6_offset, sep.q6_rate, sep.theta1 + sep.q4 + q5]
+    p = [k, c, q6_rest, sep.ab2.spin_momentum]
+
+    def make() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        q6c, _, th3 = _run(_coast_solver(model, sep.time_s, tc), y0, p)
+        return q6c, th3, shape(model, hm.VEHICLES["AB2"], q6c, cached=False).rel["L4"]
+
+    return model.cached(("predict.coast.run", sep.time_s, tc.tobytes(), *y0, *p), make, CACHE_SIZE)
+
+
+def _coast_solver(model: HopModel, t0: float, tc: np.ndarray) -> ca.Function:
+    """The CVODES solver of AB2's compliant coast from t0, output at tc, kept on the model:
+    y = (q6, q6', L3's angle), p = (k, c, q6_rest, AB2's angular momentum about its CoM)."""
     coast_dyn = _dynamics(model)[1]
 
     def solver() -> ca.Function:
         y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4)
         q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y[0], y[1]))
         ode = {"x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th3d)}
-        return ca.integrator("coast", "cvodes", ode, sep.time_s, tc, COAST_CVODES)
+        return ca.integrator("coast", "cvodes", ode, t0, tc, COAST_CVODES)
 
-    run = model.cached(("predict.coast", sep.time_s, tc.tobytes()), solver, CACHE_SIZE)
-    k, c = physics.q6_spring
-    y0 = [sep.q6 + q6_offset, sep.q6_rate, sep.theta1 + sep.q4 + q5]
-    q6c, _, th3 = _run(run, y0, [k, c, q6_rest, sep.ab2.spin_momentum])
-    return q6c, th3
+    return model.cached(("predict.coast", t0, tc.tobytes()), solver, CACHE_SIZE)
