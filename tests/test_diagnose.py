@@ -398,6 +398,24 @@ def test_fits_on_worker_processes_are_the_fits_of_one_process(tmp_path: Path, mo
     assert json.dumps(forked.to_json()) == json.dumps(alone.to_json())
 
 
+def test_a_slow_look_alike_swapped_in_is_fitted_ahead_not_alone(tmp_path: Path, monkeypatch) -> None:
+    """Three effects with a release delay: the q6 spring, its look-alike, is fitted in the delay's place
+    beside the other two (`search._swaps_ahead`) in the slow singles' batch, not alone after it (one
+    fit, its finite differences on the workers: 2.4 s of CPU on the bench's recording)."""
+    from hopplan.diagnose import workers
+
+    alone: list[str] = []
+    one_fit = workers.Fitter.residuals
+    monkeypatch.setattr(workers.Fitter, "residuals",
+                        lambda self, hyp, points: alone.append(hyp.label) or one_fit(self, hyp, points))
+    specs = ("table_tilt=ax:0.0015,ay:0.0012", "mass_error=vehicle:AB2,mass_kg:8.5", "release_delay=dt:0.1")
+    rec = read_recording(_recording(tmp_path / "three.csv", specs, 7, 8.0))
+    d = diagnose(rec, HopModel(load_problem(PROBLEM)), workers=2)
+    assert sorted(d.named) == ["mass_error(AB2)", "release_delay", "table_tilt"], d.verdict
+    assert "table_tilt + mass_error(AB2) + coupling_compliance" in {f.label for f in d.combos}
+    assert not [label for label in alone if "coupling_compliance" in label], alone
+
+
 def test_a_fit_made_ahead_or_alone_on_the_workers_is_the_fit_of_one_process(tmp_path: Path, monkeypatch) -> None:
     """`Fitter.fits`: a job fitted ahead (beside a batch) is kept and given, not fitted again, when
     it is asked for; a fit alone has its finite differences on the workers; both are the fits made
