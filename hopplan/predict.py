@@ -401,10 +401,12 @@ def _coast_ab1(model: HopModel, profile: VectorProfile, sep: Separation, tc: np.
 
 
 def _dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
-    """q6's motion and the root's spin from the model's chains, as CasADi functions (kept on the model):
+    """q6's motion and the root's spin from the model's chains, as CasADi functions of the links'
+    masses (kept on the model and shared with its mass variants: a mass fit's models make none):
 
-      toss(q4, q4', q5, q6, p6, tau6) -> (q6', p6', theta1')   stack at zero momentum, q4 prescribed
-      coast(q6, q6', l2, tau6) -> (q6'', theta3')               AB2, angular momentum l2 about its CoM
+      toss(q4, q4', q5, q6, p6, tau6, m) -> (q6', p6', theta1')   stack at zero momentum, q4 prescribed
+      coast(q6, q6', l2, tau6, m2) -> (q6'', theta3')             AB2, angular momentum l2 about its CoM
+                                                                   (m: L1..L4's masses, m2: L3's, L4's)
 
     The toss is Routh's reduction: at zero momentum the stack's kinetic energy is
     T(q, w) = w^T (M_ss - M_sr M_rr^-1 M_rs) w / 2 over the joint rates w = (q4', q6') (the root's
@@ -412,14 +414,24 @@ def _dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
     p6' = dT/dq6 + tau6. No q4'' is needed: where the replayed rate steps (its two sides are
     smoothed apart at the separation), q6' steps with it and p6 is continuous.
     """
-    return model.cached("predict.dynamics", lambda: _make_dynamics(model))
+    return model.cached(("predict.dynamics", _inertias(model)), lambda: _make_dynamics(model), geometry=True)
+
+
+def _inertias(model: HopModel) -> tuple[float, ...]:
+    """The links' inertias: with the geometry, what the mass-parametric functions read of the model."""
+    return tuple(model.inertia[n] for n in hm.LINKS)
+
+
+def _masses(model: HopModel, links: Sequence[str] = hm.LINKS) -> list[float]:
+    return [model.mass[n] for n in links]
 
 
 def _make_dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
     q4, q4d, q5, q6, q6d, p6, l2, tau6 = (ca.SX.sym(n) for n in ("q4", "q4d", "q5", "q6", "q6d", "p6", "l2", "tau6"))
-    stack = symbolic.symbolic(model, hm.LINKS, ("q4", "q5", "q6"))
+    m, m2 = ca.SX.sym("m", len(hm.LINKS)), ca.SX.sym("m2", len(hm.VEHICLES["AB2"]))
+    stack = symbolic.build(model.chain(hm.LINKS, ("q4", "q5", "q6")), m)
     q = ca.vertcat(0, 0, 0, q4, q5, q6)  # the dynamics do not depend on the root's pose
-    Mq = stack.mass_matrix(q)
+    Mq = stack.mass_matrix(q, m)
     r, j = [0, 1, 2], [3, 5]  # the root's rows, and q4's and q6's (q5 is held)
     reduced = Mq[j, j] - Mq[j, r] @ ca.solve(Mq[r, r], Mq[r, j])
     w = ca.vertcat(q4d, q6d)
@@ -427,13 +439,13 @@ def _make_dynamics(model: HopModel) -> tuple[ca.Function, ca.Function]:
     rate = (p6 - reduced[1, 0] * q4d) / reduced[1, 1]  # q6' at momentum p6
     force = ca.substitute(ca.gradient(energy, q6), q6d, rate) + tau6
     spin = symbolic.root_velocity(stack, q, ca.vertcat(q4d, 0, rate))[2]
-    toss = ca.Function("toss", [q4, q4d, q5, q6, p6, tau6], [rate, force, spin])
+    toss = ca.Function("toss", [q4, q4d, q5, q6, p6, tau6, m], [rate, force, spin])
 
-    ab2 = symbolic.symbolic(model, hm.VEHICLES["AB2"], ("q6",))
+    ab2 = symbolic.build(model.chain(hm.VEHICLES["AB2"], ("q6",)), m2)
     q = ca.vertcat(0, 0, 0, q6)
     v = ca.vertcat(symbolic.root_velocity(ab2, q, q6d, l2), q6d)
-    a = ab2.aba(q, v, ca.vertcat(0, 0, 0, tau6))
-    coast = ca.Function("coast", [q6, q6d, l2, tau6], [a[3], v[2]])
+    a = ab2.aba(q, v, ca.vertcat(0, 0, 0, tau6), m2)
+    coast = ca.Function("coast", [q6, q6d, l2, tau6, m2], [a[3], v[2]])
     return toss, coast
 
 
@@ -453,26 +465,30 @@ def _rk4(f: Callable[[ca.SX, ca.SX], ca.SX], y: ca.SX, h: ca.SX, given: tuple[ca
 
 
 def _toss_step(model: HopModel) -> Native:
-    """One Runge-Kutta step of the compliant toss, kept on the model:
+    """One Runge-Kutta step of the compliant toss, kept on the model and its mass variants (one
+    compiled function for every mass a fit tries):
 
-      step(y, h, joint, p) -> (y after h, q6' then)   y = (q6, p6, theta1), p = (k, c, q6_rest, q5),
-          joint = (q4, q4') at the step's start, middle and end (read before it), and at its end (read after)
+      step(y, h, joint, p) -> (y after h, q6' then)   y = (q6, p6, theta1), p = (k, c, q6_rest, q5,
+          L1..L4's masses), joint = (q4, q4') at the step's start, middle and end (read before it), and
+          at its end (read after)
     """
 
     def make() -> Native:
         toss_dyn = _dynamics(model)[0]
-        y, h, joint, p = ca.SX.sym("y", 3), ca.SX.sym("h"), ca.SX.sym("joint", 8), ca.SX.sym("p", 4)
+        y, h, joint = ca.SX.sym("y", 3), ca.SX.sym("h"), ca.SX.sym("joint", 8)
+        p = ca.SX.sym("p", 4 + len(hm.LINKS))
+        m = p[4:]
 
         def f(yy: ca.SX, j: ca.SX) -> ca.SX:
-            q6d = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], 0)[0]  # q6' does not depend on the torque
-            _, force, spin = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], _spring(p, yy[0], q6d))
+            q6d = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], 0, m)[0]  # q6' does not depend on the torque
+            _, force, spin = toss_dyn(j[0], j[1], p[3], yy[0], yy[1], _spring(p, yy[0], q6d), m)
             return ca.vertcat(q6d, force, spin)
 
         end = _rk4(f, y, h, (joint[0:2], joint[2:4], joint[4:6]))
-        rate = toss_dyn(joint[6], joint[7], p[3], end[0], end[1], 0)[0]
+        rate = toss_dyn(joint[6], joint[7], p[3], end[0], end[1], 0, m)[0]
         return Native(ca.Function("hopplan_toss_step", [y, h, joint, p], [end, rate]))
 
-    return model.cached("predict.toss_step", make)
+    return model.cached(("predict.toss_step", _inertias(model)), make, geometry=True)
 
 
 def _toss_steps(profile: VectorProfile, tout: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -503,7 +519,8 @@ def _compliant_toss(model: HopModel, stack: Stack, profile: VectorProfile, physi
         y0 = np.array([q6_rest, 0.0, stack.theta_rad])  # still: no momentum in q6
         if not h.size:  # the toss's only output is its start
             return y0[:, None]
-        ys, q6d = (np.array(v) for v in _toss_step(model).mapaccum(h.shape[1])(y0, h, joint, [k, c, q6_rest, q5]))
+        ys, q6d = (np.array(v) for v in _toss_step(model).mapaccum(h.shape[1])(y0, h, joint,
+                                                                               [k, c, q6_rest, q5, *_masses(model)]))
         return np.vstack([np.append(y0[0], ys[0]), np.append(0.0, q6d[0]), np.append(y0[2], ys[2])])[:, at]
 
     q6, q6d, th = _memo(profile, ("predict.toss.y", *key, q5, q6_rest, stack.theta_rad, k, c), run)
@@ -535,7 +552,7 @@ def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: f
     differences in what leaves AB2's separation as it was (a tilt) ask for the same coast again."""
     k, c = physics.q6_spring
     y0 = [sep.q6 + q6_offset, sep.q6_rate, sep.theta1 + sep.q4 + q5]
-    p = [k, c, q6_rest, sep.ab2.spin_momentum]
+    p = [k, c, q6_rest, sep.ab2.spin_momentum, *_masses(model, hm.VEHICLES["AB2"])]
 
     def make() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         q6c, _, th3 = _run(_coast_solver(model, sep.time_s, tc), y0, p)
@@ -545,14 +562,15 @@ def _compliant_coast_ab2(model: HopModel, sep: Separation, tc: np.ndarray, q5: f
 
 
 def _coast_solver(model: HopModel, t0: float, tc: np.ndarray) -> ca.Function:
-    """The CVODES solver of AB2's compliant coast from t0, output at tc, kept on the model:
-    y = (q6, q6', L3's angle), p = (k, c, q6_rest, AB2's angular momentum about its CoM)."""
+    """The CVODES solver of AB2's compliant coast from t0, output at tc, kept on the model and its
+    mass variants: y = (q6, q6', L3's angle), p = (k, c, q6_rest, AB2's angular momentum about its
+    CoM, L3's and L4's masses)."""
     coast_dyn = _dynamics(model)[1]
 
     def solver() -> ca.Function:
-        y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4)
-        q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y[0], y[1]))
+        y, p = ca.SX.sym("y", 3), ca.SX.sym("p", 4 + len(hm.VEHICLES["AB2"]))
+        q6dd, th3d = coast_dyn(y[0], y[1], p[3], _spring(p, y[0], y[1]), p[4:])
         ode = {"x": y, "p": p, "ode": ca.vertcat(y[1], q6dd, th3d)}
         return ca.integrator("coast", "cvodes", ode, t0, tc, COAST_CVODES)
 
-    return model.cached(("predict.coast", t0, tc.tobytes()), solver, CACHE_SIZE)
+    return model.cached(("predict.coast", _inertias(model), t0, tc.tobytes()), solver, CACHE_SIZE, geometry=True)

@@ -66,6 +66,7 @@ class ChainSymbolic:
     com: ca.Function
     com_velocity: ca.Function
     frame: ca.Function
+    masses: tuple[ca.SX, ...] = ()  # with `build`'s masses: each function's last input, the links' masses
 
     @property
     def nv(self) -> int:
@@ -103,9 +104,14 @@ def _link_pose(ch: chains.Chain, poses: list[Pose], name: str) -> Pose:
     return _compose(poses[fr.parentJoint], _planar(fr.placement, f"frame {name}"))
 
 
-def build(ch: chains.Chain) -> ChainSymbolic:
-    """Walk `ch.model` (a planar root, then revolute-z joints) and build its CasADi functions."""
+def build(ch: chains.Chain, masses: ca.SX | None = None) -> ChainSymbolic:
+    """Walk `ch.model` (a planar root, then revolute-z joints) and build its CasADi functions. With
+    `masses` (a symbol, one per link of a chain whose joints are all free), the links' masses are
+    that input of each function, not the model's numbers: one function for every mass a fit tries."""
     model = ch.model
+    if masses is not None and (ch.locked or masses.numel() != len(ch.links)):
+        raise ValueError(f"chain {'+'.join(ch.links)}: masses as inputs need every joint free, one mass per link")
+    extra = () if masses is None else (masses,)
     nv = model.nv
     q, v = ca.SX.sym("q", nv), ca.SX.sym("v", nv)
     th = q[2]
@@ -123,6 +129,7 @@ def build(ch: chains.Chain) -> ChainSymbolic:
         inertia = model.inertias[i]
         if inertia.mass == 0.0:
             continue
+        m = inertia.mass if masses is None else masses[i - 1]  # joint i carries link i-1 alone
         lever = inertia.lever
         x, y, angle = _compose(poses[i], (ca.SX(lever[0]), ca.SX(lever[1]), ca.SX(0)))
         r = ca.vertcat(x, y)
@@ -132,11 +139,11 @@ def build(ch: chains.Chain) -> ChainSymbolic:
         rdot, adot = ca.mtimes(J_r, v), ca.mtimes(J_a, v)
         bias_r = ca.mtimes(ca.jacobian(rdot, q), qdot)  # Jdot v
         bias_a = ca.mtimes(ca.jacobian(adot, q), qdot)
-        Mq += inertia.mass * ca.mtimes(J_r.T, J_r) + izz * ca.mtimes(J_a.T, J_a)
-        nle += inertia.mass * ca.mtimes(J_r.T, bias_r) + izz * ca.mtimes(J_a.T, bias_a)
-        mass += inertia.mass
-        first_moment += inertia.mass * r
-        bodies.append((inertia.mass, izz, r, rdot, adot))
+        Mq += m * ca.mtimes(J_r.T, J_r) + izz * ca.mtimes(J_a.T, J_a)
+        nle += m * ca.mtimes(J_r.T, bias_r) + izz * ca.mtimes(J_a.T, bias_a)
+        mass += m
+        first_moment += m * r
+        bodies.append((m, izz, r, rdot, adot))
 
     com = first_moment / mass
     p = sum((m * rd for m, _, _, rd, _ in bodies), ca.SX.zeros(2))
@@ -151,13 +158,14 @@ def build(ch: chains.Chain) -> ChainSymbolic:
     tau = ca.SX.sym("tau", nv)
     return ChainSymbolic(
         chain=ch,
-        mass_matrix=ca.Function("mass_matrix", [q], [Mq]),
-        nle=ca.Function("nle", [q, v], [nle]),
-        aba=ca.Function("aba", [q, v, tau], [ca.solve(Mq, tau - nle)]),
-        momentum=ca.Function("momentum", [q, v], [p, L_G]),
-        com=ca.Function("com", [q], [com]),
-        com_velocity=ca.Function("com_velocity", [q, v], [p / mass]),
-        frame=ca.Function("frame", [q, v], [ca.vertcat(*rows)]),
+        mass_matrix=ca.Function("mass_matrix", [q, *extra], [Mq]),
+        nle=ca.Function("nle", [q, v, *extra], [nle]),
+        aba=ca.Function("aba", [q, v, tau, *extra], [ca.solve(Mq, tau - nle)]),
+        momentum=ca.Function("momentum", [q, v, *extra], [p, L_G]),
+        com=ca.Function("com", [q, *extra], [com]),
+        com_velocity=ca.Function("com_velocity", [q, v, *extra], [p / mass]),
+        frame=ca.Function("frame", [q, v, *extra], [ca.vertcat(*rows)]),
+        masses=extra,
     )
 
 
@@ -187,7 +195,7 @@ def root_velocity(chain: ChainSymbolic, q: ca.SX, rates: ca.SX, spin_momentum: c
 
     The momentum is linear in the root velocity vb (h = A vb + b), so vb = -A^-1 b."""
     vb = ca.SX.sym("vb", 3)
-    p, L = chain.momentum(q, ca.vertcat(vb, rates))
+    p, L = chain.momentum(q, ca.vertcat(vb, rates), *chain.masses)
     h = ca.vertcat(p, L - spin_momentum)
     return -ca.solve(ca.jacobian(h, vb), ca.substitute(h, vb, ca.SX.zeros(3)))
 

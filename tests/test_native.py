@@ -23,13 +23,15 @@ def cache(tmp_path, monkeypatch):
 
 @needs_compiler
 def test_the_compiled_toss_step_computes_what_the_virtual_machine_does(cache) -> None:
-    step = predict._toss_step(HopModel(load_problem(NPS))).fn
+    model = HopModel(load_problem(NPS))
+    step = predict._toss_step(model).fn
     fast = native.compiled(step)
     assert fast is not None
     rng = np.random.default_rng(3)
     for _ in range(5):
         args = [rng.normal(0, 0.3, 3), rng.uniform(1e-4, 1e-3), rng.normal(0, 1, 8),
-                [rng.uniform(2, 500), rng.uniform(0, 5), 0.3, 0.2]]
+                [rng.uniform(2, 500), rng.uniform(0, 5), 0.3, 0.2,
+                 *(rng.uniform(0.8, 1.2) * m for m in model.mass.values())]]
         for a, b in zip(step(*args), fast(*args), strict=True):
             np.testing.assert_allclose(np.array(b), np.array(a), rtol=1e-13, atol=1e-15)
 

@@ -47,21 +47,30 @@ def test_fast_predictor_matches_the_simulator() -> None:
     assert abs(ref["com_x"][-1] - still["com_x"][-1] - 0.002 * (5.0 - 0.01 + 0.5)) < 2e-3  # ~ a T_rest (t + T_rest/2)
 
 
-def test_compliant_predictor_matches_the_simulator() -> None:
+@pytest.mark.parametrize("heavier", [None, ("L3", 1.3), ("L1", 0.9)])
+def test_compliant_predictor_matches_the_simulator(heavier: tuple[str, float] | None) -> None:
+    """Also for a model with one link's mass changed (as a mass fit makes them), which takes the
+    compliant toss's and coast's functions of its parent, the masses their input."""
     p = load_problem(PROBLEM)
     cmd = default_command(p)
     stack = Stack(0.1, -0.2, 0.3, cmd.start_rad, 0.02, -0.03)
     phys = Physics(accel_m_s2=(0.002, -0.001), drag_per_s=0.05, release_impulse_n_s=(0.01, -0.02),
                    q6_spring=(8.0, 0.1))
     t = np.arange(0.0, 5.0, 0.01)
-    ref = simulate(HopModel(p), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
-                   release_time_s=cmd.release_time_s, times=t).columns
-    assert np.ptp(ref["q6"]) > 0.05  # it rings
     profile = CommandProfile(cmd)
     profile.at = cmd.at
-    fast = predict.predict(HopModel(p), stack, profile, t, cmd.release_time_s, phys)
+    parent = HopModel(p)
+    model = parent
+    if heavier is not None:
+        predict.predict(parent, stack, profile, t, cmd.release_time_s, phys)
+        model = parent.with_mass(heavier[0], parent.mass[heavier[0]] * heavier[1])
+    ref = simulate(HopModel(model.problem), cmd, servo=make_servo(p, "ideal"), stack=stack, physics=phys,
+                   release_time_s=cmd.release_time_s, times=t).columns
+    assert np.ptp(ref["q6"]) > 0.05  # it rings
+    fast = predict.predict(model, stack, profile, t, cmd.release_time_s, phys)
     for c in POSE_COLUMNS:
         assert np.max(np.abs(fast[c] - ref[c])) < (1e-4 if c.endswith("theta") else 1e-5), c
+    assert predict._toss_step(model) is predict._toss_step(parent)
 
 
 def test_gripper_latency_parts_the_vehicles_where_the_simulator_does(tmp_path) -> None:

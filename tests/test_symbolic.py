@@ -61,6 +61,32 @@ def test_dynamics_equal_pinocchio(problem, links, free):
         np.testing.assert_allclose(np.array(sym.com(q)).ravel(), data.com[0][:2], rtol=0, atol=TOL)
 
 
+def test_masses_as_inputs_give_the_dynamics_of_a_model_with_those_masses(problem):
+    """`build(chain, masses)`: one function for every mass (the predictor's, shared by a mass fit's
+    models), equal to Pinocchio's of the model with those masses; a chain with a locked joint (whose
+    link merges into its parent's body) is refused."""
+    import casadi as ca
+
+    model = chains.HopModel(problem)
+    ch = model.chain(chains.LINKS, ("q4", "q5", "q6"))
+    m = ca.SX.sym("m", len(ch.links))
+    sym = symbolic.build(ch, m)
+    heavier = model.with_mass("L3", 1.4 * model.mass["L3"]).with_mass("L1", 0.8 * model.mass["L1"])
+    other = heavier.chain(chains.LINKS, ("q4", "q5", "q6"))
+    masses = [heavier.mass[n] for n in ch.links]
+    data = other.data()
+    for q, v, tau in _states(ch.model.nv, n=3):
+        qp = symbolic.pinocchio_configuration(q)
+        np.testing.assert_allclose(np.array(sym.aba(q, v, tau, masses)).ravel(),
+                                   pin.aba(other.model, data, qp, v, tau), rtol=TOL, atol=TOL)
+        p, L_G = sym.momentum(q, v, masses)
+        h = pin.computeCentroidalMomentum(other.model, data, qp, v)
+        np.testing.assert_allclose(np.array(p).ravel(), h.linear[:2], rtol=0, atol=TOL)
+        assert float(L_G) == pytest.approx(h.angular[2], abs=TOL)
+    with pytest.raises(ValueError, match="every joint free"):
+        symbolic.build(model.chain(chains.LINKS, ("q4",)), m)
+
+
 def test_frames_equal_pinocchio(problem):
     ch = chains.HopModel(problem).chain(chains.LINKS, ("q4",))
     sym, data = symbolic.build(ch), ch.data()
