@@ -423,6 +423,7 @@ def _inertias(model: HopModel) -> tuple[float, ...]:
 
 
 def _masses(model: HopModel, links: Sequence[str] = hm.LINKS) -> list[float]:
+    """The links' masses [kg], the mass-parametric functions' input."""
     return [model.mass[n] for n in links]
 
 
