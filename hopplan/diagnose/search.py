@@ -344,11 +344,18 @@ def _swaps_ahead(prep: Prepared, chosen: Fit, singles: tuple[Fit, ...], combos: 
         return []
     jobs = []
     for e in lead:
-        rest = tuple(x.label for x in lead if x is not e)
-        base = next((s for s in singles if (s.label,) == rest), None) if len(rest) == 1 else combos.get(frozenset(rest))
+        base = _made([x.label for x in lead if x is not e], singles, combos)
         if base is not None:
             jobs += [_job(prep, base, other, effects) for other in asked if other.name in e.look_alikes]
     return jobs
+
+
+def _made(labels: list[str] | tuple[str, ...], singles: tuple[Fit, ...],
+          combos: dict[frozenset[str], Fit]) -> Fit | None:
+    """The fit of the effects `labels` made so far: a single, or a fit of two or more in `combos`."""
+    if len(labels) == 1:
+        return next((f for f in singles if f.effects == tuple(labels)), None)
+    return combos.get(frozenset(labels))
 
 
 def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effect],
@@ -361,8 +368,7 @@ def _fewer(prep: Prepared, f: Fit, singles: tuple[Fit, ...], effects: list[Effec
     for drop in lead:
         rest = tuple(e for e in lead if e is not drop)
         key = frozenset(e.label for e in rest)
-        found[key] = (next(s for s in singles if s.label == rest[0].label) if len(rest) == 1
-                      else combos.get(key))
+        found[key] = _made([e.label for e in rest], singles, combos)
         if found[key] is None:
             jobs[key] = (Hypothesis(rest), np.array([f.values[e.label][p.name] for e in rest for p in e.params]))
     combos.update(zip(jobs, fitter.fits(list(jobs.values())), strict=True))
@@ -387,7 +393,7 @@ def _without_indistinct(prep: Prepared, top: Fit, singles: tuple[Fit, ...], effe
         return _best(told) if told else top
     if len(kept) == len(top.effects) or len(kept) < 2:
         return top
-    base = combos.get(frozenset(kept[:-1])) or next((f for f in singles if (f.label,) == tuple(kept[:-1])), None)
+    base = _made(kept[:-1], singles, combos)
     if base is None:
         return top
     return _combined(prep, combos, [(base, by_label[kept[-1]])], effects, fitter)[0]
@@ -420,9 +426,8 @@ def _path(chosen: Fit, singles: tuple[Fit, ...], combos: dict[frozenset[str], Fi
     """The fits a forward search as the one that chose `chosen` grows again (`_forward`): its
     first effect's single (whose pairs it always tries), then each fit with one more of its effects
     that it went beyond, and `chosen` unless the search `stopped` there, within the noise."""
-    found = [next((f for f in singles if f.effects == chosen.effects[:1]), None) if chosen.effects else None]
-    last = len(chosen.effects) - (1 if stopped else 0)
-    found += [combos.get(frozenset(chosen.effects[:k])) for k in range(2, last + 1)]
+    last = max(len(chosen.effects) - (1 if stopped else 0), 1)  # the first single's pairs: always
+    found = [_made(chosen.effects[:k], singles, combos) for k in range(1, last + 1)] if chosen.effects else []
     return [f for f in found if f is not None]
 
 
