@@ -111,6 +111,30 @@ def test_nominal_recording_names_nothing(tmp_path: Path) -> None:
     assert "verdict:" in r.output
 
 
+@pytest.mark.parametrize(("specs", "kind"), [((), "nominal"), (("table_tilt=ax:0.0015,ay:-0.001",), "named")])
+def test_a_joint_off_its_command_is_the_servos_finding_not_the_hops(tmp_path: Path, specs: tuple[str, ...],
+                                                                  kind: str) -> None:
+    """The command column with a 0.5 deg bump in the toss that the joint did not make: q4 leaves its
+    command's linear tracker (the servo's own test, apart: no hop effect changes it), while the poses
+    follow the replayed q4. The verdict is the poses' (nothing, a table tilt) and says the joint leaves
+    its tracker; before, either was an unexplained mismatch in q4."""
+
+    def bump(cols: dict) -> None:
+        cols["q4_cmd"] = cols["q4_cmd"] + np.radians(0.5) * np.exp(-0.5 * ((cols["t"] - REST_S - 0.5) / 0.1) ** 2)
+
+    rec = _recording(tmp_path / "rec.csv", specs, 23, 6.0, edit=bump)
+    js = tmp_path / "d.json"
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--out", str(tmp_path / "o"),
+                                    "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(js.read_text())
+    assert d["verdict_kind"] == kind and [e["name"] for e in d["effects"]] == [s.split("=")[0] for s in specs]
+    q4 = d["assessment"]["noise_test"]["nominal"]["channels"]["q4"]
+    assert q4["apart"] and not q4["consistent"], q4
+    assert "leaves its command's fitted linear tracker" in d["verdict"]
+    assert "(the servo's tracking: apart, not judged)" in r.output
+
+
 def _write(path: Path, header: str, rows: list[str]) -> Path:
     meta = "# hopplan-recording: 1\n# problem: nps_fss_s3\n# start_angle_deg: 90\n# release_angle_deg: 45\n"
     path.write_text(meta + header + "\n" + "\n".join(rows) + "\n")

@@ -322,10 +322,12 @@ def test_synth_engine_bad_options_exit_2(tmp_path: Path, args: list[str], words:
     assert not out.exists()
 
 
-def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None, duration_s: float = 8.0) -> dict:
-    """`hopplan synth --engine mujoco` (8 s after the rest) then `hopplan diagnose --json`, as a user would."""
+def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None, duration_s: float = 8.0,
+              flown: Path = NPS) -> dict:
+    """`hopplan synth --engine mujoco` (8 s after the rest; `flown`: a problem file of NPS's vehicles,
+    its command) then `hopplan diagnose --json`, as a user would."""
     rec, js = folder / "rec.csv", folder / "d.json"
-    args = ["synth", str(NPS), "--engine", "mujoco", "--seed", str(seed), "--out", str(rec), "--duration",
+    args = ["synth", str(flown), "--engine", "mujoco", "--seed", str(seed), "--out", str(rec), "--duration",
             f"{duration_s:g}"]
     args += [x for e in effects for x in ("--effect", e)] + (["--measure", measure] if measure else [])
     r = runner.invoke(build_app(), args)
@@ -349,6 +351,23 @@ def test_a_well_damped_q6_spring_is_named_not_its_look_alike(tmp_path: Path) -> 
     d = _diagnose(tmp_path, "coupling_compliance=k:29.4,c:0.376", seed=9701, duration_s=10.0,
                   measure="rate_hz:92.3,jitter_ms:0.07,drop:0.019,position_mm:1.41,angle_rad:0.0078")
     assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
+
+
+def test_a_spring_that_loads_the_servo_off_its_tracker_is_named(tmp_path: Path) -> None:
+    """Released at 60 deg/s (the problem's 30 doubled), the spring's load takes the engine's PD servo
+    0.1 deg RMS off the linear tracker of its command, above q4's one-step tolerance. No hop effect
+    changes that prediction (the hop replays the measured q4), so it is the servo's own test, said
+    beside the verdict: the spring, which explains every pose within its noise, is named (it was an
+    unexplained mismatch in q4)."""
+    flown = tmp_path / "nps_fss_s3.toml"
+    flown.write_text(NPS.read_text().replace("release_rate_deg_s = 30.0", "release_rate_deg_s = 60.0"))
+    d = _diagnose(tmp_path, "coupling_compliance=k:20,c:0.2", seed=3, duration_s=10.0, flown=flown,
+                  measure="rate_hz:75,jitter_ms:0.5,drop:0.01,position_mm:1,angle_rad:0.005")
+    assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
+    k = d["effects"][0]["params"]["k"]
+    assert abs(k / 20.0 - 1.0) < 0.15, k
+    q4 = d["assessment"]["noise_test"]["best"]["channels"]["q4"]
+    assert q4["apart"] and not q4["consistent"] and "fitted linear tracker" in d["verdict"], q4
 
 
 def test_a_tilt_with_drag_is_named_without_the_mass_error_that_led_the_search(tmp_path: Path) -> None:

@@ -74,14 +74,16 @@ def band_sigma(prep: Prepared, c: str) -> float:
     return max(prep.sigma[c], math.radians(prep.problem.servo.encoder_resolution_deg))
 
 
-def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
-    """Per channel: the residual in units of its band sigma (`band_sigma`), its BAND_WINDOW_S mean
-    within each phase (no window straddles two), and the level that mean leaves the band at."""
+def band(prep: Prepared, pred: dict[str, np.ndarray],
+         channels: tuple[str, ...] | None = None) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    """Per channel (of `channels`, default all): the residual in units of its band sigma
+    (`band_sigma`), its BAND_WINDOW_S mean within each phase (no window straddles two), and the
+    level that mean leaves the band at."""
     t = prep.t
     w = max(3, round(BAND_WINDOW_S / np.median(np.diff(t))))
     phases = phase_of(prep, t)
     out = {}
-    for c in prep.channels:
+    for c in prep.channels if channels is None else channels:
         z = (prep.observed[c] - pred[c]) / band_sigma(prep, c)
         z0 = np.where(np.isfinite(z), z, 0.0)
         mean = np.zeros_like(z0)
@@ -97,14 +99,15 @@ def band(prep: Prepared, pred: dict[str, np.ndarray]) -> dict[str, tuple[np.ndar
     return out
 
 
-def locate(prep: Prepared, pred: dict[str, np.ndarray]) -> Mismatch:
-    """Per channel and phase, where the residual's window mean leaves the noise band; its shape."""
+def locate(prep: Prepared, pred: dict[str, np.ndarray], channels: tuple[str, ...] | None = None) -> Mismatch:
+    """Per channel (of `channels`, default all) and phase, where the residual's window mean leaves
+    the noise band; its shape."""
     t = prep.t
     phases = phase_of(prep, t)
     first: dict[str, float] = {}
     last: dict[str, float] = {}
     by_phase: dict[str, list[str]] = {ph: [] for ph in PHASES}
-    for c, (_, mean, level) in band(prep, pred).items():
+    for c, (_, mean, level) in band(prep, pred, channels).items():
         out = (np.abs(mean) > level) & ((phases != "rest") if c == JOINT else True)
         if not np.any(out):
             continue

@@ -30,7 +30,7 @@ from hopplan.diagnose.effects import LIBRARY, Effect
 from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, predicted, profiled, starts_of
 from hopplan.diagnose.locate import MODEL_WINDOW, Mismatch, accuracy, locate, rms
 from hopplan.diagnose.prepare import JOINT, Prepared, prepare
-from hopplan.diagnose.verdict import Verdict, described, judge, noise_test
+from hopplan.diagnose.verdict import NoiseTest, Verdict, described, judge, noise_test
 from hopplan.diagnose.workers import Fitter, Job, available_cores
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
@@ -159,15 +159,15 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             effects += asked
             # The search that follows asks for each slow effect beside the fits on the way to the
             # chosen one: fitted now, beside the slow singles (on idle workers; see Fitter.fits).
-            path = _path(chosen, singles, combos, noise_test(prep, so_far, left).consistent)
+            path = _path(chosen, singles, combos, _tested(prep, chosen, effects, left).consistent)
             ahead = [*(_job(prep, one, e, effects) for one in path for e in asked),
                      *_swaps_ahead(prep, chosen, singles, combos, asked, effects)]
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
             chosen = _forward(prep, nominal, singles, effects, combos, fitter)
         pred1 = _prediction(prep, chosen, effects)
         alternatives = _alternatives((*singles, *combos.values()), chosen)
-        judged = judge(prep, (nominal, pred0, mismatch), (chosen, pred1), (*singles, *combos.values()),
-                       lambda f: _prediction(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
+        judged = judge(prep, (nominal, pred0, mismatch), chosen, (*singles, *combos.values()),
+                       lambda f: _tested(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
         if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
             chosen, pred1, alternatives = nominal, pred0, {}
         final = Hypothesis(_effects_of(chosen, effects))
@@ -264,7 +264,7 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
     level = _combined(prep, combos, _paired(nominal, singles, effects, best), effects, fitter)
     while level:
         top = _step(prep, chosen, level, singles, effects, combos, fitter)
-        if top is None and not noise_test(prep, _prediction(prep, chosen, effects)).consistent:
+        if top is None and not _tested(prep, chosen, effects).consistent:
             names = {e.name for e in _effects_of(chosen, effects)}
             wider = _combined(prep, combos, [(chosen, e) for e in effects if e.name not in names], effects, fitter)
             if {f.label for f in wider} - {f.label for f in level}:
@@ -272,7 +272,7 @@ def _forward(prep: Prepared, nominal: Fit, singles: tuple[Fit, ...], effects: li
         if top is None:
             break
         chosen = top
-        if noise_test(prep, _prediction(prep, chosen, effects)).consistent:
+        if _tested(prep, chosen, effects).consistent:
             break
         level = _combined(prep, combos, _grown(nominal, singles, effects, level), effects, fitter)
     chosen = _pruned(prep, chosen, singles, effects, combos, fitter)
@@ -550,6 +550,14 @@ def _effects_of(f: Fit, effects: list[Effect]) -> tuple[Effect, ...]:
 def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.ndarray]:
     """The model's columns with a fit's parameters and nuisances."""
     return predicted(prep, Hypothesis(_effects_of(f, effects)), np.array(f.x))
+
+
+def _tested(prep: Prepared, f: Fit, effects: list[Effect], mismatch: Mismatch | None = None) -> NoiseTest:
+    """A fit's noise test (`mismatch`: its located mismatch, if known); q4 judged where the fit's
+    model predicts it from its command (a slowing servo), else the servo's own test, apart."""
+    hyp = Hypothesis(_effects_of(f, effects))
+    x = np.array(f.x)
+    return noise_test(prep, predicted(prep, hyp, x), mismatch, servo=hyp.scenario(x).slowdown is not None)
 
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:

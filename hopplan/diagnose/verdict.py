@@ -56,6 +56,7 @@ class ChannelTest:
     noise_dof: float  # the noise estimate's degrees of freedom (inf: a fixed tolerance)
     chi2: float
     limit: float  # the F (or chi2 / n) quantile at ALPHA / channels
+    apart: bool = False  # the servo's own test (q4 against its fitted tracker), not the hop's (`noise_test`)
 
     @property
     def reduced(self) -> float:
@@ -72,29 +73,40 @@ class ChannelTest:
 
     def to_json(self) -> dict:
         return {"reduced_chi2": self.reduced, "limit": self.limit, "n": self.n,
-                "noise_dof": None if math.isinf(self.noise_dof) else self.noise_dof, "consistent": self.consistent}
+                "noise_dof": None if math.isinf(self.noise_dof) else self.noise_dof, "consistent": self.consistent,
+                "apart": self.apart}
 
 
 @dataclass(frozen=True)
 class NoiseTest:
     """A model's residual against the noise: each channel's test and the band's located mismatch."""
 
-    channels: tuple[ChannelTest, ...]
-    mismatch: Mismatch
+    channels: tuple[ChannelTest, ...]  # every channel's, the servo's (apart) among them
+    mismatch: Mismatch  # located on the judged channels
+
+    @property
+    def judged(self) -> tuple[ChannelTest, ...]:
+        """The tests the model is judged by: every channel's but the servo's (apart)."""
+        return tuple(c for c in self.channels if not c.apart)
+
+    @property
+    def servo(self) -> ChannelTest | None:
+        """The servo's own test, where it is apart: q4 against its command's fitted tracker."""
+        return next((c for c in self.channels if c.apart), None)
 
     @property
     def consistent(self) -> bool:
-        """Every channel within its limit and no window mean out of the band."""
-        return all(c.consistent for c in self.channels) and self.mismatch.phase is None
+        """Every judged channel within its limit and no window mean out of the band."""
+        return all(c.consistent for c in self.judged) and self.mismatch.phase is None
 
-    @property
-    def excess(self) -> float:
-        return sum(c.excess for c in self.channels)
+    def excess(self, channels: frozenset[str] | None = None) -> float:
+        """The judged channels' excess chi-square (of `channels` only, where given)."""
+        return sum(c.excess for c in self.judged if channels is None or c.channel in channels)
 
     @property
     def failing(self) -> tuple[ChannelTest, ...]:
-        """The channels above their limit, the worst (largest R / limit) first."""
-        return tuple(sorted((c for c in self.channels if not c.consistent), key=lambda c: -c.reduced / c.limit))
+        """The judged channels above their limit, the worst (largest R / limit) first."""
+        return tuple(sorted((c for c in self.judged if not c.consistent), key=lambda c: -c.reduced / c.limit))
 
     def summary(self) -> str:
         """'ab2_y reduced chi2 4.09 > 2.25' for the worst channel, or the located window, or 'within'."""
@@ -104,7 +116,7 @@ class NoiseTest:
         if self.mismatch.phase is not None:
             return (f"every reduced chi2 within its limit, but window means leave the noise band in the "
                     f"{self.mismatch.phase} from {self.mismatch.t_start:.2f} s")
-        worst = max(self.channels, key=lambda c: c.reduced / c.limit)
+        worst = max(self.judged, key=lambda c: c.reduced / c.limit)
         return (f"every reduced chi2 within its limit, the largest {worst.reduced:.3g} in {worst.channel} "
                 f"against {worst.limit:.3g}")
 
@@ -113,10 +125,18 @@ class NoiseTest:
                 "band_mismatch": self.mismatch.phase is not None}
 
 
-def noise_test(prep: Prepared, pred: dict[str, np.ndarray], mismatch: Mismatch | None = None) -> NoiseTest:
-    """The noise test of a model's predicted columns (`mismatch`: its located mismatch, if known)."""
+def noise_test(prep: Prepared, pred: dict[str, np.ndarray], mismatch: Mismatch | None = None,
+               servo: bool = False) -> NoiseTest:
+    """The noise test of a model's predicted columns (`mismatch`: its located mismatch, if known).
+    `servo`: the model predicts q4 from its command (a servo effect). Where it does not, its q4 is the
+    command through the fitted linear tracker whatever the hop does (the hop replays the measured q4),
+    so q4's test is the servo's own, apart (`ChannelTest.apart`): reported, not judged. A spring's
+    load on the MuJoCo servo at a 60 deg/s release took q4 0.1 deg RMS off its tracker, above its
+    one-step tolerance, and left the spring, which explained every pose, unexplained."""
     from scipy.special import chdtri, fdtri  # inverse survival of chi2, inverse CDF of F (not scipy.stats: 0.5 s)
 
+    apart = JOINT if prep.has_joint_channel and not servo else None
+    judged = tuple(c for c in prep.channels if c != apart)
     rest = prep.t < prep.toss_start_s
     level = ALPHA / len(prep.channels)
     tests = []
@@ -128,16 +148,20 @@ def noise_test(prep: Prepared, pred: dict[str, np.ndarray], mismatch: Mismatch |
         fixed = c == JOINT and band_sigma(prep, c) > prep.sigma[c]  # q4 against its encoder-step tolerance
         nu = math.inf if fixed else float(max(np.sum(ok & rest) - 3, 1))
         limit = float(chdtri(n, level)) / n if math.isinf(nu) else float(fdtri(n, nu, 1.0 - level))
-        tests.append(ChannelTest(c, n, nu, float(np.sum(z * z)), limit))
-    return NoiseTest(tuple(tests), mismatch if mismatch is not None else locate(prep, pred))
+        tests.append(ChannelTest(c, n, nu, float(np.sum(z * z)), limit, c == apart))
+    if mismatch is None or not set(mismatch.channels) <= set(judged):
+        mismatch = locate(prep, pred, judged)
+    return NoiseTest(tuple(tests), mismatch)
 
 
 def explained(nominal: NoiseTest, other: NoiseTest) -> float:
     """The share of the nominal model's excess chi-square (per channel, beyond the noise) that
-    another model removes (1: all of it)."""
-    if nominal.excess <= 0.0:
+    another model removes (1: all of it), on the channels `other` is judged by."""
+    channels = frozenset(c.channel for c in other.judged)
+    base = nominal.excess(channels)
+    if base <= 0.0:
         return 1.0
-    return float(min(max(1.0 - other.excess / nominal.excess, 0.0), 1.0))
+    return float(min(max(1.0 - other.excess() / base, 0.0), 1.0))
 
 
 def shape(t: np.ndarray, x: np.ndarray) -> str:
@@ -224,7 +248,7 @@ def where(prep: Prepared, pred: dict[str, np.ndarray], test: NoiseTest) -> Where
     m = test.mismatch
     failing = [c.channel for c in test.failing]
     channels = tuple(dict.fromkeys([*m.channels, *failing]))
-    means = band(prep, pred)
+    means = band(prep, pred, channels)
     phases = phase_of(prep, prep.t)
     shapes, spans = {}, []
     for c in channels:
@@ -242,7 +266,7 @@ def where(prep: Prepared, pred: dict[str, np.ndarray], test: NoiseTest) -> Where
     inside = (prep.t >= t0) & (prep.t <= t1)
     in_phases = tuple(ph for ph in PHASES if np.any(inside & (phases == ph)))
     excess: dict[str, float] = {}
-    for c in test.channels:
+    for c in test.judged:
         excess[body_of(c.channel)] = excess.get(body_of(c.channel), 0.0) + c.excess
     total = sum(excess.values()) or 1.0
     bodies = {b: e / total for b, e in sorted(excess.items(), key=lambda kv: -kv[1])}
@@ -308,30 +332,42 @@ class Verdict:
                     "explains": explained(self.nominal_test, self.chosen_test)}}
 
 
-def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: tuple[Fit, Columns],
-          candidates: tuple[Fit, ...], columns_of: Callable[[Fit], Columns], named_text: str) -> Verdict:
-    """The verdict on a search's result: `nominal` (fit, columns, located mismatch), `chosen` (fit
-    and columns; the nominal where nothing was named), every candidate fitted (`columns_of` gives a
-    fit's columns) and the sentence for named effects. An effect whose model still fails the noise
-    test is not named: the verdict is then "unexplained"."""
-    (f0, pred0, mismatch0), (f1, pred1) = nominal, chosen
+def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: Fit, candidates: tuple[Fit, ...],
+          test_of: Callable[[Fit], NoiseTest], named_text: str) -> Verdict:
+    """The verdict on a search's result: `nominal` (fit, columns, located mismatch), `chosen` (the
+    nominal where nothing was named), every candidate fitted (`test_of` gives a fit's noise test)
+    and the sentence for named effects. An effect whose model still fails the noise test is not
+    named: the verdict is then "unexplained". The servo's own test (`noise_test`), where it fails,
+    is said beside whichever verdict."""
+    f0, pred0, mismatch0 = nominal
     test0 = noise_test(prep, pred0, mismatch0)
-    test1 = test0 if f1 is f0 else noise_test(prep, pred1)
-    if f1.effects and test1.consistent:
-        return Verdict("named", named_text + f" Within the noise: {test1.summary()}.", test0, f1.label, test1,
-                       None, ())
+    test1 = test0 if chosen is f0 else test_of(chosen)
+    if chosen.effects and test1.consistent:
+        return Verdict("named", named_text + f" Within the noise: {test1.summary()}." + _servo_text(test1), test0,
+                       chosen.label, test1, None, ())
+    servo = _servo_text(test0)
     if test0.consistent:  # (a best that lowers BIC but then leaves the noise band is no finding either)
-        return Verdict("nominal", "Nothing significant: the nominal model explains the recording within its noise "
-                                  f"({test0.summary()}).", test0, f1.label, test1, None, ())
+        what = "the recording within its noise" if not servo else "the poses within their noise"
+        return Verdict("nominal", f"Nothing significant: the nominal model explains {what} ({test0.summary()})."
+                       + servo, test0, chosen.label, test1, None, ())
     best = sorted((f for f in candidates if f.effects), key=lambda f: f.bic)[:CANDIDATES]
-    ranked = tuple(Candidate(f.label, f.bic - f0.bic, explained(test0, test1 if f is f1 else
-                                                                  noise_test(prep, columns_of(f))))
+    ranked = tuple(Candidate(f.label, f.bic - f0.bic, explained(test0, test1 if f is chosen else test_of(f)))
                    for f in best)
     w = where(prep, pred0, test0)
-    named = (f" The search's best, {described(f1)}, is not named: it explains {explained(test0, test1):.1%} of "
-             f"the misfit but leaves {test1.summary()}." if f1.effects else "")
+    named = (f" The search's best, {described(chosen)}, is not named: it explains {explained(test0, test1):.1%} of "
+             f"the misfit but leaves {test1.summary()}." if chosen.effects else "")
     listed = "; ".join(f"{c.label} (BIC {c.delta_bic:+.0f}, explains {c.explains:.1%})" for c in ranked)
     text = (f"Unexplained mismatch: the nominal model misses the recording ({test0.summary()}) and no candidate "
             f"explains it within the noise. The misfit is {w.describe()}.{named}"
-            + (f" Best candidates: {listed}." if listed else ""))
-    return Verdict("unexplained", text, test0, f1.label, test1, w, ranked, f1 if f1.effects else None)
+            + (f" Best candidates: {listed}." if listed else "") + servo)
+    return Verdict("unexplained", text, test0, chosen.label, test1, w, ranked, chosen if chosen.effects else None)
+
+
+def _servo_text(test: NoiseTest) -> str:
+    """The verdict's sentence where the servo's own test (q4 against its tracker) fails, else ''."""
+    s = test.servo
+    if s is None or s.consistent:
+        return ""
+    return (f" The joint q4 leaves its command's fitted linear tracker (reduced chi2 {s.reduced:.3g}, above its "
+            f"limit {s.limit:.3g}): the servo tracks otherwise than a linear filter of its command (a load, "
+            "backlash, friction); the hop's diagnosis replays the measured q4 and does not rest on it.")

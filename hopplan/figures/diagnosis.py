@@ -58,7 +58,8 @@ def report(d: Diagnosis) -> str:
                  f"{v.tested}" + ("" if d.named or v.tested == "nominal" else " (the search's best, not named)"))
     for t0, t1 in zip(v.nominal_test.channels, v.chosen_test.channels, strict=True):
         lines.append(f"  {t0.channel:<10} {t0.reduced:10.4g} -> {t1.reduced:10.4g}   limit {t0.limit:.4g}"
-                     + ("" if t1.consistent else "   (above)"))
+                     + ("" if t1.consistent else "   (above)")
+                     + ("   (the servo's tracking: apart, not judged)" if t1.apart else ""))
     if v.where is not None:
         w = v.where
         lines.append(f"unexplained mismatch: {' and '.join(w.phases)} {w.t_start:.2f}-{w.t_end:.2f} s, "
