@@ -9,10 +9,11 @@
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
 # flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 20 s and 40 s long
 # (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/); and every
-# pair of the single effects, large and subtle (results/diagnose/mujoco/pairs/, 21 recordings each). Needs the
-# validation extra (mujoco).
+# pair of the single effects, large and subtle (results/diagnose/mujoco/pairs/, 21 recordings each); and the 12
+# classes flown with other commands (results/diagnose/mujoco/commands/: the paper's release angles 60 and 30 deg,
+# and 45 deg at twice the release rate). Needs the validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 45 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   bash results/make_mujoco_study.sh     (about 55 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -47,3 +48,10 @@ python -m hopplan.engines.study results/diagnose/mujoco/soft_grasp --per-effect 
 python -m hopplan.engines.study results/diagnose/mujoco/pairs --every-pair --per-pair 1 --duration 10 --seed 15000
 python -m hopplan.engines.study results/diagnose/mujoco/pairs/subtle --every-pair --per-pair 1 --duration 10 \
   --seed 16000 --signature 5,20
+# Other commands (first run at this session's 0268b02 + --command): the same 12 classes flown from 90 deg to the
+# paper's other NPS release angles, 60 and 30 deg (seed paper: POSEIDYN runs at RA 60, 45, 30 deg), and to 45 deg
+# at twice the nominal release rate (60 deg/s); diagnosed against problems/nps_fss_s3.toml as it is.
+for spec in ra60:90,60,30 ra30:90,30,30 rate60:90,45,60; do
+  python -m hopplan.engines.study "results/diagnose/mujoco/commands/${spec%%:*}" --per-effect 1 --per-pair 0 \
+    --duration 10 --seed 9000 --command "${spec#*:}"
+done

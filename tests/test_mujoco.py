@@ -470,27 +470,31 @@ def test_study_measurements_in_range() -> None:
         assert 50.0 <= m.rate_hz <= 120.0 and 0.5e-3 <= m.position_noise_m <= 2e-3
 
 
-def test_a_fixed_measurement_another_problem_and_an_engine_effect_reach_the_study_run(monkeypatch) -> None:
-    """`engines.study --measure SPEC --problem FILE --engine SPEC`: every recording measured so and flown
-    with that problem's vehicles and the engine's effect, the effects drawn as without them; a bad spec
-    or file is one usage error."""
+def test_a_fixed_measurement_another_problem_an_engine_effect_and_a_command_reach_the_study_run(monkeypatch) -> None:
+    """`engines.study --measure SPEC --problem FILE --engine SPEC --command START,RELEASE,RATE`: every
+    recording measured so and flown with that problem's vehicles, the engine's effect and that command,
+    the effects drawn as without them; a bad spec, file or command is one usage error."""
     from hopplan.engines import study
 
     seen = []
     monkeypatch.setattr(study, "synthesize", lambda model, effects, seed, **kw: seen.append(
-        (model.problem.name, kw["measurement"], effects)) or (_ for _ in ()).throw(RuntimeError("stop")))
+        (model.problem, kw["measurement"], effects)) or (_ for _ in ()).throw(RuntimeError("stop")))
     ames = Path(__file__).resolve().parents[1] / "problems" / "ames_irg_s3.toml"
     for measure, problem in ((None, study.PROBLEM), ("rate_hz:30,position_mm:0.1", ames)):
         with pytest.raises(RuntimeError, match="stop"):
             study.run_one("table_tilt", 9200, 10.0, None, measure, problem)
     with pytest.raises(RuntimeError, match="stop"):
         study.run_one("table_tilt", 9200, 10.0, None, engine="soft_weld=time_constant_s:0.02")
-    (name0, m0, e0), (name1, m1, e1), (_, m2, e2) = seen
+    with pytest.raises(RuntimeError, match="stop"):
+        study.run_one("table_tilt", 9200, 10.0, None, command=(90.0, 60.0, 45.0))
+    (p0, m0, e0), (p1, m1, e1), (_, m2, e2), (p3, m3, e3) = seen
     assert m1.rate_hz == 30.0 and m1.position_noise_m == pytest.approx(1e-4) and 50.0 <= m0.rate_hz <= 120.0
-    assert name1 != name0 and [v for _, v in e1] and e0[0][0].name == e1[0][0].name == "table_tilt"
+    assert p1.name != p0.name and [v for _, v in e1] and e0[0][0].name == e1[0][0].name == "table_tilt"
     assert e2 == [("soft_weld", {"time_constant_s": 0.02}), *e0] and m2 == m0
+    assert (p3.defaults.simulate.release_angle_deg, p3.defaults.simulate.release_rate_deg_s) == (60.0, 45.0)
+    assert p0.defaults.simulate.release_angle_deg == 45.0 and m3 == m0 and e3 == e0 and p3.name == p0.name
     for argv in (["--measure", "rate_hz:abc"], ["--problem", "no/such.toml"], ["--engine", "drag=c:0.1"],
-                 ["--engine", "soft_weld=time_constant_s:2"]):
+                 ["--engine", "soft_weld=time_constant_s:2"], ["--command", "90,100,30"], ["--command", "90,45"]):
         with pytest.raises(SystemExit) as exit_:
             study.main(["/tmp/never-written", *argv])
         assert exit_.value.code == 2

@@ -1,7 +1,7 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC] [--every-pair]`
+[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC] [--command START,RELEASE,RATE] [--every-pair]`
 flies each class (single effects and PAIRS of them; with `--every-pair`, instead every pair of
 the single effects) in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
 (diagnose study `draw`: each effect clearly present), measures it with random testbed
@@ -33,6 +33,9 @@ effects unchanged): the measurement studies, beyond the drawn ranges. With `--pr
 another configuration's vehicles are flown (the paper's Ames one: its own bounds for the draws).
 With `--engine SPEC` every flight has one of the engine's own effects too, not scored: another
 engine's choices (soft_weld=time_constant_s:0.02, MuJoCo's default weld: a grasp that gives).
+With `--command START,RELEASE,RATE` every joint is flown from START to a release at RELEASE [deg]
+at RATE [deg/s] instead of the problem's nominal command (the paper's NPS runs released at 60, 45
+and 30 deg), and diagnosed against the problem file as it is: the recording's header gives the angles.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from hopplan.commands import default_command
 from hopplan.diagnose.effects import Effect
@@ -65,7 +69,7 @@ from hopplan.engines.mujoco import (
 )
 from hopplan.errors import InputError
 from hopplan.model import HopModel
-from hopplan.problem import load_problem
+from hopplan.problem import Problem, load_problem
 from hopplan.progress import run_timed
 
 OUTSIDE = OUTSIDE_LIBRARY  # physics the library does not have: an unexplained mismatch is the right answer
@@ -235,24 +239,38 @@ def sized(effects: list, rng: np.random.Generator, model: HopModel, measurement:
     return out, sizes
 
 
+def commanded(problem: Problem, command: tuple[float, float, float]) -> Problem:
+    """`problem` with another nominal command: (start angle [deg], release angle [deg], release rate
+    [deg/s]) in its [defaults.simulate], checked as a problem file's are (pydantic's ValidationError)."""
+    start, release, rate = command
+    simulate = {**problem.defaults.simulate.model_dump(), "start_angle_deg": start, "release_angle_deg": release,
+                "release_rate_deg_s": rate}
+    return Problem.model_validate({**problem.model_dump(), "defaults": {**problem.defaults.model_dump(),
+                                                                       "simulate": simulate}})
+
+
 def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None,
-            measure: str | None = None, problem: Path = PROBLEM, engine: str | None = None) -> dict:
+            measure: str | None = None, problem: Path = PROBLEM, engine: str | None = None,
+            command: tuple[float, float, float] | None = None) -> dict:
     """Fly one recording of class `name` of `problem`'s vehicles in MuJoCo (each effect sized to a
     signature in `band`, or as drawn; the engine's own effect `engine`, a spec such as
     soft_weld=time_constant_s:0.02, in every flight, not scored), measure it with drawn artefacts
-    (or those of the spec `measure`, `mujoco.parse_measurement`), diagnose it blind, score it."""
+    (or those of the spec `measure`, `mujoco.parse_measurement`), diagnose it blind, score it. With
+    `command` (`commanded`), the joint is flown so instead of the problem's nominal command; the
+    recording is diagnosed against the problem file as it is (its header says the angles)."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
     model = HopModel(load_problem(problem))
+    flown = model if command is None else HopModel(commanded(model.problem, command))
     rng = np.random.default_rng(seed)
     effects = draw_effects(name, rng, model)
     measurement = draw_measurement(rng)  # drawn all the same: the same effects with or without `measure`
     if measure is not None:
         measurement = parse_measurement(measure)
     base = () if engine is None else (parse_effect(engine, model),)
-    effects, sizes = sized(effects, rng, model, measurement, duration_s, band, base)  # the draws above as before
-    cols, meta = synthesize(model, [*base, *effects], seed, duration_s=duration_s, measurement=measurement)
+    effects, sizes = sized(effects, rng, flown, measurement, duration_s, band, base)  # the draws above as before
+    cols, meta = synthesize(flown, [*base, *effects], seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
         write_recording(path, cols, meta)
@@ -266,7 +284,8 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
             band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem,
-            engine: str | None = None, classes: tuple[str, ...] = CLASSES) -> list[str]:
+            engine: str | None = None, classes: tuple[str, ...] = CLASSES,
+            command: tuple[float, float, float] | None = None) -> list[str]:
     """summary.md's lines: the counts, the confusion table (of `classes`), the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -293,6 +312,9 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
              "dropped cells, 0.5-2 mm and 0.003-0.01 rad mocap noise, the encoder at 0.088 deg" if measure is None
              else f"- every recording measured as {_measured(parse_measurement(measure))}, the encoder at 0.088 deg",
              *([] if engine is None else [f"- every flight (its effects' signatures' too) with the engine's {engine}"]),
+             *([] if command is None else [f"- every flight commanded from {command[0]:g} deg to a release at "
+                                           f"{command[1]:g} deg at {command[2]:g} deg/s (the problem's nominal "
+                                           "command otherwise), diagnosed against the problem file as it is"]),
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, classes), "",
@@ -357,6 +379,15 @@ def _where(where: dict | None) -> str:
     return f"{'+'.join(where['phases'])} {where['t_start']:.1f}-{where['t_end']:.1f} s, {' and '.join(where['bodies'])}"
 
 
+def _command(text: str) -> tuple[float, float, float]:
+    """'90,60,30' -> (90.0, 60.0, 30.0): start and release angle [deg], release rate [deg/s]."""
+    try:
+        start, release, rate = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give START,RELEASE,RATE in deg and deg/s, e.g. 90,60,30") from None
+    return start, release, rate
+
+
 def _band(text: str) -> tuple[float, float]:
     """'5,20' -> (5.0, 20.0): a signature band, 0 < LO <= HI."""
     try:
@@ -386,6 +417,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--engine", default=None, metavar="SPEC",
                     help="an engine effect in every flight, not scored (e.g. soft_weld=time_constant_s:0.02: "
                          "MuJoCo's default weld, a grasp that gives)")
+    ap.add_argument("--command", type=_command, default=None, metavar="START,RELEASE,RATE",
+                    help="fly every recording from START to a release at RELEASE [deg] at RATE [deg/s] instead of "
+                         "the problem's nominal command (e.g. 90,60,30: the paper's other release angles)")
     ap.add_argument("--every-pair", action="store_true",
                     help="every pair of the single effects (--per-pair recordings each) instead of the classes")
     ap.add_argument("--workers", type=int, default=2)
@@ -405,9 +439,14 @@ def main(argv: list[str] | None = None) -> None:
                 ap.error(f"--engine {a.engine}: give one of the engine's own effects ({', '.join(ENGINE_EFFECTS)})")
         except InputError as e:
             ap.error(str(e))
+    if a.command is not None:
+        try:
+            commanded(problem, a.command)
+        except ValidationError as e:
+            ap.error(f"--command {','.join(f'{v:g}' for v in a.command)}: {e.errors()[0]['msg']}")
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
     classes = EVERY_PAIR if a.every_pair else CLASSES
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine)
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine, a.command)
             for i, name in enumerate(classes) for k in range(per_pair if "+" in name else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -432,8 +471,11 @@ def main(argv: list[str] | None = None) -> None:
             + ("" if a.signature is None else f" --signature {a.signature[0]:g},{a.signature[1]:g}")
             + ("" if a.measure is None else f" --measure {a.measure}")
             + ("" if a.problem == PROBLEM else f" --problem {a.problem}")
-            + ("" if a.engine is None else f" --engine {a.engine}") + (" --every-pair" if a.every_pair else ""))
-    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine, classes)
+            + ("" if a.engine is None else f" --engine {a.engine}")
+            + ("" if a.command is None else f" --command {','.join(f'{v:g}' for v in a.command)}")
+            + (" --every-pair" if a.every_pair else ""))
+    lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine, classes,
+                    a.command)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
