@@ -171,6 +171,23 @@ def test_unusable_cells_exit_2(tmp_path: Path, edit, words: list[str]) -> None:
         assert w in r.output
 
 
+def test_a_recording_that_starts_with_the_toss_is_diagnosed(tmp_path: Path) -> None:
+    """Four samples before the toss and AB2's first pose dropped: the stack comes from the first
+    samples that hold eight readings of every channel (it was a traceback: seven of AB2's)."""
+
+    def cut(cols: dict) -> None:
+        keep = cols["t"] >= REST_S - 0.04
+        for k in cols:
+            cols[k] = cols[k][keep]
+        for k in ("ab2_x", "ab2_y", "ab2_theta"):
+            cols[k][0] = np.nan
+
+    rec = _recording(tmp_path / "rec.csv", (), 24, 5.0, edit=cut)
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--problem", str(PROBLEM), "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "rest segment before the toss is short" in r.output and "verdict:" in r.output
+
+
 def test_short_gap_is_handled(tmp_path: Path) -> None:
     rec = _columns_file(tmp_path, _short_gap)
     js = tmp_path / "d.json"

@@ -34,6 +34,7 @@ from hopplan.scenario import Stack
 CHANNELS = POSE_COLUMNS
 JOINT = "q4"
 MIN_REST_S = 0.2
+REST_READINGS = 8  # a channel's readings the stack's rest mean needs at least
 NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
 TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_LAGS steps back ...
 TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
@@ -313,7 +314,9 @@ def _rest_segment(t: np.ndarray, observed: dict[str, np.ndarray], t0: float, enc
     if not long_rest:
         notes.append(f"rest segment before the toss is short ({np.sum(rest)} samples): the noise level "
                      f"comes from second differences and the stack from the first samples")
-        rest = np.arange(t.size) < max(8, np.sum(rest))
+        # the first samples that hold REST_READINGS readings of every channel (a dropped cell among them)
+        first = [np.flatnonzero(np.isfinite(x))[REST_READINGS - 1:REST_READINGS] for x in observed.values()]
+        rest = np.arange(t.size) <= max([np.sum(rest) - 1, *(int(k[0]) for k in first if k.size)])
     sigma: dict[str, float] = {}
     at_start: dict[str, float] = {}
     for c, x in observed.items():
@@ -401,7 +404,7 @@ def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
     fits take back out of the mean (`rest_drift`). A still stack drifts within the noise; one that
     a force moves shows its drift, which the diagnosis reports."""
     ok = np.isfinite(x)
-    if ok.sum() < 8:
+    if ok.sum() < REST_READINGS:
         return math.nan, math.nan, 0.0
     tm = t[ok].mean()
     coef = np.polyfit(t[ok] - tm, x[ok], 2)
