@@ -10,7 +10,9 @@ that noise alone, R follows the F distribution F(n, nu) (for q4's fixed toleranc
 A channel is consistent with its noise where R is below the F quantile at ALPHA / (number of
 channels) (Bonferroni: a false alarm in at most ALPHA of recordings). A model explains the
 recording within its noise where every channel is consistent and no window mean leaves the noise
-band (`locate`: a short, local misfit that the whole-recording chi-square dilutes).
+band (`locate`: a short, local misfit that the whole-recording chi-square dilutes). Where the model
+does not predict the joint (no slowing servo), q4 is its command through the fitted tracker whatever
+the hop does: its test is the servo's own, apart (`noise_test`), said beside the verdict, not judged.
 
 **Verdicts** (`Verdict.kind`):
 - "nominal": nothing named, and the nominal model passes the test;
