@@ -13,7 +13,7 @@
 # classes flown with other commands (results/diagnose/mujoco/commands/: the paper's release angles 60 and 30 deg,
 # and 45 deg at twice the release rate). Needs the validation extra (mujoco).
 #
-#   bash results/make_mujoco_study.sh     (about 55 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
+#   bash results/make_mujoco_study.sh     (about 50 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
 set -euo pipefail
 cd "$(dirname "$0")/.."

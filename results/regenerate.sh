@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates everything in results/ from hopplan's own commands (never edit these files by hand).
 #
-#   bash results/regenerate.sh        (about 45 minutes on 2 cores: the MuJoCo studies, 35 minutes, are most of it)
+#   bash results/regenerate.sh        (about an hour on 2 cores: the MuJoCo studies, 50 minutes, are most of it)
 #
 # Each part can also be made on its own with the script named below.
 set -euo pipefail
