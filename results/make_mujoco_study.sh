@@ -7,8 +7,8 @@
 # recordings each). Then the measurement studies, in results/diagnose/mujoco/measure/: one recording of each
 # single class and each outside-library class (12), every one measured beyond the drawn ranges: at 30 Hz, at
 # 200 Hz, noisy (4 mm, 0.02 rad, 5 % dropped cells) and quiet (0.1 mm, 0.0005 rad). Last, the same 12 classes
-# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 20 s and 40 s long
-# (results/diagnose/mujoco/20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/); and every
+# flown with the Ames configuration's vehicles (results/diagnose/mujoco/ames/), 4 s, 20 s and 40 s long
+# (results/diagnose/mujoco/4s/, 20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/); and every
 # pair of the single effects, large and subtle (results/diagnose/mujoco/pairs/, 21 recordings each); and the 12
 # classes flown with other commands (results/diagnose/mujoco/commands/: the paper's release angles 60 and 30 deg,
 # and 45 deg at twice the release rate). Needs the validation extra (mujoco).
@@ -33,8 +33,9 @@ done
 # The paper's other configuration (Ames): one recording of each single and outside-library class, its own draws.
 python -m hopplan.engines.study results/diagnose/mujoco/ames --per-effect 1 --per-pair 0 --duration 10 --seed 9000 \
   --problem problems/ames_irg_s3.toml
-# Longer recordings: the same 12 classes, 20 s and 40 s after the rest (the other studies' are 10 s).
-for duration in 20 40; do
+# Other lengths: the same 12 classes, 4 s (first run at this session's c87b3f6), 20 s and 40 s after the rest (the
+# other studies' are 10 s).
+for duration in 4 20 40; do
   python -m hopplan.engines.study "results/diagnose/mujoco/${duration}s" --per-effect 1 --per-pair 0 \
     --duration "$duration" --seed 9000
 done
