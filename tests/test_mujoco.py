@@ -361,6 +361,7 @@ def test_a_spring_that_loads_the_servo_off_its_tracker_is_named(tmp_path: Path) 
     unexplained mismatch in q4)."""
     flown = tmp_path / "nps_fss_s3.toml"
     flown.write_text(NPS.read_text().replace("release_rate_deg_s = 30.0", "release_rate_deg_s = 60.0"))
+    assert "release_rate_deg_s = 60.0" in flown.read_text()  # the problem file's nominal rate, doubled
     d = _diagnose(tmp_path, "coupling_compliance=k:20,c:0.2", seed=3, duration_s=10.0, flown=flown,
                   measure="rate_hz:75,jitter_ms:0.5,drop:0.01,position_mm:1,angle_rad:0.005")
     assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
