@@ -11,7 +11,8 @@
 # (results/diagnose/mujoco/4s/, 20s/, 40s/), and with a soft grasp (results/diagnose/mujoco/soft_grasp/); and every
 # pair of the single effects, large and subtle (results/diagnose/mujoco/pairs/, 21 recordings each); and the 12
 # classes flown with other commands (results/diagnose/mujoco/commands/: the paper's release angles 60 and 30 deg,
-# and 45 deg at twice the release rate). Needs the validation extra (mujoco).
+# and 45 deg at twice the release rate), and three of those without the measured q4 (results/diagnose/mujoco/q4cmd/).
+# Needs the validation extra (mujoco).
 #
 #   bash results/make_mujoco_study.sh     (about 50 minutes on 2 cores alone: sizing a subtle recording adds 5-20 s of
 #   flights; an hour or more on a shared machine)
@@ -55,4 +56,12 @@ python -m hopplan.engines.study results/diagnose/mujoco/pairs/subtle --every-pai
 for spec in ra60:90,60,30 ra30:90,30,30 rate60:90,45,60; do
   python -m hopplan.engines.study "results/diagnose/mujoco/commands/${spec%%:*}" --per-effect 1 --per-pair 0 \
     --duration 10 --seed 9000 --command "${spec#*:}"
+done
+# Without the measured joint (first run at 2026-12-25's --drop): the same 12 classes with only q4_cmd recorded, the
+# joint predicted through the problem's servo model, at the nominal command, released at 60 deg and at 60 deg/s.
+for spec in nominal ra60:90,60,30 rate60:90,45,60; do
+  command=()
+  if [[ $spec == *:* ]]; then command=(--command "${spec#*:}"); fi
+  python -m hopplan.engines.study "results/diagnose/mujoco/q4cmd/${spec%%:*}" --per-effect 1 --per-pair 0 --duration 10 \
+    --seed 9000 --drop q4 "${command[@]}"
 done

@@ -495,10 +495,28 @@ def test_a_fixed_measurement_another_problem_an_engine_effect_and_a_command_reac
     assert (p3.defaults.simulate.release_angle_deg, p3.defaults.simulate.release_rate_deg_s) == (60.0, 45.0)
     assert p0.defaults.simulate.release_angle_deg == 45.0 and m3 == m0 and e3 == e0 and p3.name == p0.name
     for argv in (["--measure", "rate_hz:abc"], ["--problem", "no/such.toml"], ["--engine", "drag=c:0.1"],
-                 ["--engine", "soft_weld=time_constant_s:2"], ["--command", "90,100,30"], ["--command", "90,45"]):
+                 ["--engine", "soft_weld=time_constant_s:2"], ["--command", "90,100,30"], ["--command", "90,45"],
+                 ["--drop", "q5"]):
         with pytest.raises(SystemExit) as exit_:
             study.main(["/tmp/never-written", *argv])
         assert exit_.value.code == 2
+
+
+def test_a_study_recording_is_written_without_the_dropped_joint_columns(monkeypatch) -> None:
+    """`engines.study --drop q4`: the recording the diagnosis reads has q4_cmd and not q4 (the joint
+    predicted through the servo model), and says so in the study's summary."""
+    import hopplan.diagnose
+    from hopplan.engines import study
+
+    read = []
+    monkeypatch.setattr(hopplan.diagnose, "diagnose", lambda rec, model, **kw: read.append(rec) or (
+        _ for _ in ()).throw(RuntimeError("stop")))
+    with pytest.raises(RuntimeError, match="stop"):
+        study.run_one("nominal", 9000, 2.0, drop=("q4",))
+    assert "q4" not in read[0].columns and "q4_cmd" in read[0].columns
+    lines = study.summary([], "argv", 2.0, 9000, None, drop=("q4",))
+    assert ("- every recording without its q4 column (the joint predicted from q4_cmd through the problem's "
+            "servo model)") in lines
 
 
 def test_study_signature_is_linear_in_a_tilt_and_sized_to_its_target(nps) -> None:

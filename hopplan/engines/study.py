@@ -1,7 +1,8 @@
 """The diagnosis's blind study on recordings from the MuJoCo engine (issue 10): held-out data.
 
 `python -m hopplan.engines.study results/diagnose/mujoco [--per-effect N] [--per-pair M] [--duration S] [--seed K]
-[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC] [--command START,RELEASE,RATE] [--every-pair]`
+[--signature LO,HI] [--measure SPEC] [--problem FILE] [--engine SPEC] [--command START,RELEASE,RATE]
+[--drop COLUMNS] [--every-pair]`
 flies each class (single effects and PAIRS of them; with `--every-pair`, instead every pair of
 the single effects) in MuJoCo (engines/mujoco.py) with the diagnosis study's own random draws
 (diagnose study `draw`: each effect clearly present), measures it with random testbed
@@ -35,7 +36,8 @@ With `--engine SPEC` every flight has one of the engine's own effects too, not s
 engine's choices (soft_weld=time_constant_s:0.02, MuJoCo's default weld: a grasp that gives).
 With `--command START,RELEASE,RATE` every joint is flown from START to a release at RELEASE [deg]
 at RATE [deg/s] instead of the problem's nominal command (the paper's NPS runs released at 60, 45
-and 30 deg), and diagnosed against the problem file as it is: the recording's header gives the angles.
+and 30 deg), and diagnosed against the problem file as it is: the recording's header gives the angles. With
+`--drop q4` (or q4_cmd, or both) every recording is written without those joint columns.
 """
 
 from __future__ import annotations
@@ -251,13 +253,15 @@ def commanded(problem: Problem, command: tuple[float, float, float]) -> Problem:
 
 def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] | None = None,
             measure: str | None = None, problem: Path = PROBLEM, engine: str | None = None,
-            command: tuple[float, float, float] | None = None) -> dict:
+            command: tuple[float, float, float] | None = None, drop: tuple[str, ...] = ()) -> dict:
     """Fly one recording of class `name` of `problem`'s vehicles in MuJoCo (each effect sized to a
     signature in `band`, or as drawn; the engine's own effect `engine`, a spec such as
     soft_weld=time_constant_s:0.02, in every flight, not scored), measure it with drawn artefacts
     (or those of the spec `measure`, `mujoco.parse_measurement`), diagnose it blind, score it. With
     `command` (`commanded`), the joint is flown so instead of the problem's nominal command; the
-    recording is diagnosed against the problem file as it is (its header says the angles)."""
+    recording is diagnosed against the problem file as it is (its header says the angles). `drop`:
+    joint columns left out of the recording (q4: the joint predicted from q4_cmd by the problem's
+    servo model; both: poses only)."""
     from hopplan.diagnose import diagnose
     from hopplan.io.recording import read_recording, write_recording
 
@@ -273,7 +277,7 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
     cols, meta = synthesize(flown, [*base, *effects], seed, duration_s=duration_s, measurement=measurement)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"mujoco_{name}_{seed}.csv"
-        write_recording(path, cols, meta)
+        write_recording(path, {k: v for k, v in cols.items() if k not in drop}, meta)
         d = diagnose(read_recording(path), model, workers=1)  # the study runs recordings side by side
     row = outcome(d, name, seed, effects, nothing=(*NOTHING, *OUTSIDE))  # neither may name an effect
     if name in OUTSIDE:
@@ -285,7 +289,7 @@ def run_one(name: str, seed: int, duration_s: float, band: tuple[float, float] |
 def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
             band: tuple[float, float] | None, measure: str | None = None, problem: str = PROBLEM.stem,
             engine: str | None = None, classes: tuple[str, ...] = CLASSES,
-            command: tuple[float, float, float] | None = None) -> list[str]:
+            command: tuple[float, float, float] | None = None, drop: tuple[str, ...] = ()) -> list[str]:
     """summary.md's lines: the counts, the confusion table (of `classes`), the parameter errors."""
     right = sum(first_right(r["named"], expected(r["true"])) for r in rows)
     exact = sum(exactly_right(r["named"], expected(r["true"])) for r in rows)
@@ -315,6 +319,10 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
              *([] if command is None else [f"- every flight commanded from {command[0]:g} deg to a release at "
                                            f"{command[1]:g} deg at {command[2]:g} deg/s (the problem's nominal "
                                            "command otherwise), diagnosed against the problem file as it is"]),
+             *([] if not drop else [f"- every recording without its {' and '.join(drop)} column"
+                                    f"{'s' if len(drop) > 1 else ''} (the joint "
+                                    + ("predicted from q4_cmd through the problem's servo model)" if drop == ("q4",)
+                                       else "from what is left)")]),
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, classes), "",
@@ -388,6 +396,14 @@ def _command(text: str) -> tuple[float, float, float]:
     return start, release, rate
 
 
+def _dropped(text: str) -> tuple[str, ...]:
+    """'q4' or 'q4_cmd' or 'q4,q4_cmd': the joint columns a recording is written without."""
+    names = tuple(dict.fromkeys(x.strip() for x in text.split(",")))
+    if not names or not set(names) <= {"q4", "q4_cmd"}:
+        raise argparse.ArgumentTypeError(f"{text!r}: give q4, q4_cmd or q4,q4_cmd")
+    return names
+
+
 def _band(text: str) -> tuple[float, float]:
     """'5,20' -> (5.0, 20.0): a signature band, 0 < LO <= HI."""
     try:
@@ -420,6 +436,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--command", type=_command, default=None, metavar="START,RELEASE,RATE",
                     help="fly every recording from START to a release at RELEASE [deg] at RATE [deg/s] instead of "
                          "the problem's nominal command (e.g. 90,60,30: the paper's other release angles)")
+    ap.add_argument("--drop", type=_dropped, default=(), metavar="COLUMNS",
+                    help="joint columns left out of every recording: q4 (the joint predicted from q4_cmd by the "
+                         "problem's servo model), q4_cmd, or q4,q4_cmd (poses only)")
     ap.add_argument("--every-pair", action="store_true",
                     help="every pair of the single effects (--per-pair recordings each) instead of the classes")
     ap.add_argument("--workers", type=int, default=2)
@@ -446,7 +465,7 @@ def main(argv: list[str] | None = None) -> None:
             ap.error(f"--command {','.join(f'{v:g}' for v in a.command)}: {e.errors()[0]['msg']}")
     per_pair = a.per_effect if a.per_pair is None else a.per_pair
     classes = EVERY_PAIR if a.every_pair else CLASSES
-    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine, a.command)
+    jobs = [(name, a.seed + 100 * i + k, a.duration, a.signature, a.measure, a.problem, a.engine, a.command, a.drop)
             for i, name in enumerate(classes) for k in range(per_pair if "+" in name else a.per_effect)]
     rows = run_timed(run_one, jobs, a.workers, "MuJoCo study", "recordings", "flying and diagnosing")
     a.out.mkdir(parents=True, exist_ok=True)
@@ -473,9 +492,10 @@ def main(argv: list[str] | None = None) -> None:
             + ("" if a.problem == PROBLEM else f" --problem {a.problem}")
             + ("" if a.engine is None else f" --engine {a.engine}")
             + ("" if a.command is None else f" --command {','.join(f'{v:g}' for v in a.command)}")
+            + ("" if not a.drop else f" --drop {','.join(a.drop)}")
             + (" --every-pair" if a.every_pair else ""))
     lines = summary(rows, line, a.duration, a.seed, a.signature, a.measure, a.problem.stem, a.engine, classes,
-                    a.command)
+                    a.command, a.drop)
     (a.out / "summary.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
