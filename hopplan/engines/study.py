@@ -320,9 +320,7 @@ def summary(rows: list[dict], argv_line: str, duration_s: float, seed: int,
                                            f"{command[1]:g} deg at {command[2]:g} deg/s (the problem's nominal "
                                            "command otherwise), diagnosed against the problem file as it is"]),
              *([] if not drop else [f"- every recording without its {' and '.join(drop)} column"
-                                    f"{'s' if len(drop) > 1 else ''} (the joint "
-                                    + ("predicted from q4_cmd through the problem's servo model)" if drop == ("q4",)
-                                       else "from what is left)")]),
+                                    f"{'s' if len(drop) > 1 else ''} ({DROPPED[frozenset(drop)]})"]),
              f"- {SIGNATURE_LINE}; per library class (min-max): "
              + "; ".join(f"{k} {min(v):.3g}-{max(v):.3g}" for k, v in _signatures(rows).items()), "",
              "Confusion (rows: concealed; columns: named):", "", *confusion_table(rows, classes), "",
@@ -394,6 +392,11 @@ def _command(text: str) -> tuple[float, float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: give START,RELEASE,RATE in deg and deg/s, e.g. 90,60,30") from None
     return start, release, rate
+
+
+DROPPED = {frozenset({"q4"}): "the joint predicted from q4_cmd through the problem's servo model",
+           frozenset({"q4_cmd"}): "the measured q4 replayed, the servo's own test not made",
+           frozenset({"q4", "q4_cmd"}): "poses only: q4 reconstructed from the bodies' relative pose"}
 
 
 def _dropped(text: str) -> tuple[str, ...]:
