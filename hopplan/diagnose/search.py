@@ -159,7 +159,7 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
             effects += asked
             # The search that follows asks for each slow effect beside the fits on the way to the
             # chosen one: fitted now, beside the slow singles (on idle workers; see Fitter.fits).
-            path = _path(chosen, singles, combos, _tested(prep, chosen, effects, left).consistent)
+            path = _path(chosen, singles, combos, _tested(prep, chosen, effects, so_far, left).consistent)
             ahead = [*(_job(prep, one, e, effects) for one in path for e in asked),
                      *_swaps_ahead(prep, chosen, singles, combos, asked, effects)]
             singles = (*singles, *fitter.fits([(Hypothesis((e,)), None) for e in asked], ahead))
@@ -167,7 +167,8 @@ def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...]
         pred1 = _prediction(prep, chosen, effects)
         alternatives = _alternatives((*singles, *combos.values()), chosen)
         judged = judge(prep, (nominal, pred0, mismatch), chosen, (*singles, *combos.values()),
-                       lambda f: _tested(prep, f, effects), _named_text(mismatch, nominal, chosen, alternatives))
+                       lambda f: _tested(prep, f, effects, pred1 if f is chosen else None),
+                       _named_text(mismatch, nominal, chosen, alternatives))
         if judged.kind != "named":  # what the search chose leaves the recording outside its noise: not named
             chosen, pred1, alternatives = nominal, pred0, {}
         final = Hypothesis(_effects_of(chosen, effects))
@@ -552,12 +553,15 @@ def _prediction(prep: Prepared, f: Fit, effects: list[Effect]) -> dict[str, np.n
     return predicted(prep, Hypothesis(_effects_of(f, effects)), np.array(f.x))
 
 
-def _tested(prep: Prepared, f: Fit, effects: list[Effect], mismatch: Mismatch | None = None) -> NoiseTest:
-    """A fit's noise test (`mismatch`: its located mismatch, if known); q4 judged where the fit's
-    model predicts it from its command (a slowing servo), else the servo's own test, apart."""
+def _tested(prep: Prepared, f: Fit, effects: list[Effect], pred: dict[str, np.ndarray] | None = None,
+            mismatch: Mismatch | None = None) -> NoiseTest:
+    """A fit's noise test, of its columns `pred` (`_prediction`; and their located `mismatch`) where
+    they are made already; q4 judged where the fit's model predicts it from its command (a slowing
+    servo), else the servo's own test, apart."""
     hyp = Hypothesis(_effects_of(f, effects))
     x = np.array(f.x)
-    return noise_test(prep, predicted(prep, hyp, x), mismatch, servo=hyp.scenario(x).slowdown is not None)
+    columns = predicted(prep, hyp, x) if pred is None else pred
+    return noise_test(prep, columns, mismatch, servo=hyp.scenario(x).slowdown is not None)
 
 
 def _named_text(mismatch: Mismatch, nominal: Fit, chosen: Fit, alternatives: dict[str, float]) -> str:
