@@ -19,8 +19,9 @@ import os
 import signal
 import threading
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -233,36 +234,46 @@ def run_sweep(
             rows.append(flyer(point))
             on_row(rows[-1])
         return rows
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=leave_interrupts_to_parent)
-    try:
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers start in submit:
-        try:  # they inherit Ctrl-C held off until they ignore it
-            futures = [pool.submit(flyer, point) for point in points]
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
-        _collect(futures, on_row)
-        return [future.result() for future in futures]
-    finally:  # on an interrupt, drop the rows not started yet instead of waiting for them
-        pool.shutdown(cancel_futures=True)
+    with _interrupt_flag() as interrupted:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(points)), initializer=leave_interrupts_to_parent)
+        try:
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})  # the workers start in submit:
+            try:  # they inherit Ctrl-C held off until they ignore it
+                futures = [pool.submit(flyer, point) for point in points]
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
+            _collect(futures, on_row, interrupted)
+            return [future.result() for future in futures]
+        finally:  # on an interrupt, drop the rows not started yet instead of waiting for them
+            pool.shutdown(cancel_futures=True)
 
 
-def _collect(futures: list, on_row: Callable[[SweepRow], None]) -> None:
-    """Hand each row to `on_row` as it completes; Ctrl-C is raised only between waits.
+@contextmanager
+def _interrupt_flag() -> Iterator[threading.Event]:
+    """Ctrl-C sets the yielded flag, for as long as the pool lives, and is raised on leaving.
 
-    A KeyboardInterrupt raised inside the executor's own waiting can leave one of its locks
-    held, and the pool's shutdown then never returns (a sweep hung after Ctrl-C): the signal
-    only sets a flag here, and the interrupt is raised once the wait has returned.
+    A KeyboardInterrupt raised inside the executor (its submit, its waits, its shutdown) can
+    leave one of its locks held or its state half made: a sweep hung after Ctrl-C, or went on
+    to the end as if none came. So the signal only sets a flag, from before the pool starts
+    until it has shut down, and the interrupt is raised where the pool's code is not running.
     """
     interrupted = threading.Event()
     previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
     try:
-        pending = set(futures)
-        while pending and not interrupted.is_set():
-            done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
-            for future in done:
-                on_row(future.result())
+        yield interrupted
     finally:
         signal.signal(signal.SIGINT, previous)
+    if interrupted.is_set():
+        raise KeyboardInterrupt
+
+
+def _collect(futures: list, on_row: Callable[[SweepRow], None], interrupted: threading.Event) -> None:
+    """Hand each row to `on_row` as it completes, until all are done or `interrupted` is set."""
+    pending = set(futures)
+    while pending and not interrupted.is_set():
+        done, pending = wait(pending, timeout=0.1, return_when=FIRST_COMPLETED)
+        for future in done:
+            on_row(future.result())
     if interrupted.is_set():
         raise KeyboardInterrupt
 
