@@ -279,6 +279,26 @@ def test_a_time_offset_is_fitted_within_3_percent_on_quiet_poses(nps, tmp_path: 
     assert f.values["time_offset"]["dt"] == pytest.approx(0.012, rel=0.03)
 
 
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_jittering_command_column_is_flown_at_its_rate_and_start(nps, tmp_path: Path, seed: int) -> None:
+    """Only q4_cmd recorded, its stamps jittering 0.7 ms at 80 Hz: the command is remade at the rate
+    and start that fit the whole column, and flown through the servo model within 0.01 deg of the
+    engine's joint. Read at the release from the smoothed column, the rate was 0.4-1.3 % off, and
+    the joint 0.19 deg off by the release: a time offset or an impulse for the poses to explain."""
+    from hopplan.diagnose.prepare import prepare
+
+    model, command = nps
+    world = engine.World()
+    flight = engine.fly(model, command, world, duration_s=4.0)
+    jitter = engine.Measurement(rate_hz=80.0, jitter_s=7e-4, position_noise_m=5e-4, angle_noise_rad=0.006)
+    cols = engine.measure(model, command, flight, world, jitter, seed=seed)
+    write_recording(tmp_path / "r.csv", {k: v for k, v in cols.items() if k != "q4"}, engine.header(model, flight))
+    prep = prepare(read_recording(tmp_path / "r.csv"), model)
+    assert prep.joint_source == "q4_cmd"
+    t = np.arange(prep.toss_start_s, flight.release_time_s + 1.0, 0.01)
+    assert np.degrees(np.abs(prep.joint.values(t)[0] - flight.column("q4", t))).max() < 0.01
+
+
 def test_synth_engine_mujoco_measures_like_a_testbed(tmp_path: Path) -> None:
     out = tmp_path / "mj.csv"
     r = runner.invoke(build_app(), ["synth", str(NPS), "--engine", "mujoco", "--effect", "time_offset=dt:0.05",
@@ -369,6 +389,27 @@ def test_a_spring_that_loads_the_servo_off_its_tracker_is_named(tmp_path: Path) 
     assert abs(k / 20.0 - 1.0) < 0.15, k
     q4 = d["assessment"]["noise_test"]["best"]["channels"]["q4"]
     assert q4["apart"] and not q4["consistent"] and "fitted linear tracker" in d["verdict"], q4
+
+
+def test_a_soft_spring_with_only_the_command_recorded_is_fitted_with_the_servo_under_its_load(tmp_path: Path) -> None:
+    """Only q4_cmd recorded, the joint flown through the servo model: a soft q6 spring (k 7.3) loads
+    the engine's servo 0.1-0.4 deg off the joint the servo model flies without it, and the spring
+    the first search finds takes that up in its damping (+33 %). Searched again with the servo
+    flown under that spring, its k and c come out within 15 % (measured -0.7 %, -0.7 %)."""
+    model = HopModel(load_problem(NPS))
+    spring = engine.parse_effect("coupling_compliance=k:7.27,c:0.106", model)
+    measured = engine.Measurement(rate_hz=77.1, jitter_s=2.7e-4, drop_fraction=0.009, position_noise_m=1.38e-3,
+                                  angle_noise_rad=0.0065)
+    cols, meta = engine.synthesize(model, [spring], 9700, duration_s=4.0, measurement=measured)
+    rec, js = tmp_path / "rec.csv", tmp_path / "d.json"
+    write_recording(rec, {k: v for k, v in cols.items() if k != "q4"}, meta)
+    r = runner.invoke(build_app(), ["diagnose", str(rec), "--out", str(tmp_path / "o"), "--json", str(js)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(js.read_text())
+    assert [e["name"] for e in d["effects"]] == ["coupling_compliance"], d["verdict"]
+    fitted = d["effects"][0]["params"]
+    assert abs(fitted["k"] / 7.27 - 1.0) < 0.15 and abs(fitted["c"] / 0.106 - 1.0) < 0.15, fitted
+    assert any("flown under coupling_compliance" in note for note in d["notes"]), d["notes"]
 
 
 def test_a_tilt_with_drag_is_named_without_the_mass_error_that_led_the_search(tmp_path: Path) -> None:

@@ -4,7 +4,8 @@ The toss start (where q4_cmd, else the encoder's q4, leaves its rest value), the
 before it (each channel's noise, the stack's pose and q5, q6), the release time (the header's,
 else where the joint reaches the release angle), and the joint motion to replay: with q4, the
 command through a fitted linear tracker plus the smoothed remainder; with only q4_cmd, the
-command flown through the problem's servo model. All on the recording's clock.
+command flown through the problem's servo model (under the physics a first search found, where a
+second one asks: `prepare`'s `loaded`). All on the recording's clock.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from scipy.optimize import least_squares
 
 from hopplan.commands import JointCommand, make_command
 from hopplan.diagnose import simulators
-from hopplan.diagnose.effects import RELEASE_DELAY, Uncertainty
+from hopplan.diagnose.effects import RELEASE_DELAY, Scenario, Uncertainty
 from hopplan.diagnose.glitches import without_glitches
 from hopplan.diagnose.replay import PartingRates, Replay, tracking_basis
 from hopplan.diagnose.smoothing import gcv_level, gcv_spline
@@ -39,6 +40,7 @@ NOISE_FLOOR = {"m": 2e-5, "rad": 2e-4}
 TRACKING_LAGS = 2  # the nominal servo: q4 = cmd + FIR on the command TRACKING_LAGS steps back ...
 TRACKING_STEP_S = 0.05  # ... of this length, plus an offset
 REMADE_TOLERANCE_DEG = 0.5  # a command remade from the header agrees with the recorded one this well
+REMADE_MARGIN_S = 0.05  # the remade command's start within this of the toss start; fitted this far around it
 ONSET_STEPS = 8.0  # the onset fit reads the joint until it has moved this many thresholds
 POSE_ONSET_Z = 4.0  # q4 from the poses leaves its rest value by this many noise levels at the toss start
 POSE_MISFIT_Z = 1.5  # the servo model's q4 within this (RMS, in noise levels) of the poses': its brake is trusted
@@ -124,9 +126,11 @@ class Prepared:
         return lru(self.models, masses_kg, make, MASS_MODELS)
 
 
-def prepare(recording: Recording, model: HopModel) -> Prepared:
+def prepare(recording: Recording, model: HopModel, loaded: tuple[str, Scenario] | None = None) -> Prepared:
     """Toss start, rest-segment stack and noise, release time, and the joint to replay (the poses'
-    motion-capture glitches left out first: `glitches`)."""
+    motion-capture glitches left out first: `glitches`). `loaded` (a label and its scenario): where
+    only q4_cmd is recorded, the servo is flown under that scenario's physics and masses (the load
+    the joint meets) instead of the problem's."""
     rec, notes = without_glitches(recording, NOISE_FLOOR)
     t = rec.t
     res = math.radians(model.problem.servo.encoder_resolution_deg)
@@ -148,7 +152,7 @@ def prepare(recording: Recording, model: HopModel) -> Prepared:
     else:
         tracking = None
         stack = _stack(model, at_start, float(command.values(np.array([t0]))[0][0]), sigma, t0 - t[0])
-        joint, source = _servo_joint(model, rec, command, stack, t0, t_rel, notes), "q4_cmd"
+        joint, source = _servo_joint(model, rec, command, stack, t0, t_rel, notes, loaded), "q4_cmd"
     # The rate a replay gives at release is uncertain by about the encoder noise over ~0.1 s.
     rate_prior = (sigma.get(JOINT, res) * 6.0 if rec.has("q4")
                   else 0.1 * abs(joint.values(np.array([t_rel]))[1][0]))
@@ -495,24 +499,45 @@ def _parting_rates(t: np.ndarray, x: np.ndarray, start_s: float, parting_s: floa
 
 def remade_command(model: HopModel, rec: Recording, command: Replay, t0: float, t_rel: float) -> JointCommand | str:
     """The recorded command (toss start t0, release t_rel [s]) remade with Ruckig from the header's
-    angles and the recorded command's rate at release, or why it cannot be: Ruckig refuses, or the
-    remade command differs from the recorded one by more than REMADE_TOLERANCE_DEG somewhere."""
-    t = rec.t
-    rate = abs(float(command.values(np.array([t_rel]))[1][0]))
+    angles, its rate and start fitted to the recorded column (least squares; the command's clock is
+    t0's: its `lead_s` is the fitted start less t0), or why it cannot be: Ruckig refuses, or the
+    remade command differs from the recorded one by more than REMADE_TOLERANCE_DEG somewhere.
+
+    Read at one instant from the smoothed column, the rate was off by up to 1.3 % where the stamps
+    jitter (MuJoCo recordings at 80-100 Hz, 0.7 ms of jitter), and the joint flown from it drifted
+    0.19 deg from the engine's by the release: a time offset or an impulse for the poses to explain.
+    """
+    t, qc, problem = rec.t, rec.columns["q4_cmd"], model.problem
+    top = problem.command.max_velocity_rad_s
+
+    def remade(x: np.ndarray) -> JointCommand:
+        """The command at the rate x[0] [rad/s] starting x[1] [s] after t0."""
+        cmd = make_command(problem, rec.start_angle_rad, rec.release_angle_rad, min(max(x[0], 1e-3 * top), top))
+        return replace(cmd, lead_s=float(x[1]))
+
+    def res(x: np.ndarray) -> np.ndarray:
+        cmd = remade(x)
+        return np.array([cmd.at(v)[0] for v in t[use] - t0]) - qc[use]
+
+    x0 = np.array([abs(float(command.values(np.array([t_rel]))[1][0])), 0.0])  # the smoothed column's rate
     try:
-        cmd = make_command(model.problem, rec.start_angle_rad, rec.release_angle_rad, rate)
+        use = np.isfinite(qc) & (t > t0 - REMADE_MARGIN_S) & (t < t0 + remade(x0).end_time_s + REMADE_MARGIN_S)
+        sol = least_squares(res, x0, x_scale=[0.01 * x0[0], 1e-3],
+                            bounds=([1e-3 * top, -REMADE_MARGIN_S], [top, REMADE_MARGIN_S]))
+        cmd = remade(sol.x)
     except HopplanError as exc:
         return f"the command cannot be remade ({exc})"
     after = t > t0
-    remade = np.array([cmd.at(x)[0] for x in t[after] - t0])
-    if np.nanmax(np.abs(remade - rec.columns["q4_cmd"][after])) > math.radians(REMADE_TOLERANCE_DEG):
+    if np.nanmax(np.abs(np.array([cmd.at(v)[0] for v in t[after] - t0]) - qc[after])) > \
+            math.radians(REMADE_TOLERANCE_DEG):
         return "the remade command differs from it"
     return cmd
 
 
 def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack, t0: float, t_rel: float,
-                 notes: list[str]) -> Replay:
-    """Without a measured joint: q4 from the command through the problem's servo model (simulate).
+                 notes: list[str], loaded: tuple[str, Scenario] | None = None) -> Replay:
+    """Without a measured joint: q4 from the command through the problem's servo model (simulate),
+    under the scenario of `loaded` (its label, for the note) where given.
 
     The command is remade (`remade_command`); where it cannot be, the command itself is replayed.
     """
@@ -522,8 +547,11 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
         return command
     t = rec.t
     times = np.concatenate([[0.0], t[t > t0] - t0])
-    hop = simulators.fly(model, cmd, stack=stack, release_time_s=t_rel - t0, times=times)
-    notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model")
+    label, scenario = loaded or ("", Scenario())
+    hop = simulators.fly(scenario.model(model), cmd, stack=stack, physics=scenario.physics,
+                         release_time_s=t_rel - t0, times=times)
+    notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model"
+                 + (f", flown under {label} (a first search's best: the load the servo meets)" if label else ""))
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 

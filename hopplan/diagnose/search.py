@@ -14,6 +14,12 @@ the recording about as well: it is reported as an alternative. The verdict
 (`verdict.judge`) names the chosen effects only where their model explains the recording within
 its noise; otherwise, or where nothing is chosen and the nominal model misses, it is an
 "unexplained mismatch" with where, which channels, what shape and the best candidates.
+
+Where only q4_cmd is recorded, the joint is the command flown through the servo model, and the
+servo's joint moves with the load it meets: a soft q6 spring moved MuJoCo's by 0.1-0.4 deg, a
+mass error or a late parting by a few hundredths. So the search runs again with the servo flown
+under the physics and masses of the first search's best (`_loaded`), where that moves the joint,
+and the second search is the answer where its own best loads the servo so too.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from hopplan.diagnose.effects import LIBRARY, Effect
+from hopplan.diagnose.effects import LIBRARY, Effect, Scenario
 from hopplan.diagnose.fit import Bar, Fit, Hypothesis, fit, interval, predict, predicted, profiled, starts_of
 from hopplan.diagnose.locate import MODEL_WINDOW, Mismatch, accuracy, locate, rms
 from hopplan.diagnose.prepare import JOINT, Prepared, prepare
@@ -34,6 +40,7 @@ from hopplan.diagnose.verdict import NoiseTest, Verdict, described, judge, noise
 from hopplan.diagnose.workers import Fitter, Job, available_cores
 from hopplan.io.recording import Recording
 from hopplan.model import HopModel
+from hopplan.scenario import Physics
 
 SIGNIFICANT_DBIC = 25.0  # an effect must lower BIC by at least this much, and by
 SIGNIFICANT_PER_SAMPLE = 0.05  # this much per residual (a real engine's small misfit is spread wide) ...
@@ -45,6 +52,7 @@ SLOW_SHORTLIST = 2
 GROW_PARENTS = 2  # beyond a pair, it adds one more effect to each of the best few fits of the last size
 AMBIGUOUS_DBIC = 10.0  # another single this close in BIC (per unit of the misfit's dispersion) explains the
 #                       recording about as well
+LOADED_JOINT_RAD = math.radians(0.01)  # the servo flown under the first search's best moves q4 this far: search again
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +138,42 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
 
 def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...], workers: int) -> Diagnosis:
     prep = prepare(recording, model)
+    first = _search(prep, library, workers)
+    loaded = _loaded(first, library)
+    if loaded is None:
+        return first
+    again = prepare(recording, model, loaded)
+    after = prep.t >= prep.toss_start_s
+    if np.max(np.abs(again.joint.values(prep.t[after])[0] - prep.joint.values(prep.t[after])[0])) < LOADED_JOINT_RAD:
+        return first
+    again.scans.update(prep.scans)  # the slow effects' scanned starts: a start, refitted
+    second = _search(again, library, workers)
+    theirs = _loaded(second, library)
+    return second if theirs is not None and _loading(theirs[1]) == _loading(loaded[1]) else first
+
+
+def _loaded(d: Diagnosis, library: tuple[Effect, ...]) -> tuple[str, Scenario] | None:
+    """Where the joint is the command through the servo model: the search's best (named, or the
+    best not named) and the physics and masses of its scenario, which the servo meets; None where
+    it has none (or the joint was measured)."""
+    best = d.chosen if d.judged.kind == "named" else d.judged.best
+    if d.prepared.joint_source != "q4_cmd" or best is None or not best.effects:
+        return None
+    every, _ = applicable_effects(d.prepared, library)
+    s = Hypothesis(_effects_of(best, every)).scenario(np.array(best.x))
+    loads = Scenario(physics=s.physics, masses_kg=s.masses_kg)
+    return None if not _loading(loads) else (best.label, loads)
+
+
+def _loading(s: Scenario) -> frozenset[str]:
+    """What in a scenario acts on the stack's links: its physics' fields away from nominal, its masses' links."""
+    nominal = Physics()
+    return frozenset([f.name for f in dataclasses.fields(Physics) if getattr(s.physics, f.name) !=
+                      getattr(nominal, f.name)] + [link for link, _ in s.masses_kg])
+
+
+def _search(prep: Prepared, library: tuple[Effect, ...], workers: int) -> Diagnosis:
+    """The diagnosis of a prepared recording: the fits, the forward search and the verdict."""
     nominal = fit(prep, Hypothesis(()))
     # The nominal model with the stack as its rest shows it: where it leaves the recording, and its
     # noise test (the fits' correction of the stack, `fit.predicted`, would spread a coast's misfit
