@@ -551,7 +551,7 @@ def _servo_joint(model: HopModel, rec: Recording, command: Replay, stack: Stack,
     hop = simulators.fly(scenario.model(model), cmd, stack=stack, physics=scenario.physics,
                          release_time_s=t_rel - t0, times=times)
     notes.append(f"q4 is not recorded: predicted from q4_cmd through the {hop.servo} servo model"
-                 + (f", flown under {label} (a first search's best: the load the servo meets)" if label else ""))
+                 + (f", flown under {label} (a search's best: the load the servo meets)" if label else ""))
     return Replay.from_samples(times + t0, hop.columns["q4"], lam=1e-12)
 
 

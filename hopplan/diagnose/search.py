@@ -18,8 +18,8 @@ its noise; otherwise, or where nothing is chosen and the nominal model misses, i
 Where only q4_cmd is recorded, the joint is the command flown through the servo model, and the
 servo's joint moves with the load it meets: a soft q6 spring moved MuJoCo's by 0.1-0.4 deg, a
 mass error or a late parting by a few hundredths. So the search runs again with the servo flown
-under the physics and masses of the first search's best (`_loaded`), where that moves the joint,
-and the second search is the answer where its own best loads the servo so too.
+under the physics and masses of the search's best (`_loaded`) where that moves the joint, until
+the answer's load is the joint's (at most MAX_SEARCHES searches).
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ SLOW_SHORTLIST = 2
 GROW_PARENTS = 2  # beyond a pair, it adds one more effect to each of the best few fits of the last size
 AMBIGUOUS_DBIC = 10.0  # another single this close in BIC (per unit of the misfit's dispersion) explains the
 #                       recording about as well
-LOADED_JOINT_RAD = math.radians(0.01)  # the servo flown under the first search's best moves q4 this far: search again
+LOADED_JOINT_RAD = math.radians(0.01)  # the servo flown under a search's best moves q4 this far: search again
+MAX_SEARCHES = 3  # so, at most this many searches
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,19 +138,25 @@ def diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...] 
 
 
 def _diagnose(recording: Recording, model: HopModel, library: tuple[Effect, ...], workers: int) -> Diagnosis:
-    prep = prepare(recording, model)
-    first = _search(prep, library, workers)
-    loaded = _loaded(first, library)
-    if loaded is None:
-        return first
-    again = prepare(recording, model, loaded)
-    after = prep.t >= prep.toss_start_s
-    if np.max(np.abs(again.joint.values(prep.t[after])[0] - prep.joint.values(prep.t[after])[0])) < LOADED_JOINT_RAD:
-        return first
-    again.scans.update(prep.scans)  # the slow effects' scanned starts: a start, refitted
-    second = _search(again, library, workers)
-    theirs = _loaded(second, library)
-    return second if theirs is not None and _loading(theirs[1]) == _loading(loaded[1]) else first
+    nominal_prep = prepare(recording, model)
+    first = d = _search(nominal_prep, library, workers)
+    used = nominal_prep
+    for _ in range(MAX_SEARCHES - 1):  # only q4_cmd recorded: until the answer's load is the joint's
+        loaded = _loaded(d, library)
+        wanted = nominal_prep if loaded is None else prepare(recording, model, loaded)
+        if _joint_change(used, wanted) < LOADED_JOINT_RAD:
+            return d
+        if wanted is nominal_prep:  # an answer that loads nothing: the first search's, on the unloaded joint
+            return first
+        wanted.scans.update(used.scans)  # the slow effects' scanned starts: a start, refitted
+        d, used = _search(wanted, library, workers), wanted
+    return d
+
+
+def _joint_change(a: Prepared, b: Prepared) -> float:
+    """How far apart two preparations' joints are from the toss start on [rad]."""
+    t = a.t[a.t >= a.toss_start_s]
+    return float(np.max(np.abs(a.joint.values(t)[0] - b.joint.values(t)[0]))) if a is not b else 0.0
 
 
 def _loaded(d: Diagnosis, library: tuple[Effect, ...]) -> tuple[str, Scenario] | None:
@@ -161,15 +168,9 @@ def _loaded(d: Diagnosis, library: tuple[Effect, ...]) -> tuple[str, Scenario] |
         return None
     every, _ = applicable_effects(d.prepared, library)
     s = Hypothesis(_effects_of(best, every)).scenario(np.array(best.x))
-    loads = Scenario(physics=s.physics, masses_kg=s.masses_kg)
-    return None if not _loading(loads) else (best.label, loads)
-
-
-def _loading(s: Scenario) -> frozenset[str]:
-    """What in a scenario acts on the stack's links: its physics' fields away from nominal, its masses' links."""
-    nominal = Physics()
-    return frozenset([f.name for f in dataclasses.fields(Physics) if getattr(s.physics, f.name) !=
-                      getattr(nominal, f.name)] + [link for link, _ in s.masses_kg])
+    if s.physics == Physics() and not s.masses_kg:
+        return None
+    return best.label, Scenario(physics=s.physics, masses_kg=s.masses_kg)
 
 
 def _search(prep: Prepared, library: tuple[Effect, ...], workers: int) -> Diagnosis:
