@@ -4,8 +4,8 @@ The toss start (where q4_cmd, else the encoder's q4, leaves its rest value), the
 before it (each channel's noise, the stack's pose and q5, q6), the release time (the header's,
 else where the joint reaches the release angle), and the joint motion to replay: with q4, the
 command through a fitted linear tracker plus the smoothed remainder; with only q4_cmd, the
-command flown through the problem's servo model (under the physics a first search found, where a
-second one asks: `prepare`'s `loaded`). All on the recording's clock.
+command flown through the problem's servo model (under the physics and masses of a search's best,
+where the next search asks: `prepare`'s `loaded`). All on the recording's clock.
 """
 
 from __future__ import annotations
