@@ -357,10 +357,15 @@ def _diagnose(folder: Path, *effects: str, seed: int, measure: str | None = None
     return json.loads(js.read_text())
 
 
-@pytest.mark.parametrize("measure", [None, "rate_hz:62.5,jitter_ms:1,drop:0.02,position_mm:1"])
-def test_a_nominal_mujoco_recording_names_nothing(tmp_path: Path, measure: str | None) -> None:
-    d = _diagnose(tmp_path, seed=21, measure=measure)
-    assert d["effects"] == [], d["verdict"]
+@pytest.mark.parametrize(("measure", "seed", "duration_s"), [
+    (None, 21, 8.0), ("rate_hz:62.5,jitter_ms:1,drop:0.02,position_mm:1", 21, 8.0),
+    # the stack as its rest shows it leaves ab1_x 0.35 noise levels low over the coast, and one
+    # window mean out of the band (called unexplained); as the nominal fit places it, within
+    ("rate_hz:75,jitter_ms:0.5,drop:0.01,position_mm:1,angle_rad:0.005", 5, 10.0)])
+def test_a_nominal_mujoco_recording_names_nothing(tmp_path: Path, measure: str | None, seed: int,
+                                                  duration_s: float) -> None:
+    d = _diagnose(tmp_path, seed=seed, measure=measure, duration_s=duration_s)
+    assert d["verdict_kind"] == "nominal", d["verdict"]
 
 
 def test_a_well_damped_q6_spring_is_named_not_its_look_alike(tmp_path: Path) -> None:

@@ -177,8 +177,8 @@ def _search(prep: Prepared, library: tuple[Effect, ...], workers: int) -> Diagno
     """The diagnosis of a prepared recording: the fits, the forward search and the verdict."""
     nominal = fit(prep, Hypothesis(()))
     # The nominal model with the stack as its rest shows it: where it leaves the recording, and its
-    # noise test (the fits' correction of the stack, `fit.predicted`, would spread a coast's misfit
-    # into the rest).
+    # noise test first (the fits' correction of the stack, `fit.predicted`, would spread a coast's
+    # misfit into the rest; `verdict.judge` tries it where the rest's stack fails).
     pred0 = predict(prep, Hypothesis(()).scenario(np.array(nominal.x)))
     mismatch = locate(prep, pred0)
     every, not_fitted = applicable_effects(prep, library)

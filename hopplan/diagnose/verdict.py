@@ -347,6 +347,11 @@ def judge(prep: Prepared, nominal: tuple[Fit, Columns, Mismatch], chosen: Fit, c
     if chosen.effects and test1.consistent:
         return Verdict("named", named_text + f" Within the noise: {test1.summary()}." + _servo_text(test1), test0,
                        chosen.label, test1, None, ())
+    # The nominal model with the stack as the rest shows it, or, where that fails, as its fit places
+    # it (within the stack's bound, as every candidate is judged): the rest's estimate of the stack
+    # has its own error (on a MuJoCo nominal flight it left ab1_x 0.35 noise levels off over the coast).
+    if not test0.consistent and (placed := test_of(f0)).consistent:
+        test0, test1 = placed, placed if chosen is f0 else test1
     servo = _servo_text(test0)
     if test0.consistent:  # (a best that lowers BIC but then leaves the noise band is no finding either)
         what = "the recording within its noise" if not servo else "the poses within their noise"
