@@ -5,9 +5,12 @@ CVODES, per evaluation, started by a scan): its line shows what such a recording
 fitted beside a named release delay or impulse (its look-alikes). The last two lines have two and
 three effects (the forward search's pairs and its step beyond them). Each recording is also
 diagnosed by the whole `hopplan diagnose` process (start to exit: imports, the diagnosis, figures,
-report), what a user waits for.
+report), what a user waits for. With `--engine mujoco` the recordings are flown in the independent
+MuJoCo engine instead (the validation extra; servo_slowdown, which that engine's PD servo cannot
+show, replaced by other PD gains, which must name nothing), measured with the MuJoCo study's drawn
+testbed artefacts (`engines.study.draw_measurement`): what a recording from outside hopplan costs.
 
-python bench/bench_diagnose.py [--workers N] -> per recording the wall time of prepare + all fits +
+python bench/bench_diagnose.py [--workers N] [--engine mujoco] -> per recording the wall time of prepare + all fits +
 search (in this process) and of the whole process, each with its CPU time (this process's or the
 command's, its fit workers' included: other work on a shared machine stretches the wall time, not
 the CPU time), the peak memory of the command, and whether each wall time meets the target.
@@ -34,6 +37,21 @@ from hopplan.problem import load_problem
 TARGET_S = 10.0  # issue 10: a 20 s recording diagnosed in at most this long (wall) on 2 cores
 CASES = ("nominal", "table_tilt", "servo_slowdown", "coupling_compliance", "release_delay", "release_impulse",
          "mass_error", "table_tilt+drag", "table_tilt+mass_error+release_delay")
+SEED = 7  # of the effects' draws, the measurement and its noise
+
+
+def _recording(engine: str, name: str, model: HopModel) -> tuple[dict, dict]:
+    """Columns and header of a 20 s recording of case `name` flown in `engine`."""
+    import numpy as np
+
+    rng = np.random.default_rng(SEED)
+    if engine == "hopplan":
+        effects = [e for part in name.split("+") for e in draw(part, rng, model)]
+        return synthesize(model, effects, SEED, duration_s=20.0)
+    from hopplan.engines import mujoco, study
+
+    effects = [e for part in name.split("+") for e in study.draw_effects(part, rng, model)]
+    return mujoco.synthesize(model, effects, SEED, duration_s=20.0, measurement=study.draw_measurement(rng))
 
 
 def _cpu() -> float:
@@ -54,20 +72,19 @@ def _verdict(wall: float) -> str:
 
 
 def main() -> None:
-    import numpy as np
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=None, help="fit processes (default: every core, here "
                                                               f"{available_cores()})")
+    ap.add_argument("--engine", choices=("hopplan", "mujoco"), default="hopplan",
+                    help="the engine the recordings are flown in (mujoco: the validation extra)")
     a = ap.parse_args()
-    print(f"{conditions()}; fit workers {a.workers or available_cores()}")
+    print(f"{conditions()}; fit workers {a.workers or available_cores()}; recordings flown in {a.engine}")
     model = HopModel(load_problem(PROBLEM))
     met = True
     with tempfile.TemporaryDirectory() as tmp:
-        for i, name in enumerate(CASES):
-            rng = np.random.default_rng(7)
-            effects = [e for part in name.split("+") for e in draw(part, rng, model)]
-            cols, meta = synthesize(model, effects, 7, duration_s=20.0)
+        cases = CASES if a.engine == "hopplan" else tuple(c.replace("servo_slowdown", "servo_gains") for c in CASES)
+        for i, name in enumerate(cases):
+            cols, meta = _recording(a.engine, name, model)
             path = Path(tmp) / f"run{i}.csv"
             write_recording(path, cols, meta)
             rec = read_recording(path)

@@ -405,7 +405,7 @@ def _rest_fit(x: np.ndarray, t: np.ndarray) -> tuple[float, float, float]:
     """The rest segment: (mean, noise about a quadratic, drift of that quadratic over the segment).
 
     The mean is the stack's pose where it is still; a field moves it during the rest, which the
-    fits take back out of the mean (`rest_drift`). A still stack drifts within the noise; one that
+    fits take back out of the mean (`fit._at_rest_start`). A still stack drifts within the noise; one that
     a force moves shows its drift, which the diagnosis reports."""
     ok = np.isfinite(x)
     if ok.sum() < REST_READINGS:
