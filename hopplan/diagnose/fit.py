@@ -21,7 +21,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import OptimizeResult, least_squares
+from scipy.linalg import solve_triangular
+from scipy.optimize import OptimizeResult, least_squares, lsq_linear
 
 from hopplan.diagnose import simulators
 from hopplan.diagnose.effects import RATE_OFFSET, Effect, Nuisance, Param, Scenario, SlowdownProfile
@@ -61,6 +62,8 @@ PROFILE_BISECTIONS = 5
 # unexplained. A Gaussian prior of that size does not hold it: the misfit's thousands of samples,
 # correlated, outweigh it.
 STACK_BOUND = 3.0
+STACK_COMPONENTS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")  # what the correction moves (`Stack`)
+STACK_STEP_RAD = 1e-4  # the heading's and q5's, q6's step for their columns (`_stack_columns`)
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,35 +136,53 @@ def _at_rest_start(prep: Prepared, scenario: Scenario, rest_s: float) -> Stack:
                                rest_s=rest_s)
 
 
-def _moved(c: str) -> np.ndarray:
-    """How channel c moves with the stack's translation (x, y): a position channel by one along its axis."""
-    return np.array([float(c in (f"ab1_{axis}", f"ab2_{axis}")) for axis in ("x", "y")])
+def _stack_columns(prep: Prepared) -> dict[str, np.ndarray]:
+    """How each channel moves [m or rad] with the stack correction's components (STACK_COMPONENTS) at
+    the recording's times: (samples, 5) per channel. The translation moves a position channel by one
+    along its axis; the heading and q5, q6 act through the whole toss and coast, taken from the nominal
+    prediction with each changed by STACK_STEP_RAD (linearised: the correction is a few mrad)."""
+    if not prep.stack_columns:
+        base = predict(prep, Scenario())
+        moved = []
+        for name in STACK_COMPONENTS[2:]:
+            stack = dataclasses.replace(prep.stack, **{name: getattr(prep.stack, name) + STACK_STEP_RAD})
+            pred = predict(dataclasses.replace(prep, stack=stack), Scenario())
+            moved.append({c: (pred[c] - base[c]) / STACK_STEP_RAD for c in prep.channels})
+        for c in prep.channels:
+            shift = np.tile([float(c in (f"ab1_{axis}", f"ab2_{axis}")) for axis in ("x", "y")], (prep.t.size, 1))
+            prep.stack_columns[c] = np.column_stack([shift, *(m[c] for m in moved)])
+    return prep.stack_columns
 
 
-def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The stack translation's columns at the weighted residual's rows for the first n samples
-    (each channel's recorded ones), their pseudo-inverse (the translation that fits a residual
-    best) and its bound (`stack_bound`); kept on the prepared recording."""
+def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The stack correction's columns at the weighted residual's rows for the first n samples
+    (each channel's recorded ones) and the upper Cholesky factor of their normal matrix; kept on the
+    prepared recording."""
     if n not in prep.stack_terms:
-        a = np.vstack([np.tile(_moved(c) / prep.sigma[c], (int(np.isfinite(prep.observed[c][:n]).sum()), 1))
-                       for c in prep.channels])
-        prep.stack_terms[n] = (a, np.linalg.pinv(a), stack_bound(prep))
+        columns = _stack_columns(prep)
+        a = np.vstack([columns[c][:n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c] for c in prep.channels])
+        prep.stack_terms[n] = (a, np.linalg.cholesky(a.T @ a).T)
     return prep.stack_terms[n]
 
 
 def stack_bound(prep: Prepared) -> np.ndarray:
-    """How far [m] the correction may move the stack along x and y: STACK_BOUND times the standard
-    error of the rest segment's mean of both vehicles' x (and y) together."""
-    n = max(prep.rest_t.size, 1)
-    return np.array([STACK_BOUND / math.sqrt(sum(n / prep.sigma[f"{v}_{axis}"] ** 2 for v in ("ab1", "ab2")))
-                     for axis in ("x", "y")])
+    """How far the correction may move each of the stack's components (STACK_COMPONENTS [m, m, rad,
+    rad, rad]): STACK_BOUND times its standard error from the rest segment alone (the correction's
+    columns over the rest samples, the others free)."""
+    if "bound" not in prep.stack_terms:
+        u = _stack_design(prep, max(prep.rest_t.size, 1))[1]
+        prep.stack_terms["bound"] = STACK_BOUND * np.linalg.norm(np.linalg.inv(u), axis=1)
+    return prep.stack_terms["bound"]
 
 
 def _stack_fix(prep: Prepared, r: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The weighted residual r (the first n samples) less the stack correction that fits it best
-    within `stack_bound`; and that correction [m]."""
-    a, pinv, bound = _stack_design(prep, n)
-    d = np.clip(pinv @ r, -bound, bound)
+    within `stack_bound` (least squares with bounds, on the normal equations' Cholesky factor: an
+    unbounded fit clipped to the box can be far from the best one in it); and that correction
+    (STACK_COMPONENTS)."""
+    a, u = _stack_design(prep, n)
+    bound = stack_bound(prep)
+    d = lsq_linear(u, solve_triangular(u, a.T @ r, trans="T"), bounds=(-bound, bound), method="bvls").x
     return r - a @ d, d
 
 
@@ -180,7 +201,8 @@ def predicted(prep: Prepared, hyp: Hypothesis, x: np.ndarray) -> dict[str, np.nd
     with the stack correction that fits the recording best (`residuals`)."""
     pred = predict(prep, hyp.scenario(x))
     d = _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
-    return {c: pred[c] + _moved(c) @ d for c in prep.channels}
+    columns = _stack_columns(prep)
+    return {c: pred[c] + columns[c] @ d for c in prep.channels}
 
 
 def _priors(prep: Prepared, hyp: Hypothesis) -> np.ndarray:
