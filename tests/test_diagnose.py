@@ -486,27 +486,44 @@ def test_a_fit_made_ahead_or_alone_on_the_workers_is_the_fit_of_one_process(tmp_
 
 def test_every_fit_refines_the_stack_its_rest_showed(tmp_path: Path) -> None:
     """The stack at rest comes from a second of noisy rest; a fit takes back an error in its position
-    (which stays through the toss and the coast) within a few of the rest mean's standard errors:
-    the nominal fit's misfit on a nominal recording stays what it is with the stack as prepared; an
-    offset beyond that is taken back only as far as the bound."""
-    from hopplan.diagnose.fit import Hypothesis, predict, predicted, residuals, stack_bound
+    and in its heading, q5 and q6 (which stay through the toss and the coast, and turn the vehicles'
+    launch) within a few of the rest's standard errors: the nominal fit's misfit on a nominal
+    recording stays what it is with the stack as prepared, and the correction found is the error
+    put in; an offset beyond that is taken back only as far as the bound."""
+    from hopplan.diagnose.fit import (
+        STACK_COMPONENTS,
+        Hypothesis,
+        _stack_fix,
+        _weighted,
+        fit,
+        predict,
+        predicted,
+        residuals,
+        stack_bound,
+    )
     from hopplan.diagnose.prepare import prepare
 
     model = HopModel(load_problem(PROBLEM))
     prep = prepare(read_recording(_recording(tmp_path / "rec.csv", (), 31, 6.0)), model)
-    nominal, x = Hypothesis(()), np.zeros(1)
+    nominal = Hypothesis(())
+    x = np.array(fit(prep, nominal).x)  # the replay's rate at separation as fitted (its error turns the launch too)
 
     def misfit(pred: dict[str, np.ndarray]) -> float:
         return sum(float(np.nansum(((prep.observed[c] - pred[c]) / prep.sigma[c]) ** 2)) for c in POSE_COLUMNS)
 
-    def moved(dx: float, dy: float):
-        return dataclasses.replace(prep, stack=dataclasses.replace(prep.stack, x_m=prep.stack.x_m + dx,
-                                                                   y_m=prep.stack.y_m + dy), stack_terms={})
+    def moved(d: np.ndarray):
+        stack = dataclasses.replace(prep.stack, **{k: getattr(prep.stack, k) + v for k, v in zip(STACK_COMPONENTS, d)})
+        return dataclasses.replace(prep, stack=stack, stack_terms={}, stack_columns={})
+
+    def correction(p) -> np.ndarray:
+        return _stack_fix(p, _weighted(p, predict(p, nominal.scenario(x)), p.t.size), p.t.size)[1]
 
     bound = stack_bound(prep)
-    off, far = moved(0.6 * bound[0], -0.5 * bound[1]), moved(5e-3, 0.0)
+    put = np.array([0.6, -0.5, 0.4, 0.5, -0.5]) * bound
+    off, far = moved(put), moved(np.array([5e-3, 0, 0, 0, 0]))
     chi2 = {p: float(np.sum(residuals(p, nominal, x)[:-1] ** 2)) for p in (prep, off, far)}
     assert chi2[off] == pytest.approx(chi2[prep], rel=1e-3)
+    np.testing.assert_allclose(correction(off) - correction(prep), -put, rtol=0.02)
     raw, fixed = misfit(predict(off, nominal.scenario(x))), misfit(predicted(off, nominal, x))
     assert fixed == pytest.approx(misfit(predicted(prep, nominal, x)), rel=1e-3) and raw > fixed
     assert chi2[far] > 10.0 * chi2[prep]  # 5 mm is far beyond what the rest allows: mostly left

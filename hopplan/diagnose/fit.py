@@ -3,7 +3,7 @@
 Least squares (scipy, bounded, scaled variables) over the effects' parameters and the
 nuisances (`effects.Nuisance`: the joint rate at separation in every fit, and what the
 effects bring, e.g. a q6 spring's ringing state), whose Gaussian priors are residuals too,
-and the stack's position at rest, profiled out of the residuals (`STACK_BOUND`).
+and the stack's pose at rest, profiled out of the residuals (`STACK_BOUND`).
 The 95 % intervals come from the Jacobian with the misfit's own size and correlation (a
 Newey-West sandwich: what a model leaves unexplained is not white noise, and an engine's
 misfit is correlated over a fraction of a second), never narrower than the noise alone
@@ -51,16 +51,21 @@ PROFILE_BISECTIONS = 5
 # The stack where its rest begins is fitted to a rest of a second or so. Its position (AB1's x, y) is
 # then off by about the noise / sqrt(rest samples), and that offset stays through the toss and the
 # coast: at 1.4 mm of mocap noise it left a tilt with drag unexplained (MuJoCo, held-out subtle seed
-# 14201) and a time offset too (13801). Every fit refines it from the whole recording: a translation
-# of both vehicles' x and y (the model is the same anywhere on the table: a uniform field, drag on the
-# velocities), profiled out of the residuals by least squares (variable projection: the solver has no
-# more variables). Only the position: with AB1's heading and q5, q6 refined too (linearised), the
-# correction took up subtle time offsets and release delays (the subtle study's 6800-6802, 7500, 7501).
-# It stays within STACK_BOUND times what the rest segment says of it (its mean's standard error;
-# each component clipped): unbounded, a translation of 16 cm took up part of 20 s of a 1.8e-3 m/s^2
-# tilt's drift beside the wrong single, and a three-effect recording (bench_diagnose's) was left
-# unexplained. A Gaussian prior of that size does not hold it: the misfit's thousands of samples,
-# correlated, outweigh it.
+# 14201) and a time offset too (13801). Its heading and q5, q6 are off by a few mrad (at q4 = 90 deg
+# the chain is straight, and AB2's heading and its position across the chain are all that tell q5
+# from q6), and they turn both vehicles' launch: on the MuJoCo bench's nominal 20 s flight (66 Hz,
+# 0.5 mm) q5 -1.7 and q6 +2.6 mrad off gave a spurious release impulse a BIC of -452, left 40 s
+# nominal flights unexplained and named a tilt with a spurious mass beside it; with them true, the
+# impulse's BIC was +4. Every fit refines all five from the whole recording (`STACK_COMPONENTS`: the
+# coast tells the launch's direction far better than the rest does): a translation of both
+# vehicles' x and y (the model is the same anywhere on the table: a uniform field, drag on the
+# velocities) and the three angles linearised about the nominal prediction (`_stack_columns`),
+# profiled out of the residuals by least squares (variable projection: the solver has no more
+# variables). Each stays within STACK_BOUND times its standard error from the rest segment alone,
+# by least squares with bounds: unbounded, a translation of 16 cm took up part of 20 s of a
+# 1.8e-3 m/s^2 tilt's drift beside the wrong single, and a three-effect recording (bench_diagnose's)
+# was left unexplained. A Gaussian prior of that size does not hold it: the misfit's thousands of
+# samples, correlated, outweigh it.
 STACK_BOUND = 3.0
 STACK_COMPONENTS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")  # what the correction moves (`Stack`)
 STACK_STEP_RAD = 1e-4  # the heading's and q5's, q6's step for their columns (`_stack_columns`)

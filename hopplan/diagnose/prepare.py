@@ -78,7 +78,7 @@ class Prepared:
     models: OrderedDict = field(default_factory=OrderedDict, repr=False)  # masses -> HopModel (MASS_MODELS kept)
     rest_t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # the rest samples' times [s]
     scans: dict = field(default_factory=dict, repr=False)  # effect label -> start found by a scan
-    stack_terms: dict = field(default_factory=dict, repr=False)  # fit's: samples -> the stack correction's design; its bound
+    stack_terms: dict = field(default_factory=dict, repr=False)  # fit's: samples -> the correction's design; its bound
     stack_columns: dict = field(default_factory=dict, repr=False)  # fit's: channel -> how it moves with that correction
 
     @property
