@@ -242,11 +242,20 @@ class Fit:
     x: tuple[float, ...] = field(repr=False)
     confounded: tuple[int, ...] = ()  # effect parameters nearly confounded with another variable
     dispersion: float = 1.0  # the misfit's long-run variance per sample in noise units (1: white noise)
+    pose_samples: int | None = None  # of the n, the pose channels' (None: all; the rest are the joint's)
+    pose_chi2: float | None = None  # their share of chi2
 
     @property
     def bic(self) -> float:
         """chi2 + k ln N."""
         return self.chi2 + self.k * math.log(self.n)
+
+    @property
+    def poses(self) -> tuple[float, int]:
+        """The pose channels' chi2 and samples: what the noise test judges (the joint's tracking apart)."""
+        if self.pose_samples is None or self.pose_chi2 is None:
+            return self.chi2, self.n
+        return self.pose_chi2, self.pose_samples
 
     def to_json(self) -> dict:
         """The fit for the diagnosis's JSON (nuisances in degrees)."""
@@ -286,7 +295,12 @@ def fit(prep: Prepared, hyp: Hypothesis, start: np.ndarray | None = None, bars: 
 
     spread: MapLike = map if columns is None else (lambda _, zs: columns(hyp, [z * scale for z in zs]))
     best = _solve(prep, hyp, fun, scale, lo, hi, start, tuple(bars), spread)
-    return _summary(hyp, best, scale, _memory(prep))
+    return _summary(hyp, best, scale, _memory(prep), _pose_samples(prep))
+
+
+def _pose_samples(prep: Prepared) -> int:
+    """How many of the weighted residual's rows are the pose channels' (they come first: `_weighted`)."""
+    return sum(int(np.isfinite(prep.observed[c]).sum()) for c in prep.channels if c != JOINT)
 
 
 def _memory(prep: Prepared) -> int:
@@ -352,8 +366,9 @@ class _Hopeless:
             raise StopIteration
 
 
-def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int) -> Fit:
-    """The fit's values, 95 % intervals, BIC terms and warnings from the solver's result."""
+def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int, pose_samples: int) -> Fit:
+    """The fit's values, 95 % intervals, BIC terms and warnings from the solver's result (the residual's
+    first `pose_samples` rows are the pose channels')."""
     k, n_nuisance = len(hyp.params), len(hyp.nuisances)
     x, r = best.x * scale, best.fun
     chi2 = float(np.sum(r[:-n_nuisance] ** 2))
@@ -377,7 +392,8 @@ def _summary(hyp: Hypothesis, best: OptimizeResult, scale: np.ndarray, lags: int
     confounded = _confounded(hyp, cov, names, k, warnings)
     nuisance = {nu.name: (float(v), nu.unit) for nu, v in zip(hyp.nuisances, x[k:], strict=True)}
     return Fit(hyp.label, tuple(e.label for e in hyp.effects), values, ci, units, chi2, n, k_bic, nuisance,
-               tuple(warnings), tuple(float(v) for v in x), confounded, dispersion)
+               tuple(warnings), tuple(float(v) for v in x), confounded, dispersion, pose_samples,
+               float(np.sum(r[:pose_samples] ** 2)))
 
 
 def _sizes(hyp: Hypothesis, x: np.ndarray) -> list[float]:

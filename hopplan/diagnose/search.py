@@ -241,10 +241,15 @@ def applicable_effects(prep: Prepared, library: tuple[Effect, ...]) -> tuple[lis
 
 
 def significant(better: Fit, base: Fit) -> bool:
-    """`better` improves on `base` clearly: BIC lower by a margin and a share of base's excess misfit."""
-    excess = max(base.chi2 - base.n, 0.0)
+    """`better` improves on `base` clearly: BIC lower by a margin and a share of base's excess misfit,
+    over every channel or over the poses alone (the noise test's; the joint's tracking misfit, which
+    only a servo effect changes, can be most of the whole excess: on MuJoCo's PD servo, 0.33 of a
+    subtle drag + release delay's 0.37 per sample, and the delay, which took 88 % of the poses'
+    excess, took 12 % of that)."""
     margin = max(SIGNIFICANT_DBIC, SIGNIFICANT_PER_SAMPLE * base.n)
-    return better.bic - base.bic < -margin and base.chi2 - better.chi2 > SIGNIFICANT_FRACTION * excess
+    return better.bic - base.bic < -margin and any(
+        b - a > SIGNIFICANT_FRACTION * max(b - n, 0.0)
+        for (a, _), (b, n) in ((better.poses, base.poses), ((better.chi2, better.n), (base.chi2, base.n))))
 
 
 def distinct(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bool:
