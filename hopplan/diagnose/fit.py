@@ -69,6 +69,7 @@ PROFILE_BISECTIONS = 5
 STACK_BOUND = 3.0
 STACK_COMPONENTS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")  # what the correction moves (`Stack`)
 STACK_STEP_RAD = 1e-4  # the heading's and q5's, q6's step for their columns (`_stack_columns`)
+STACK_RIDGE = 1e-12  # of the normal matrix's trace, added to its diagonal: a factor even where it is singular
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +167,9 @@ def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
     if n not in prep.stack_terms:
         columns = _stack_columns(prep)
         a = np.vstack([columns[c][:n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c] for c in prep.channels])
-        prep.stack_terms[n] = (a, np.linalg.cholesky(a.T @ a).T)
+        g = a.T @ a
+        g += STACK_RIDGE * np.trace(g) * np.eye(len(STACK_COMPONENTS))  # defined where the rest leaves one free
+        prep.stack_terms[n] = (a, np.linalg.cholesky(g).T)
     return prep.stack_terms[n]
 
 

@@ -243,9 +243,9 @@ def applicable_effects(prep: Prepared, library: tuple[Effect, ...]) -> tuple[lis
 def significant(better: Fit, base: Fit) -> bool:
     """`better` improves on `base` clearly: BIC lower by a margin and a share of base's excess misfit,
     over every channel or over the poses alone (the noise test's; the joint's tracking misfit, which
-    only a servo effect changes, can be most of the whole excess: on MuJoCo's PD servo, 0.33 of a
-    subtle drag + release delay's 0.37 per sample, and the delay, which took 88 % of the poses'
-    excess, took 12 % of that)."""
+    only a servo effect changes, can be most of the whole: on MuJoCo's PD servo 0.31 of the 0.40 per
+    sample that drag alone left on a subtle drag + release delay, seed 7500, and the delay, which
+    removed 64 % of the poses' excess, removed 14.7 % of the whole)."""
     margin = max(SIGNIFICANT_DBIC, SIGNIFICANT_PER_SAMPLE * base.n)
     return better.bic - base.bic < -margin and any(
         b - a > SIGNIFICANT_FRACTION * max(b - n, 0.0)
