@@ -69,7 +69,7 @@ PROFILE_BISECTIONS = 5
 STACK_BOUND = 3.0
 STACK_COMPONENTS = ("x_m", "y_m", "theta_rad", "q5_rad", "q6_rad")  # what the correction moves (`Stack`)
 STACK_STEP_RAD = 1e-4  # the heading's and q5's, q6's step for their columns (`_stack_columns`)
-STACK_RIDGE = 1e-12  # of the normal matrix's trace, added to its diagonal: a factor even where it is singular
+STACK_RIDGE = 1e-9  # of the normal matrix's trace, added to its diagonal where it is singular
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,8 +168,11 @@ def _stack_design(prep: Prepared, n: int) -> tuple[np.ndarray, np.ndarray]:
         columns = _stack_columns(prep)
         a = np.vstack([columns[c][:n][np.isfinite(prep.observed[c][:n])] / prep.sigma[c] for c in prep.channels])
         g = a.T @ a
-        g += STACK_RIDGE * np.trace(g) * np.eye(len(STACK_COMPONENTS))  # defined where the rest leaves one free
-        prep.stack_terms[n] = (a, np.linalg.cholesky(g).T)
+        try:
+            u = np.linalg.cholesky(g).T
+        except np.linalg.LinAlgError:  # a component the samples leave free (too few rest readings, say)
+            u = np.linalg.cholesky(g + STACK_RIDGE * np.trace(g) * np.eye(len(STACK_COMPONENTS))).T
+        prep.stack_terms[n] = (a, u)
     return prep.stack_terms[n]
 
 
