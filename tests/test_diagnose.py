@@ -375,6 +375,23 @@ def _fit(effects: dict[str, tuple[float, float, float]], chi2: float, dispersion
                len(effects), {}, (), (), (), dispersion)
 
 
+def test_an_effect_that_removes_most_of_the_poses_excess_is_significant_though_q4s_dominates() -> None:
+    """The joint's tracking misfit (q4 about its fitted tracker) is the same for every hop effect and
+    can be most of the excess chi2 (MuJoCo's PD servo): a fit that removes 60 % of the poses' excess
+    but 12 % of the whole is significant; one that removes 10 % of each is not (BIC lower by more
+    than its margin in both)."""
+    from hopplan.diagnose.search import significant
+
+    def with_poses(f, pose_chi2: float):
+        return dataclasses.replace(f, pose_samples=800, pose_chi2=pose_chi2)  # 200 of the 1000 samples are q4's
+
+    base = with_poses(_fit({"drag": (0.1, 0.05, 0.15)}, 2000.0), 1000.0)  # excess: 200 in the poses, 800 in q4
+    assert significant(with_poses(_fit({"drag": (0.1, 0.05, 0.15), "release_delay": (0.03, 0.02, 0.04)}, 1880.0),
+                                  880.0), base)
+    assert not significant(with_poses(_fit({"drag": (0.1, 0.05, 0.15), "release_delay": (0.03, 0.02, 0.04)},
+                                           1900.0), 980.0), base)
+
+
 def test_alternatives_and_widened_intervals_count_bic_in_units_of_the_dispersion() -> None:
     """With a misfit 5 times the noise's long-run variance, a rival 30 BIC worse is as good; a fit
     with one more effect that is as good moves the named parameter, and its interval holds that."""
