@@ -510,13 +510,12 @@ def test_every_fit_refines_the_stack_its_rest_showed(tmp_path: Path) -> None:
     from hopplan.diagnose.fit import (
         STACK_COMPONENTS,
         Hypothesis,
-        _stack_fix,
-        _weighted,
         fit,
         predict,
         predicted,
         residuals,
         stack_bound,
+        stack_correction,
     )
     from hopplan.diagnose.prepare import prepare
 
@@ -533,7 +532,7 @@ def test_every_fit_refines_the_stack_its_rest_showed(tmp_path: Path) -> None:
         return dataclasses.replace(prep, stack=stack, stack_terms={}, stack_columns={})
 
     def correction(p) -> np.ndarray:
-        return _stack_fix(p, _weighted(p, predict(p, nominal.scenario(x)), p.t.size), p.t.size)[1]
+        return stack_correction(p, predict(p, nominal.scenario(x)))
 
     bound = stack_bound(prep)
     put = np.array([0.6, -0.5, 0.4, 0.5, -0.5]) * bound

@@ -207,11 +207,17 @@ def _weighted(prep: Prepared, pred: dict[str, np.ndarray], n: int) -> np.ndarray
     return np.concatenate(parts)
 
 
+def stack_correction(prep: Prepared, pred: dict[str, np.ndarray]) -> np.ndarray:
+    """The stack correction (STACK_COMPONENTS) that fits the whole recording best under the
+    predicted channels `pred`, within `stack_bound`."""
+    return _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
+
+
 def predicted(prep: Prepared, hyp: Hypothesis, x: np.ndarray) -> dict[str, np.ndarray]:
     """The channels at the recording's times as fit variables x give them: the scenario's prediction
     with the stack correction that fits the recording best (`residuals`)."""
     pred = predict(prep, hyp.scenario(x))
-    d = _stack_fix(prep, _weighted(prep, pred, prep.t.size), prep.t.size)[1]
+    d = stack_correction(prep, pred)
     columns = _stack_columns(prep)
     return {c: pred[c] + columns[c] @ d for c in prep.channels}
 

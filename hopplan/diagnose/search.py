@@ -246,10 +246,12 @@ def significant(better: Fit, base: Fit) -> bool:
     only a servo effect changes, can be most of the whole: on MuJoCo's PD servo 0.31 of the 0.40 per
     sample that drag alone left on a subtle drag + release delay, seed 7500, and the delay, which
     removed 64 % of the poses' excess, removed 14.7 % of the whole)."""
+    def removes_share(chi2: float, base_chi2: float, base_n: int) -> bool:
+        return base_chi2 - chi2 > SIGNIFICANT_FRACTION * max(base_chi2 - base_n, 0.0)
+
     margin = max(SIGNIFICANT_DBIC, SIGNIFICANT_PER_SAMPLE * base.n)
-    return better.bic - base.bic < -margin and any(
-        b - a > SIGNIFICANT_FRACTION * max(b - n, 0.0)
-        for (a, _), (b, n) in ((better.poses, base.poses), ((better.chi2, better.n), (base.chi2, base.n))))
+    return better.bic - base.bic < -margin and (removes_share(better.chi2, base.chi2, base.n)
+                                                 or removes_share(better.poses[0], *base.poses))
 
 
 def distinct(prep: Prepared, f: Fit, effect: Effect, effects: list[Effect]) -> bool:
