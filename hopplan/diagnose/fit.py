@@ -45,11 +45,12 @@ SLOW_TOLERANCES = {"diff_step": 1e-3, "ftol": 3e-6, "xtol": 1e-6, "x_scale": 1.0
 # A slow fit stops where this many times its mean gain per step so far, over the rest of its budget,
 # would not bring its BIC down to where it explains the recording about as well as the nearest fit
 # made before it (`_Hopeless`). Measured on every slow fit of 34 MuJoCo study recordings (the
-# impulse, delay, spring, time offset, stiction and tilt + spring classes, large and subtle) and the
-# bench's nine: no stop at under 9.9 times the pace would have left a fit on the other side of a fit
-# made before than where it ended; 100 let a look-alike spring that crawls to stiff values at a
-# steady 0.02 % of its misfit a step run most of its budget (the bench's tilt + mass + delay: a
-# spring beside the tilt and delay, 56 evaluations of 90 at 100 times, 7 at 30).
+# impulse, delay, spring, time offset, stiction and tilt + spring classes, large and subtle) and both
+# benches' nine: a stop would have left a fit on another side of a fit made before than where it
+# ended only at factors up to 9.9 (the large stiction 8000's drag + spring + time offset). 100 let a
+# look-alike spring that crawls to stiff values at a steady 0.02 % of its misfit a step run most of
+# its budget (the bench's tilt + mass + delay: a spring beside the tilt and delay, 56 evaluations of
+# 90 at 100 times, 7 at 30).
 HOPELESS_PACE = 30.0
 PROFILE_LEVEL = 3.84  # chi-square with one degree of freedom at 95 %
 PROFILE_BISECTIONS = 5
